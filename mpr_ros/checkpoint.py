@@ -1,0 +1,68 @@
+"""Checkpoints: safetensors weights plus JSON metadata in one file, written atomically.
+
+safetensors holds raw tensors and a string header, so loading never executes pickled code. The
+metadata (method, env, config, d2, opponent labels, reference representations) travels as one JSON
+string in the header, so the study, the nodes and the trainer read the same file the same way.
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import save_file
+
+FORMAT = "mpr_ros.checkpoint/1"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file that cannot be read as one of ours."""
+
+
+def atomic_write(path: Path, write) -> None:
+    """Call write(tmp_path) on a temporary file beside path, then rename it over path.
+
+    A reader sees either the old file or the complete new one, never a half-written file.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_checkpoint(path: Path, tensors: dict[str, torch.Tensor], metadata: dict) -> None:
+    """Write weights and JSON-serialisable metadata to path atomically."""
+    header = {"format": FORMAT, "metadata": json.dumps(metadata, sort_keys=True)}
+    contiguous = {k: v.detach().contiguous().cpu() for k, v in tensors.items()}
+    atomic_write(Path(path), lambda tmp: save_file(contiguous, tmp, metadata=header))
+
+
+def load_checkpoint(path: Path) -> tuple[dict[str, torch.Tensor], dict]:
+    """Read (tensors, metadata) from a checkpoint written by save_checkpoint."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist")
+    try:
+        with safe_open(path, framework="pt") as f:
+            header = f.metadata() or {}
+            tensors = {k: f.get_tensor(k) for k in f.keys()}
+    except (SafetensorError, OSError, ValueError) as e:
+        raise CheckpointError(f"checkpoint {path} is not a readable safetensors file: {e}") from e
+    if header.get("format") != FORMAT:
+        raise CheckpointError(f"checkpoint {path} has format {header.get('format')!r}, expected {FORMAT!r}")
+    try:
+        return tensors, json.loads(header["metadata"])
+    except (KeyError, json.JSONDecodeError) as e:
+        raise CheckpointError(f"checkpoint {path} has no readable metadata: {e}") from e

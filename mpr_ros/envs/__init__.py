@@ -1,0 +1,1 @@
+"""Environments of the study: batched numpy dynamics, PettingZoo faces and scripted opponents."""

@@ -1,0 +1,199 @@
+"""DQN conditioned on the policy representation phi(h) (paper, Push; Appendix B).
+
+Read top to bottom: hyperparameters, the Q-network, then the learner (acting and one update).
+The study (mpr_ros/study.py) runs the loop of Algorithm 1 around it.
+
+The RL loss never reaches phi, except for DPIQN, where training phi with it is the method.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from mpr_ros.buffer import EpisodeBuffer
+from mpr_ros.encoder import (Phi, action_prediction_loss, in_batch_triplets, metric_loss,
+                             triplet_loss)
+from mpr_ros.methods import Method
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """DQN and phi hyperparameters; paper values where the paper gives them."""
+
+    learning_rate: float = 1e-3
+    """Adam step size of the Q-network (paper)."""
+    encoder_learning_rate: float = 1e-3
+    """Adam step size of phi (paper)."""
+    batch_size: int = 64
+    """Episodes per update, shared by the Q-network and phi (paper)."""
+    gamma: float = 0.99
+    """Discount factor (paper)."""
+    hidden_size: int = 128
+    """Units of each of the Q-network's 4 fully connected layers (paper)."""
+    encoder_hidden_size: int = 128
+    """Units of each of phi's 2 LSTM layers (paper)."""
+    embedding_dim: int = 32
+    """Size of the policy representation (paper)."""
+    buffer_episodes: int = 2000
+    """Episode buffer capacity (not in the paper; 50k transitions at Push's 25 steps)."""
+    learning_starts: int = 2000
+    """Env steps of pure collection before the first update."""
+    train_frequency: int = 4
+    """Env steps per update (CleanRL's DQN default)."""
+    target_network_frequency: int = 500
+    """Env steps between copies of the Q-network into the target network (CleanRL)."""
+    start_e: float = 1.0
+    """Initial epsilon of epsilon-greedy."""
+    end_e: float = 0.05
+    """Final epsilon."""
+    exploration_fraction: float = 0.5
+    """Fraction of the run over which epsilon decays linearly."""
+    triplet_margin: float = 1.0
+    """Margin of the triplet loss (DQN+Triplet)."""
+
+
+class QNetwork(nn.Module):
+    """4 fully connected layers of 128 with ReLU; the representation joins after the first."""
+
+    def __init__(self, obs_dim: int, num_actions: int, hidden_size: int, embedding_dim: int):
+        super().__init__()
+        self.embedding_dim = embedding_dim
+        self.fc1 = nn.Linear(obs_dim, hidden_size)
+        self.body = nn.Sequential(
+            nn.Linear(hidden_size + embedding_dim, hidden_size), nn.ReLU(),
+            nn.Linear(hidden_size, hidden_size), nn.ReLU(),
+            nn.Linear(hidden_size, num_actions),
+        )
+
+    def forward(self, obs: torch.Tensor, z: torch.Tensor | None) -> torch.Tensor:
+        x = F.relu(self.fc1(obs))
+        if self.embedding_dim:
+            x = torch.cat([x, z], dim=-1)
+        return self.body(x)
+
+
+def linear_schedule(start_e: float, end_e: float, duration: float, t: int) -> float:
+    slope = (end_e - start_e) / max(duration, 1.0)
+    return max(slope * t + start_e, end_e)
+
+
+class DQN:
+    """The ego learner: Q-network, its target, and phi when the method has one."""
+
+    def __init__(self, obs_dim: int, num_actions: int, num_opponent_actions: int,
+                 method: Method, config: DQNConfig = DQNConfig()):
+        if method.learner != "dqn":
+            raise ValueError(f"method {method.name!r} is for the {method.learner} learner, not dqn")
+        self.method = method
+        self.config = config
+        self.num_actions = num_actions
+        embedding_dim = config.embedding_dim if method.representation else 0
+        self.q = QNetwork(obs_dim, num_actions, config.hidden_size, embedding_dim)
+        self.target_q = QNetwork(obs_dim, num_actions, config.hidden_size, embedding_dim)
+        self.target_q.load_state_dict(self.q.state_dict())
+        self.q_optimizer = torch.optim.Adam(self.q.parameters(), lr=config.learning_rate)
+        self.phi: Phi | None = None
+        if method.representation:
+            self.phi = Phi(obs_dim, config.encoder_hidden_size, 2, config.embedding_dim,
+                           num_opponent_actions if method.representation == "action" else None)
+            self.phi_optimizer = torch.optim.Adam(self.phi.parameters(), lr=config.encoder_learning_rate)
+
+    @torch.no_grad()
+    def encode_step(self, obs: np.ndarray, state):
+        """One step of phi on a batch of observations (N, obs_dim); (None, None) without phi."""
+        if self.phi is None:
+            return None, None
+        z, state = self.phi.step(torch.as_tensor(obs, dtype=torch.float32), state)
+        return z, state
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, z: torch.Tensor | None, epsilon: float,
+            rng: np.random.Generator) -> np.ndarray:
+        """Epsilon-greedy actions (N,) for observations (N, obs_dim) and representations (N, D)."""
+        q = self.q(torch.as_tensor(obs, dtype=torch.float32), z)
+        greedy = q.argmax(dim=-1).numpy()
+        explore = rng.random(len(greedy)) < epsilon
+        return np.where(explore, rng.integers(0, self.num_actions, len(greedy)), greedy)
+
+    def update(self, buffer: EpisodeBuffer, d2: np.ndarray | None, rng: np.random.Generator) -> dict:
+        """One gradient step of the Q-network and of phi on one shared batch of episodes.
+
+        Each sampled episode gives the Q-network one transition at a uniformly drawn step, and phi
+        its whole history. Episodes end by time limit only, so every target bootstraps.
+        Returns named scalars for logging.
+        """
+        cfg = self.config
+        idx = buffer.sample_indices(cfg.batch_size, rng)
+        batch = buffer.get(idx)
+        obs = torch.as_tensor(batch.obs)
+        horizon = batch.actions.shape[1]
+        t = torch.as_tensor(rng.integers(0, horizon, cfg.batch_size))
+        rows = torch.arange(cfg.batch_size)
+        logs = {}
+
+        z = z_now = z_next = None
+        rep_loss = torch.zeros(())
+        if self.phi is not None:
+            z, _ = self.phi(obs)
+            z_now = z[rows, t] if self.method.rl_into_phi else z[rows, t].detach()
+            z_next = z[rows, t + 1].detach()
+            rep_loss = self._representation_loss(z, batch, buffer, d2, rng)
+            logs[f"losses/{self.method.representation}"] = rep_loss.item()
+
+        with torch.no_grad():
+            next_q = self.target_q(obs[rows, t + 1], z_next).max(dim=-1).values
+            target = torch.as_tensor(batch.rewards)[rows, t] + cfg.gamma * next_q
+        q_taken = self.q(obs[rows, t], z_now).gather(
+            1, torch.as_tensor(batch.actions)[rows, t].unsqueeze(1)).squeeze(1)
+        q_loss = F.mse_loss(q_taken, target)
+        logs["losses/td"] = q_loss.item()
+        logs["losses/q_values"] = q_taken.mean().item()
+
+        self.q_optimizer.zero_grad()
+        if self.phi is not None:
+            self.phi_optimizer.zero_grad()
+        # One backward: with phi detached from the Q path, each loss reaches only its own network.
+        (q_loss + rep_loss).backward()
+        self.q_optimizer.step()
+        if self.phi is not None:
+            self.phi_optimizer.step()
+        return logs
+
+    def _representation_loss(self, z, batch, buffer, d2, rng) -> torch.Tensor:
+        kind = self.method.representation
+        if kind == "metric":
+            if d2 is None:
+                raise ValueError("the MPR metric loss needs the d2 matrix")
+            # pairing episode k with k+1 of an i.i.d. uniform batch gives uniform pairs
+            partner = np.roll(np.arange(len(batch.labels)), 1)
+            target = torch.as_tensor(d2[batch.labels, batch.labels[partner]], dtype=torch.float32)
+            return metric_loss(z, z[partner], target)
+        if kind == "triplet":
+            anchor, positive, negative = in_batch_triplets(batch.labels, rng)
+            if anchor.size == 0:
+                return torch.zeros(())
+            return triplet_loss(z[anchor], z[positive], z[negative], self.config.triplet_margin)
+        if kind == "action":
+            logits = self.phi.predict_opponent_action(z[:, :-1])
+            return action_prediction_loss(logits, torch.as_tensor(batch.opponent_actions))
+        raise ValueError(f"unknown representation loss {kind!r}")
+
+    def sync_target(self) -> None:
+        self.target_q.load_state_dict(self.q.state_dict())
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """All weights, flat, under 'q.' and 'phi.' prefixes (safetensors-ready)."""
+        tensors = {f"q.{k}": v for k, v in self.q.state_dict().items()}
+        if self.phi is not None:
+            tensors.update({f"phi.{k}": v for k, v in self.phi.state_dict().items()})
+        return tensors
+
+    def load_state_dict(self, tensors: dict[str, torch.Tensor]) -> None:
+        self.q.load_state_dict({k[2:]: v for k, v in tensors.items() if k.startswith("q.")})
+        self.target_q.load_state_dict(self.q.state_dict())
+        if self.phi is not None:
+            self.phi.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("phi.")})

@@ -1,0 +1,36 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>mpr_ros</name>
+  <version>0.1.0</version>
+  <description>
+    Metric Policy Representations (IJCAI-22) on ROS 2 Jazzy: an encoder phi maps the ego agent's own
+    observation history to a policy representation whose L2 distances match opponent-policy distances (d2),
+    and a DQN/PPO learner conditioned on it. A ROS-free core (envs, distance, encoder, learners, study) and
+    thin rclpy nodes around it, with rosbag2-compatible MCAP recording.
+  </description>
+  <maintainer email="mpr_ros@example.com">mpr_ros maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-sklearn</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!--
+    Also needed at run time, but deliberately not declared as rosdep keys: torch (exact CPU pin), pettingzoo,
+    mpe2, mcap and safetensors. Candidate keys would be python3-torch, python3-pettingzoo-pip, python3-mcap-pip,
+    but we could not verify they exist in rosdistro, and an unknown key makes `rosdep install` fail. This package
+    is installed with pip from requirements.txt (see scripts/venv.sh), which pins them exactly; torch must stay
+    at the 2.13.0 CPU wheel, which no distro package provides.
+  -->
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

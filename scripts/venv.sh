@@ -1,0 +1,100 @@
+# shellcheck shell=bash
+# Source me (from any cwd): `source scripts/venv.sh`. Used by scripts/demo, scripts/test and .ci/run.
+#
+# Creates or reuses $REPO/.venv and puts it first on PATH. Two stamp files inside .venv keep this fast
+# (a few milliseconds) and idempotent when the venv is current:
+#   .venv/.mpr_ros-requirements.sha256  sha256 of requirements.txt; `pip install -r` runs only when it changed.
+#   .venv/.mpr_ros-package.sha256       sha256 of setup.py, setup.cfg and the list of top-level packages;
+#                                       `pip install --no-deps -e .` runs only when it changed (or after a
+#                                       requirements reinstall).
+# A stamp is written only after its install succeeded, so an interrupted install is retried next time.
+#
+# Why an editable install (and not PYTHONPATH=$REPO): the `study` entry point lands on PATH, mpr_ros and
+# msg_bridge import from any cwd, and code edits need no reinstall (setuptools' editable finder maps the two
+# package directories, so new modules and subpackages are picked up); only packaging edits do, which the
+# second stamp catches. It stays out of the way of colcon's layout: a sourced colcon install/setup.bash puts
+# install/.../site-packages on PYTHONPATH, which is searched before the editable finder, so the built copy wins.
+# setuptools' editable mode does not install data_files, so the ament index entries that colcon would install
+# are made here as symlinks into the repo (as `colcon build --symlink-install` would): with
+# AMENT_PREFIX_PATH=.venv, get_package_share_directory('mpr_ros') resolves and share/mpr_ros/config follows
+# config/ live.
+
+_mpr_venv_main() {
+    local repo venv req_sum pkg_sum lock_fd
+    repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)" || return 1
+    venv="$repo/.venv"
+
+    _mpr_sha() { sha256sum | cut -d' ' -f1; }
+    _mpr_pkg_sum() {
+        (
+            cd "$repo" || exit 1
+            cat setup.py setup.cfg
+            # a new top-level package needs a reinstall for the editable finder to map it
+            for d in */__init__.py; do printf '%s\n' "$d"; done
+        ) | _mpr_sha
+    }
+
+    if [ ! -x "$venv/bin/python" ]; then
+        echo "venv.sh: creating $venv" >&2
+        if ! python3 -m venv "$venv"; then
+            echo "venv.sh: 'python3 -m venv' failed; on Debian/Ubuntu: apt-get install python3-venv" >&2
+            return 1
+        fi
+    fi
+
+    req_sum="$(_mpr_sha < "$repo/requirements.txt")" || return 1
+    pkg_sum="$(_mpr_pkg_sum)" || return 1
+    if [ "$(cat "$venv/.mpr_ros-requirements.sha256" 2>/dev/null)" != "$req_sum" ] \
+        || [ "$(cat "$venv/.mpr_ros-package.sha256" 2>/dev/null)" != "$pkg_sum" ]; then
+        # Serialize parallel bootstraps (two scripts/test runs on a fresh checkout).
+        exec {lock_fd}>"$venv/.mpr_ros.lock"
+        command -v flock >/dev/null && flock "$lock_fd"
+        if [ "$(cat "$venv/.mpr_ros-requirements.sha256" 2>/dev/null)" != "$req_sum" ]; then
+            echo "venv.sh: requirements.txt changed, installing it into $venv (first time: a few minutes)" >&2
+            if ! "$venv/bin/python" -m pip install -q -r "$repo/requirements.txt"; then
+                exec {lock_fd}>&-
+                echo "venv.sh: pip install -r requirements.txt failed" >&2
+                return 1
+            fi
+            echo "$req_sum" > "$venv/.mpr_ros-requirements.sha256"
+            rm -f "$venv/.mpr_ros-package.sha256"  # deps changed: redo the editable install too
+        fi
+        if [ "$(cat "$venv/.mpr_ros-package.sha256" 2>/dev/null)" != "$pkg_sum" ]; then
+            echo "venv.sh: packaging files changed, pip install --no-deps -e $repo" >&2
+            if ! (cd "$repo" && "$venv/bin/python" -m pip install -q --no-deps --no-build-isolation -e .); then
+                exec {lock_fd}>&-
+                echo "venv.sh: editable install of mpr_ros failed" >&2
+                return 1
+            fi
+            echo "$pkg_sum" > "$venv/.mpr_ros-package.sha256"
+        fi
+        exec {lock_fd}>&-
+    fi
+    unset -f _mpr_sha _mpr_pkg_sum
+
+    # The ament index entries of the package in the venv prefix (cheap, idempotent, every time).
+    mkdir -p "$venv/share/ament_index/resource_index/packages" "$venv/share/mpr_ros" "$venv/lib/mpr_ros" \
+        || return 1
+    [ -e "$venv/share/ament_index/resource_index/packages/mpr_ros" ] \
+        || : > "$venv/share/ament_index/resource_index/packages/mpr_ros"
+    ln -sfn "$repo/package.xml" "$venv/share/mpr_ros/package.xml"
+    [ -d "$repo/config" ] && ln -sfn "$repo/config" "$venv/share/mpr_ros/config"
+    [ -e "$venv/bin/study" ] && ln -sfn ../../bin/study "$venv/lib/mpr_ros/study"
+
+    export VIRTUAL_ENV="$venv"
+    case ":$PATH:" in
+        *":$venv/bin:"*) ;;
+        *) export PATH="$venv/bin:$PATH" ;;
+    esac
+    # The ROS wheels do not set AMENT_PREFIX_PATH; ament_index_python raises without it (STACK.md).
+    case ":${AMENT_PREFIX_PATH:-}:" in
+        *":$venv:"*) ;;
+        *) export AMENT_PREFIX_PATH="$venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}" ;;
+    esac
+    # Keep DDS discovery on this machine unless the caller chose otherwise.
+    export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+    export MPR_ROS_REPO="$repo"
+}
+
+_mpr_venv_main || { unset -f _mpr_venv_main; return 1 2>/dev/null || exit 1; }
+unset -f _mpr_venv_main

@@ -1,0 +1,36 @@
+from glob import glob
+
+from setuptools import find_packages
+from setuptools import setup
+
+package_name = 'mpr_ros'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    # mpr_ros (+ mpr_ros.envs, mpr_ros.learners, mpr_ros.nodes) and the top-level msg_bridge.
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='mpr_ros maintainers',
+    maintainer_email='mpr_ros@example.com',
+    keywords=['ROS'],
+    classifiers=[
+        'Intended Audience :: Science/Research',
+        'Programming Language :: Python',
+        'Topic :: Scientific/Engineering :: Artificial Intelligence',
+    ],
+    description='Metric Policy Representations (IJCAI-22) on ROS 2 Jazzy.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'study = mpr_ros.study:main',
+        ],
+    },
+)

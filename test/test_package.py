@@ -1,0 +1,115 @@
+"""The ament_python package contract: colcon builds it, `ros2 run mpr_ros study` would find it.
+
+There is no `ros2` CLI in the pip-wheel stack, so the contract `ros2 run` relies on is checked directly:
+the ament index marker, share/mpr_ros/package.xml and the executable under lib/mpr_ros/.
+"""
+import importlib
+import os
+from pathlib import Path
+import shutil
+import subprocess
+import sys
+import sysconfig
+import xml.etree.ElementTree as ET
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+ROS_EXEC_DEPENDS = {'rclpy', 'std_msgs', 'sensor_msgs', 'rosgraph_msgs'}
+
+
+def _colcon():
+    exe = Path(sys.executable).parent / 'colcon'
+    if exe.exists():
+        return str(exe)
+    found = shutil.which('colcon')
+    assert found, 'colcon not found: install colcon-common-extensions (requirements.txt) into the venv'
+    return found
+
+
+@pytest.fixture(scope='module')
+def install(tmp_path_factory):
+    """colcon build into a temporary workspace; nothing lands in the repo (build/, install/, log/)."""
+    ws = tmp_path_factory.mktemp('colcon_ws')
+    before = {p.name for p in REPO.iterdir()}
+    cmd = [
+        _colcon(), '--log-base', str(ws / 'log'), 'build',
+        '--base-paths', str(REPO), '--packages-select', 'mpr_ros',
+        '--build-base', str(ws / 'build'), '--install-base', str(ws / 'install'),
+        '--event-handlers', 'console_direct+',
+    ]
+    proc = subprocess.run(cmd, cwd=ws, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, f'colcon build failed:\n{proc.stdout}\n{proc.stderr}'
+    new = {p.name for p in REPO.iterdir()} - before
+    assert not new & {'build', 'install', 'log'}, f'colcon build wrote into the repo: {sorted(new)}'
+    return ws / 'install' / 'mpr_ros'
+
+
+def _installed_env(prefix):
+    """The environment `source install/setup.bash` gives: ament prefix and the install's site-packages."""
+    env = dict(os.environ)
+    site = sysconfig.get_path('purelib', vars={'base': str(prefix), 'platbase': str(prefix)})
+    env['AMENT_PREFIX_PATH'] = str(prefix)
+    env['PYTHONPATH'] = site
+    return env, Path(site)
+
+
+def test_install_layout(install):
+    study = install / 'lib' / 'mpr_ros' / 'study'
+    assert study.is_file(), f'missing {study}'
+    assert os.access(study, os.X_OK), f'{study} is not executable'
+    assert (install / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'mpr_ros').is_file()
+    assert (install / 'share' / 'mpr_ros' / 'package.xml').is_file()
+
+
+def test_ament_index_finds_installed_package(install):
+    env, site = _installed_env(install)
+    code = ('from ament_index_python.packages import get_package_prefix, get_package_share_directory\n'
+            'import mpr_ros, msg_bridge\n'
+            "print(get_package_prefix('mpr_ros'))\n"
+            "print(get_package_share_directory('mpr_ros'))\n"
+            'print(mpr_ros.__file__)\n'
+            'print(msg_bridge.__file__)\n')
+    proc = subprocess.run([sys.executable, '-c', code], env=env, cwd=install,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    prefix, share, core, bridge = proc.stdout.split()
+    assert Path(prefix) == install
+    assert Path(share) == install / 'share' / 'mpr_ros'
+    # the installed copy is complete: both top-level packages come from install/, not from the source tree
+    assert Path(core).is_relative_to(site), core
+    assert Path(bridge).is_relative_to(site), bridge
+
+
+def test_installed_study_runs(install):
+    """What `ros2 run mpr_ros study --help` runs. Needs mpr_ros/study.py with a main()."""
+    env, _ = _installed_env(install)
+    study = install / 'lib' / 'mpr_ros' / 'study'
+    proc = subprocess.run([str(study), '--help'], env=env, cwd=install,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, f'{study} --help exited {proc.returncode}:\n{proc.stdout}\n{proc.stderr}'
+    assert '--preset' in proc.stdout
+
+
+def _package_xml():
+    return ET.parse(REPO / 'package.xml').getroot()
+
+
+def test_package_xml():
+    root = _package_xml()
+    assert root.tag == 'package' and root.get('format') == '3'
+    assert root.findtext('name') == 'mpr_ros'
+    assert root.findtext('version') == '0.1.0'
+    assert root.findtext('license') == 'Apache-2.0'
+    assert root.findtext('export/build_type') == 'ament_python'
+    exec_depends = {e.text.strip() for e in root.findall('exec_depend')}
+    assert ROS_EXEC_DEPENDS <= exec_depends, ROS_EXEC_DEPENDS - exec_depends
+    assert 'python3-pytest' in {e.text.strip() for e in root.findall('test_depend')}
+
+
+@pytest.mark.parametrize('pkg', sorted(ROS_EXEC_DEPENDS))
+def test_ros_exec_depend_importable(pkg):
+    """Each ROS package named in exec_depend imports in this venv (message packages via their .msg)."""
+    exec_depends = {e.text.strip() for e in _package_xml().findall('exec_depend')}
+    assert pkg in exec_depends
+    importlib.import_module(pkg if pkg == 'rclpy' else pkg + '.msg')

@@ -1,0 +1,119 @@
+"""The study: MPR learns, runs repeat exactly, the results folder is never overwritten, bad input is named."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from mpr_ros.checkpoint import load_checkpoint
+from mpr_ros.envs import push
+from mpr_ros.learners.dqn import DQN, DQNConfig
+from mpr_ros.methods import get_method
+from mpr_ros.study import StudyConfig, main, rollout, run_study, train_run
+
+TINY = dict(total_steps=1200, test_every=400, test_episodes=4, num_sample=20, resample_every=600,
+            mds_episodes=3, dqn=DQNConfig(learning_starts=400, buffer_episodes=200))
+
+
+def evaluate(learner, d, episodes=200, seed=123):
+    env = push.PushBatch(episodes, seed=seed)
+    rng = np.random.default_rng(seed)
+    played = rollout(env, learner, np.full(episodes, d), np.zeros(episodes, int), 0.0, rng)
+    return float(played.returns.mean())
+
+
+def test_mpr_nors_beats_a_random_ego_against_the_unseen_opponent(tmp_path):
+    """Learning test: DQN+MPR-NoRS, fixed seed, a couple of minutes on 2 cores."""
+    cfg = StudyConfig(methods=("dqn+mpr-nors",), seeds=(0,), total_steps=12_000)
+    train_run(cfg, "dqn+mpr-nors", 0, tmp_path)
+    tensors, meta = load_checkpoint(tmp_path / "runs" / "dqn+mpr-nors" / "seed_0" / "checkpoint.safetensors")
+    learner = DQN(push.OBS_DIM, push.NUM_ACTIONS, push.NUM_ACTIONS, get_method(meta["method"]),
+                  DQNConfig(**meta["dqn"]))
+    learner.load_state_dict(tensors)
+    learned, random = evaluate(learner, push.TEST_THRESHOLD), evaluate(None, push.TEST_THRESHOLD)
+    # a uniformly random attacker scores about -22 per episode against d=0.5; heading for the
+    # target scores about +12
+    assert learned > random + 12.0, (learned, random)
+    assert len(meta["reference_representations"]) == 4 and len(meta["d2"]) == 4
+
+
+@pytest.mark.parametrize("method", ["dqn", "dqn+mpr-rs", "dpiqn", "dqn+triplet"])
+def test_every_method_runs_and_repeats_exactly(tmp_path, method):
+    cfg = StudyConfig(methods=(method,), seeds=(3,), **TINY)
+    a = train_run(cfg, method, 3, tmp_path / "a")
+    b = train_run(cfg, method, 3, tmp_path / "b")
+    assert a["final_test_return"] == b["final_test_return"]
+    run = tmp_path / "a" / "runs" / method / "seed_3"
+    assert (run / "metrics.csv").read_text() == (tmp_path / "b" / "runs" / method / "seed_3" /
+                                                 "metrics.csv").read_text()
+    rows = (run / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 1 + 3  # header and one row per test
+    with np.load(run / "analysis.npz", allow_pickle=False) as analysis:
+        assert analysis["initial_tables"].shape == (4, 5, 5)
+        assert analysis["initial_tables"].sum() == 4 * 20 * 25
+        if method == "dqn+mpr-rs":
+            assert list(analysis["d2_steps"]) == [0, 600, 1200]
+        assert ("z_train" in analysis.files) == (method != "dqn")
+
+
+def test_checkpoint_restores_the_same_greedy_policy(tmp_path):
+    cfg = StudyConfig(methods=("dqn+mpr-nors",), seeds=(0,), **TINY)
+    train_run(cfg, "dqn+mpr-nors", 0, tmp_path)
+    tensors, meta = load_checkpoint(tmp_path / "runs" / "dqn+mpr-nors" / "seed_0" / "checkpoint.safetensors")
+    a = DQN(6, 5, 5, get_method("dqn+mpr-nors"), DQNConfig(**meta["dqn"]))
+    b = DQN(6, 5, 5, get_method("dqn+mpr-nors"), DQNConfig(**meta["dqn"]))
+    a.load_state_dict(tensors)
+    b.load_state_dict(tensors)
+    obs = np.random.default_rng(0).normal(size=(16, 6)).astype(np.float32)
+    za, _ = a.encode_step(obs, None)
+    zb, _ = b.encode_step(obs, None)
+    torch.testing.assert_close(a.q(torch.as_tensor(obs), za), b.q(torch.as_tensor(obs), zb))
+    assert meta["obs_labels"] == list(push.EGO_OBS_LABELS)
+
+
+def test_study_writes_its_folder_resumes_and_refuses_another_study(tmp_path):
+    cfg = StudyConfig(methods=("dqn", "dqn+mpr-nors"), seeds=(0,), **TINY)
+    out = tmp_path / "study"
+    rows = run_study(cfg, out, workers=2, quiet=True)
+    assert {r["method"] for r in rows} == {"dqn", "dqn+mpr-nors"}
+    for name in ("config.json", "summary.csv", "curves.png", "heatmaps.png", "mds.png", "mds_distances.json"):
+        assert (out / name).stat().st_size > 0, name
+    done = out / "runs" / "dqn" / "seed_0" / "result.json"
+    before = done.stat().st_mtime_ns
+    run_study(cfg, out, workers=1, quiet=True)  # same study: nothing to redo
+    assert done.stat().st_mtime_ns == before
+    config_before = (out / "config.json").read_text()
+    other = StudyConfig(methods=("dqn",), seeds=(0,), **{**TINY, "total_steps": 1600})
+    with pytest.raises(ValueError, match="holds another study.*total_steps"):
+        run_study(other, out, workers=1, quiet=True)
+    assert (out / "config.json").read_text() == config_before
+    assert json.loads(config_before)["total_steps"] == 1200
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--methods", "dqn,ppo-magic"], "unknown method 'ppo-magic'"),
+    (["--env", "pong"], "unknown env 'pong'"),
+    (["--test-opponent", "-0.5"], "threshold d must be finite and >= 0"),
+    (["--train-opponents", "0.1,abc"], "comma-separated list of defender thresholds"),
+    (["--total-steps", "0"], "total_steps"),
+    (["--num-envs", "0"], "num_envs must be >= 1"),
+    (["--seeds", "-1"], "non-negative"),
+])
+def test_bad_command_lines_are_named(tmp_path, capsys, args, message):
+    with pytest.raises(SystemExit) as e:
+        main(["--out", str(tmp_path / "x"), *args])
+    assert e.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
+def test_a_folder_that_is_not_a_study_is_refused(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    result = subprocess.run([sys.executable, "-m", "mpr_ros.study", "--out", str(tmp_path),
+                             "--methods", "dqn", "--seeds", "0", "--total-steps", "1000"],
+                            capture_output=True, text=True)
+    assert result.returncode == 2
+    assert "not empty and holds no study config.json" in result.stderr
+    assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
