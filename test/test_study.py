@@ -1,4 +1,5 @@
 """The study: MPR learns, runs repeat exactly, the results folder is never overwritten, bad input is named."""
+import csv
 import json
 import subprocess
 import sys
@@ -15,6 +16,12 @@ from mpr_ros.study import StudyConfig, main, rollout, run_study, train_run
 
 TINY = dict(total_steps=1200, test_every=400, test_episodes=4, num_sample=20, resample_every=600,
             mds_episodes=3, dqn=DQNConfig(learning_starts=400, buffer_episodes=200))
+
+
+def metrics(run):
+    """metrics.csv rows without the wall-clock column, which no two runs share."""
+    with open(run / "metrics.csv", newline="") as f:
+        return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(f)]
 
 
 def evaluate(learner, d, episodes=200, seed=123):
@@ -46,10 +53,9 @@ def test_every_method_runs_and_repeats_exactly(tmp_path, method):
     b = train_run(cfg, method, 3, tmp_path / "b")
     assert a["final_test_return"] == b["final_test_return"]
     run = tmp_path / "a" / "runs" / method / "seed_3"
-    assert (run / "metrics.csv").read_text() == (tmp_path / "b" / "runs" / method / "seed_3" /
-                                                 "metrics.csv").read_text()
-    rows = (run / "metrics.csv").read_text().splitlines()
-    assert len(rows) == 1 + 3  # header and one row per test
+    rows_a, rows_b = metrics(run), metrics(tmp_path / "b" / "runs" / method / "seed_3")
+    assert rows_a == rows_b
+    assert [r["step"] for r in rows_a] == ["400", "800", "1200"]  # one row per test
     with np.load(run / "analysis.npz", allow_pickle=False) as analysis:
         assert analysis["initial_tables"].shape == (4, 5, 5)
         assert analysis["initial_tables"].sum() == 4 * 20 * 25
