@@ -1,0 +1,146 @@
+"""Complete episodes from a stream of per-step records and episode events, ROS-free.
+
+The trainer node feeds it what arrives on observation, joint_action and episode; the bag reader can feed it
+what a bag holds. Records of one episode may arrive in any order across topics (an observation before its
+episode_start, the episode_end before the last observation): the assembler waits for them. An episode is
+complete when its start and end events are in and it holds every observation o_0..o_T and every joint action
+(a_t, a_o,t) for t < T, where T is the end event's step count. It is dropped as incomplete when the bridge
+aborted it, or when a later episode has ended while it still misses records. Bad records (a step out of
+range, a duplicate, a record for an episode never started) are counted by reason and dropped.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mpr_ros.fit import Episode
+
+
+@dataclass
+class _Pending:
+    label: str | None = None
+    episode_length: int | None = None
+    steps: int | None = None
+    ended: bool = False
+    obs: dict[int, np.ndarray] = field(default_factory=dict)
+    joint: dict[int, tuple[int, int]] = field(default_factory=dict)
+
+
+class EpisodeAssembler:
+    """Collects records per episode id and hands out complete ``fit.Episode`` objects."""
+
+    def __init__(self, obs_dim: int, max_pending: int = 16):
+        self.obs_dim = obs_dim
+        self.max_pending = max_pending
+        self.pending: dict[int, _Pending] = {}
+        self.done: set[int] = set()
+        self.counters: Counter = Counter()
+        self.completed: list[Episode] = []
+
+    def _reject(self, reason: str, message: str) -> str:
+        self.counters["rejected"] += 1
+        self.counters[f"rejected_{reason}"] += 1
+        return message
+
+    def _get(self, episode: int) -> _Pending | None:
+        if episode in self.done:
+            return None
+        if episode not in self.pending:
+            if len(self.pending) >= self.max_pending:
+                oldest = min(self.pending)
+                del self.pending[oldest]
+                self.counters["episodes_incomplete"] += 1
+            self.pending[episode] = _Pending()
+        return self.pending[episode]
+
+    def start(self, episode: int, label: str, episode_length: int) -> str | None:
+        """An episode_start event; returns an error message when rejected."""
+        p = self._get(episode)
+        if p is None or p.label is not None:
+            return self._reject("duplicate_event", f"episode_start for episode {episode} seen before")
+        if not label or episode_length < 1:
+            return self._reject("bad_event", f"episode_start of episode {episode} needs an opponent label "
+                                             f"and episode_length >= 1, got {label!r}, {episode_length}")
+        p.label, p.episode_length = label, episode_length
+        bad = [t for t in p.obs if t > episode_length] + [t for t in p.joint if t >= episode_length]
+        for t in bad:
+            p.obs.pop(t, None)
+            p.joint.pop(t, None)
+            self._reject("bad_step", f"episode {episode}: step {t} beyond episode_length {episode_length}")
+        return None
+
+    def observation(self, episode: int, step: int, values: np.ndarray) -> str | None:
+        values = np.asarray(values, dtype=np.float32)
+        if values.shape != (self.obs_dim,):
+            return self._reject("wrong_length", f"observation of episode {episode} step {step}: expected "
+                                                f"{self.obs_dim} values, got {values.size}")
+        p = self._get(episode)
+        if p is None:
+            return self._reject("unknown_episode", f"observation for episode {episode}, which has ended")
+        if p.episode_length is not None and step > p.episode_length:
+            return self._reject("bad_step", f"observation of episode {episode}: step {step} > episode_length "
+                                            f"{p.episode_length}")
+        if step in p.obs:
+            return self._reject("duplicate_step", f"observation of episode {episode} step {step} seen before")
+        p.obs[step] = values
+        return self._maybe_finish(episode)
+
+    def joint_action(self, episode: int, step: int, ego: float, opponent: float) -> str | None:
+        if ego != int(ego) or opponent != int(opponent) or ego < 0 or opponent < 0:
+            return self._reject("bad_action", f"joint_action of episode {episode} step {step}: actions must "
+                                              f"be non-negative integers, got {ego}, {opponent}")
+        p = self._get(episode)
+        if p is None:
+            return self._reject("unknown_episode", f"joint_action for episode {episode}, which has ended")
+        if p.episode_length is not None and step >= p.episode_length:
+            return self._reject("bad_step", f"joint_action of episode {episode}: step {step} >= "
+                                            f"episode_length {p.episode_length}")
+        if step in p.joint:
+            return self._reject("duplicate_step",
+                                f"joint_action of episode {episode} step {step} seen before")
+        p.joint[step] = (int(ego), int(opponent))
+        return self._maybe_finish(episode)
+
+    def end(self, episode: int, steps: int, status: str = "complete") -> str | None:
+        p = self.pending.get(episode)
+        if p is None or p.label is None:
+            if episode in self.done:
+                return self._reject("duplicate_event", f"episode_end for episode {episode} seen before")
+            return self._reject("unknown_episode", f"episode_end for episode {episode}, never started")
+        if p.ended:
+            return self._reject("duplicate_event", f"episode_end for episode {episode} seen before")
+        p.ended, p.steps = True, steps
+        # older episodes that are still missing records will not get them any more
+        for older in [e for e in self.pending if e < episode]:
+            self._drop(older)
+        if status != "complete":
+            self._drop(episode)
+            return None
+        return self._maybe_finish(episode)
+
+    def _drop(self, episode: int) -> None:
+        self.pending.pop(episode, None)
+        self.done.add(episode)
+        self.counters["episodes_incomplete"] += 1
+
+    def _maybe_finish(self, episode: int) -> None:
+        p = self.pending[episode]
+        if not p.ended:
+            return None
+        t = p.steps
+        if len(p.obs) == t + 1 and len(p.joint) == t and all(s in p.obs for s in range(t + 1)) \
+                and all(s in p.joint for s in range(t)):
+            joint = np.array([p.joint[s] for s in range(t)], dtype=np.int64).reshape(t, 2)
+            self.completed.append(Episode(np.stack([p.obs[s] for s in range(t + 1)]), joint[:, 0],
+                                          joint[:, 1], p.label, episode))
+            del self.pending[episode]
+            self.done.add(episode)
+            self.counters["episodes_complete"] += 1
+        return None
+
+    def take(self) -> list[Episode]:
+        """Complete episodes assembled since the last call."""
+        out, self.completed = self.completed, []
+        return out

@@ -1,0 +1,417 @@
+"""The one fitting routine of phi, shared by online training (live topics) and offline training (bags).
+
+    from mpr_ros.fit import Episode, FitConfig, fit, write_checkpoint
+    result = fit(episodes, FitConfig(epochs=20), start="runs/.../checkpoint.safetensors")
+    write_checkpoint("phi_1.safetensors", result)
+
+Input: complete episodes, each an ``Episode``: the ego's observation history (T+1, obs_dim), the ego's
+actions (T,), the opponent's actions (T,) and the opponent's label ("d=0.3"). The trainer node assembles them
+from the observation / joint_action / episode topics; the bag reader (issue 4) from bags. Nothing here knows
+ROS.
+
+Steps (paper, "Policy Distance Estimation" and Algorithm 1, lines 2-8 and the phi update):
+1. Group the episodes by opponent label (labels sorted, so the order is the same for the same set).
+2. One joint-action table f^i per label (``distance.joint_action_table``) and the d2 matrix of symmetric KL
+   between them (``distance.kl_d2_matrix``).
+   Which episodes: the paper estimates f^i from episodes sampled with a *fixed* ego policy (a uniformly random
+   ego for MPR-NoRS; the current epsilon-greedy ego for MPR-RS). ``fit`` takes them from ``sampling_episodes``
+   when given, otherwise from ``episodes`` themselves. Online, those are the buffered episodes of the running
+   graph: the ego is agent_node with the checkpoint's Q-network, which the trainer never changes, so the ego
+   policy is fixed up to the representation it reads (phi changes at each refit, as the ego changes between
+   MPR-RS re-estimates). Offline, the bags' sampling episodes play that role (issue 4).
+3. Fit phi (starting from the checkpoint's phi when given) with ``encoder.metric_loss`` for ``epochs``
+   epochs. An epoch is ceil(N / batch_size) Adam steps; each step draws ``batch_size`` episodes uniformly
+   with replacement and pairs episode k with episode k+1 of the batch (uniform pairs, as the study does); the
+   loss applies at every step of the history, as in the study.
+4. Report per epoch the mean training loss and the Spearman rank correlation (``scipy.stats.spearmanr``)
+   between ||phi(h^i) - phi(h^j)|| of final-step representations and d2(label_i, label_j), over the pairs of
+   episodes of different labels (all of them, or ``correlation_pairs`` drawn uniformly when there are more).
+   ``correlations[0]`` is the starting phi's.
+5. Reference representation per label: the mean of its episodes' representations over the last
+   ``reference_steps`` steps (1: the final step), which encoder_node compares against for the
+   nearest-known-opponent readout.
+
+``write_checkpoint`` writes a checkpoint that encoder_node and agent_node load unchanged: the metadata keys of
+the study's checkpoint (env, method, seed, dqn, obs_labels, opponents, d2, reference_representations), the
+fitted ``phi.*`` tensors and the starting checkpoint's ``q.*`` tensors, plus a ``fit`` entry with the report.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import torch
+
+from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
+from mpr_ros.distance import DEFAULT_PSEUDO_COUNT, joint_action_table, kl_d2_matrix
+from mpr_ros.encoder import Phi, l2_distance, metric_loss
+from mpr_ros.learners.dqn import DQNConfig
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One complete episode, as the fitting routine needs it."""
+
+    obs: np.ndarray
+    """The ego's observation history o_0..o_T, shape (T+1, obs_dim)."""
+    actions: np.ndarray
+    """The ego's actions a_0..a_{T-1}, shape (T,), integers."""
+    opponent_actions: np.ndarray
+    """The opponent's actions, shape (T,), integers."""
+    label: str
+    """The opponent's label, e.g. "d=0.3" (Defender.label)."""
+    episode_id: int | None = None
+    """Where the episode came from (episode id of a graph run or a bag), for messages only."""
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Hyperparameters of one fit of phi; defaults follow the study (DQNConfig) where it has a value."""
+
+    epochs: int = 20
+    """Passes over the episodes; one pass is ceil(N / batch_size) Adam steps."""
+    batch_size: int = 64
+    """Episodes per Adam step, paired k with k+1 (paper: shared batch of 64)."""
+    learning_rate: float = 1e-3
+    """Adam step size of phi (paper)."""
+    seed: int = 0
+    """Seeds the batch sampling, the correlation pairs and a fresh phi's initial weights."""
+    num_ego_actions: int = 5
+    """Ego actions, the rows of a joint-action table (Push: 5)."""
+    num_opponent_actions: int = 5
+    """Opponent actions, the columns of a joint-action table (Push: 5)."""
+    pseudo_count: float = DEFAULT_PSEUDO_COUNT
+    """Additive smoothing of the joint-action tables before the KL (distance.py)."""
+    hidden_size: int = 128
+    """LSTM units of a fresh phi (no starting checkpoint); a checkpoint's phi keeps its own size."""
+    embedding_dim: int = 32
+    """Representation size of a fresh phi; a checkpoint's phi keeps its own size."""
+    reference_steps: int = 1
+    """Final steps averaged into each label's reference representation (1: the final step)."""
+    correlation_pairs: int = 20000
+    """At most this many cross-label episode pairs enter the rank correlation (drawn uniformly)."""
+    loss_steps: int = 1
+    """The metric loss applies to the last ``loss_steps`` representations of each history (0: every step,
+    as the study does). Default 1, the final step: on 200 random-ego Push episodes against the 4 training
+    defenders, 100 epochs raise the rank correlation from 0.04 to 0.23 this way, while the every-step loss
+    leaves it near 0 in 150 epochs (the early steps cannot tell the defenders apart, and their targets
+    drown the signal of the late ones)."""
+
+
+@dataclass
+class FitResult:
+    """What one fit produced, and its report."""
+
+    phi: Phi
+    """The fitted encoder (eval mode)."""
+    labels: list[str]
+    """Opponent labels, sorted; the row order of d2, tables and reference_representations."""
+    tables: np.ndarray
+    """Joint-action count tables (K, A, A_o)."""
+    d2: np.ndarray
+    """Symmetric-KL distances between the labels' tables (K, K)."""
+    reference_representations: np.ndarray
+    """Mean final-step representation per label (K, D)."""
+    losses: list[float]
+    """Mean metric loss of each epoch's Adam steps (on random batches: noisy)."""
+    eval_losses: list[float]
+    """Metric loss on one fixed set of uniformly drawn episode pairs: before training, then after each
+    epoch."""
+    correlations: list[float]
+    """Spearman correlation of embedding distances with d2: before training, then after each epoch."""
+    episodes_per_label: dict[str, int]
+    """Episodes fitted on, per label."""
+    config: FitConfig
+    """The hyperparameters used."""
+    start_tensors: dict[str, torch.Tensor] = field(default_factory=dict)
+    """The starting checkpoint's tensors (its q.* go into the written checkpoint)."""
+    start_metadata: dict = field(default_factory=dict)
+    """The starting checkpoint's metadata (env, method, seed, dqn, obs_labels carry over)."""
+    wall_s: float = 0.0
+    """Seconds the fit took."""
+
+    def report(self) -> dict:
+        """The fit as JSON-ready scalars (checkpoint metadata, logs)."""
+        return {"epochs": self.config.epochs, "losses": [round(x, 8) for x in self.losses],
+                "eval_losses": [round(x, 8) for x in self.eval_losses],
+                "correlations": [round(x, 6) for x in self.correlations],
+                "episodes_per_label": dict(self.episodes_per_label), "wall_s": round(self.wall_s, 3),
+                "config": dataclasses.asdict(self.config)}
+
+
+# --- input checks ---------------------------------------------------------------------------
+
+def check_episodes(episodes: Sequence[Episode], what: str = "episodes") -> list[Episode]:
+    """Episodes as float32/int64 arrays of consistent shape, or a ValueError naming the first bad one."""
+    if isinstance(episodes, Episode):
+        raise ValueError(f"{what} must be a list of Episode, got a single Episode")
+    out, shape = [], None
+    for i, ep in enumerate(episodes):
+        name = f"{what}[{i}]" + (f" (episode id {ep.episode_id})" if getattr(ep, "episode_id", None)
+                                 is not None else "")
+        if not isinstance(ep, Episode):
+            raise ValueError(f"{name} is a {type(ep).__name__}, expected an mpr_ros.fit.Episode")
+        if not isinstance(ep.label, str) or not ep.label.strip():
+            raise ValueError(f"{name} has no opponent label (got {ep.label!r}); every episode needs the "
+                             f"label of the opponent it was played against")
+        obs = np.asarray(ep.obs, dtype=np.float32)
+        actions = np.asarray(ep.actions)
+        opp = np.asarray(ep.opponent_actions)
+        if obs.ndim != 2 or obs.shape[0] < 2 or obs.shape[1] < 1:
+            raise ValueError(f"{name}: observations must have shape (T+1, obs_dim) with T >= 1, "
+                             f"got {obs.shape}")
+        horizon = obs.shape[0] - 1
+        for field_name, arr in (("actions", actions), ("opponent_actions", opp)):
+            if arr.shape != (horizon,):
+                raise ValueError(f"{name}: {field_name} must have shape ({horizon},) for {horizon + 1} "
+                                 f"observations, got {arr.shape}")
+            if arr.size and not np.all(np.equal(np.mod(arr, 1), 0)):
+                raise ValueError(f"{name}: {field_name} must be integers (discrete actions)")
+        if not np.all(np.isfinite(obs)):
+            raise ValueError(f"{name}: observations hold NaN or inf")
+        if shape is None:
+            shape = obs.shape
+        elif obs.shape != shape:
+            raise ValueError(f"{name}: observations have shape {obs.shape}, but {what}[0] has {shape}; "
+                             f"all episodes of one fit must have the same length and obs_dim")
+        out.append(Episode(obs, actions.astype(np.int64), opp.astype(np.int64), ep.label.strip(),
+                           ep.episode_id))
+    return out
+
+
+def group_by_label(episodes: Sequence[Episode]) -> dict[str, list[int]]:
+    """Indices of the episodes of each label, labels sorted."""
+    groups: dict[str, list[int]] = {}
+    for i, ep in enumerate(episodes):
+        groups.setdefault(ep.label, []).append(i)
+    return dict(sorted(groups.items()))
+
+
+def estimate_d2(episodes: Sequence[Episode], labels: Sequence[str], config: FitConfig = FitConfig()
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Joint-action tables (K, A, A_o) per label and their d2 (K, K), from the given (sampling) episodes."""
+    groups = group_by_label(episodes)
+    missing = [lab for lab in labels if lab not in groups]
+    if missing:
+        raise ValueError(f"no sampling episodes for opponent label(s) {missing}; d2 needs each label's "
+                         f"joint actions")
+    tables = []
+    for lab in labels:
+        eps = [episodes[i] for i in groups[lab]]
+        try:
+            tables.append(joint_action_table(np.concatenate([e.actions for e in eps]),
+                                             np.concatenate([e.opponent_actions for e in eps]),
+                                             config.num_ego_actions, config.num_opponent_actions))
+        except ValueError as e:
+            raise ValueError(f"episodes of opponent {lab!r}: {e}") from e
+    tables = np.stack(tables)
+    return tables, kl_d2_matrix(tables, config.pseudo_count)
+
+
+# --- starting point -------------------------------------------------------------------------
+
+def phi_from_checkpoint(tensors: dict[str, torch.Tensor], metadata: dict, obs_dim: int) -> Phi:
+    """The checkpoint's phi, rebuilt with the sizes of its DQN config; ValueError when it has none."""
+    phi_tensors = {k[4:]: v for k, v in tensors.items() if k.startswith("phi.")}
+    if not phi_tensors:
+        raise ValueError(f"the starting checkpoint (method {metadata.get('method')!r}) has no phi.* tensors")
+    dqn = DQNConfig(**metadata.get("dqn", {}))
+    has_head = any(k.startswith("action_head.") for k in phi_tensors)
+    num_opp = phi_tensors["action_head.weight"].shape[0] if has_head else None
+    phi = Phi(obs_dim, dqn.encoder_hidden_size, 2, dqn.embedding_dim, num_opp)
+    try:
+        phi.load_state_dict(phi_tensors)
+    except RuntimeError as e:
+        raise ValueError(f"the starting checkpoint's phi does not fit observations of size {obs_dim}: {e}") \
+            from e
+    return phi
+
+
+def _load_start(start) -> tuple[dict, dict]:
+    if start is None:
+        return {}, {}
+    if isinstance(start, (str, Path)):
+        return load_checkpoint(Path(start))
+    tensors, metadata = start
+    return dict(tensors), dict(metadata)
+
+
+# --- the fit --------------------------------------------------------------------------------
+
+@torch.no_grad()
+def final_representations(phi: Phi, obs: torch.Tensor, steps: int = 1, chunk: int = 256) -> np.ndarray:
+    """Mean of phi's representations over the last ``steps`` steps of each history: (N, D)."""
+    out = []
+    for i in range(0, obs.shape[0], chunk):
+        z, _ = phi(obs[i:i + chunk])
+        out.append(z[:, -steps:].mean(dim=1))
+    return torch.cat(out).numpy()
+
+
+def rank_correlation(z: np.ndarray, label_idx: np.ndarray, d2: np.ndarray,
+                     pairs: tuple[np.ndarray, np.ndarray]) -> float:
+    """Spearman correlation of ||z_i - z_j|| with d2 over the given episode pairs."""
+    from scipy.stats import spearmanr
+
+    i, j = pairs
+    dist = l2_distance(torch.as_tensor(z[i]), torch.as_tensor(z[j])).numpy()
+    target = d2[label_idx[i], label_idx[j]]
+    if np.ptp(target) == 0 or np.ptp(dist) == 0:
+        return float("nan")
+    return float(spearmanr(dist, target).statistic)
+
+
+def cross_label_pairs(label_idx: np.ndarray, max_pairs: int, rng: np.random.Generator
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i < j) of episodes of different labels: all of them, or max_pairs drawn uniformly."""
+    i, j = np.triu_indices(len(label_idx), k=1)
+    keep = label_idx[i] != label_idx[j]
+    i, j = i[keep], j[keep]
+    if len(i) > max_pairs:
+        pick = rng.choice(len(i), size=max_pairs, replace=False)
+        i, j = i[pick], j[pick]
+    return i, j
+
+
+def fit(episodes: Sequence[Episode], config: FitConfig = FitConfig(), start=None,
+        sampling_episodes: Sequence[Episode] | None = None,
+        progress: Callable[[int, float, float], None] | None = None) -> FitResult:
+    """Estimate d2 per opponent label and fit phi to it with the metric loss (module docstring).
+
+    episodes: complete episodes with opponent labels, at least 2 labels.
+    start: a checkpoint path, or (tensors, metadata) from load_checkpoint, or None (a fresh phi).
+    sampling_episodes: the episodes the joint-action tables come from (default: ``episodes``).
+    progress(epoch, loss, correlation) is called after each epoch.
+    """
+    t0 = time.perf_counter()
+    for name in ("epochs", "batch_size", "reference_steps", "correlation_pairs"):
+        if getattr(config, name) < 1:
+            raise ValueError(f"FitConfig.{name} must be >= 1, got {getattr(config, name)}")
+    if config.loss_steps < 0:
+        raise ValueError(f"FitConfig.loss_steps must be >= 0, got {config.loss_steps}")
+    if not config.learning_rate > 0:
+        raise ValueError(f"FitConfig.learning_rate must be > 0, got {config.learning_rate}")
+    episodes = check_episodes(episodes)
+    if not episodes:
+        raise ValueError("no episodes to fit on")
+    groups = group_by_label(episodes)
+    if len(groups) < 2:
+        raise ValueError(f"fitting phi needs episodes of at least 2 opponent labels (d2 is a distance "
+                         f"between opponents), got {len(groups)}: {sorted(groups)}")
+    labels = list(groups)
+    sampling = episodes if sampling_episodes is None else check_episodes(sampling_episodes,
+                                                                         "sampling_episodes")
+    tables, d2 = estimate_d2(sampling, labels, config)
+
+    obs_dim = episodes[0].obs.shape[1]
+    start_tensors, start_metadata = _load_start(start)
+    if start_tensors:
+        labels_of_start = start_metadata.get("obs_labels")
+        if labels_of_start is not None and len(labels_of_start) != obs_dim:
+            raise ValueError(f"the starting checkpoint reads observations of {len(labels_of_start)} fields "
+                             f"{labels_of_start}, the episodes have {obs_dim}")
+        phi = phi_from_checkpoint(start_tensors, start_metadata, obs_dim)
+    else:
+        torch.manual_seed(config.seed)
+        phi = Phi(obs_dim, config.hidden_size, 2, config.embedding_dim)
+
+    rng = np.random.default_rng(config.seed)
+    label_idx = np.array([labels.index(ep.label) for ep in episodes])
+    obs = torch.as_tensor(np.stack([ep.obs for ep in episodes]))
+    d2_t = torch.as_tensor(d2, dtype=torch.float32)
+    pairs = cross_label_pairs(label_idx, config.correlation_pairs, rng)
+    optimizer = torch.optim.Adam(phi.parameters(), lr=config.learning_rate)
+    steps_per_epoch = math.ceil(len(episodes) / config.batch_size)
+    partner = np.roll(np.arange(config.batch_size), 1)
+
+    eval_i = rng.integers(0, len(episodes), size=config.correlation_pairs)
+    eval_j = (eval_i + rng.integers(1, len(episodes), size=config.correlation_pairs)) % len(episodes)
+    eval_target = d2_t[label_idx[eval_i], label_idx[eval_j]]
+
+    @torch.no_grad()
+    def evaluate() -> tuple[float, float]:
+        phi.eval()
+        z, _ = phi(obs)
+        window = z[:, -config.loss_steps:] if config.loss_steps else z
+        loss = metric_loss(window[eval_i], window[eval_j], eval_target).item()
+        return loss, rank_correlation(z[:, -1].numpy(), label_idx, d2, pairs)
+
+    eval_loss, correlation = evaluate()
+    eval_losses, correlations, losses = [eval_loss], [correlation], []
+    for epoch in range(1, config.epochs + 1):
+        phi.train()
+        total = 0.0
+        for _ in range(steps_per_epoch):
+            idx = rng.integers(0, len(episodes), size=config.batch_size)
+            z, _ = phi(obs[idx])
+            if config.loss_steps:
+                z = z[:, -config.loss_steps:]
+            target = d2_t[label_idx[idx], label_idx[idx[partner]]]
+            loss = metric_loss(z, z[partner], target)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            total += loss.item()
+        losses.append(total / steps_per_epoch)
+        eval_loss, correlation = evaluate()
+        eval_losses.append(eval_loss)
+        correlations.append(correlation)
+        if progress is not None:
+            progress(epoch, losses[-1], correlations[-1])
+
+    z_ref = final_representations(phi, obs, config.reference_steps)
+    reference = np.stack([z_ref[label_idx == k].mean(axis=0) for k in range(len(labels))])
+    return FitResult(phi=phi, labels=labels, tables=tables, d2=d2, reference_representations=reference,
+                     losses=losses, eval_losses=eval_losses, correlations=correlations,
+                     episodes_per_label={lab: len(ix) for lab, ix in groups.items()}, config=config,
+                     start_tensors=start_tensors, start_metadata=start_metadata,
+                     wall_s=time.perf_counter() - t0)
+
+
+# --- the checkpoint -------------------------------------------------------------------------
+
+def checkpoint_contents(result: FitResult, env: str | None = None, obs_labels: Sequence[str] | None = None,
+                        seed: int | None = None) -> tuple[dict[str, torch.Tensor], dict]:
+    """(tensors, metadata) of the checkpoint for a fit: the study's keys, the starting q.*, the new phi.*.
+
+    env, obs_labels and seed default to the starting checkpoint's (required when there is none).
+    """
+    meta0 = result.start_metadata
+    env = env if env is not None else meta0.get("env")
+    obs_labels = list(obs_labels) if obs_labels is not None else meta0.get("obs_labels")
+    if env is None or obs_labels is None:
+        raise ValueError("without a starting checkpoint, write_checkpoint needs env and obs_labels")
+    if len(obs_labels) != result.phi.obs_dim:
+        raise ValueError(f"obs_labels {list(obs_labels)} do not match phi's obs_dim {result.phi.obs_dim}")
+    dqn = dict(meta0.get("dqn", {}))
+    if not dqn:
+        dqn = dataclasses.asdict(DQNConfig(encoder_hidden_size=result.phi.lstm.hidden_size,
+                                           embedding_dim=result.phi.embedding_dim))
+    tensors = {k: v for k, v in result.start_tensors.items() if k.startswith("q.")}
+    tensors.update({f"phi.{k}": v for k, v in result.phi.state_dict().items()})
+    metadata = {
+        "env": env,
+        "method": meta0.get("method", "dqn+mpr-nors"),
+        "seed": int(seed if seed is not None else meta0.get("seed", result.config.seed)),
+        "dqn": dqn,
+        "obs_labels": list(obs_labels),
+        "opponents": list(result.labels),
+        "d2": result.d2.tolist(),
+        "reference_representations": result.reference_representations.tolist(),
+        "fit": result.report(),
+    }
+    return tensors, metadata
+
+
+def write_checkpoint(path: Path | str, result: FitResult, env: str | None = None,
+                     obs_labels: Sequence[str] | None = None, seed: int | None = None) -> Path:
+    """Write the fit's checkpoint atomically (checkpoint.save_checkpoint); returns the absolute path."""
+    tensors, metadata = checkpoint_contents(result, env, obs_labels, seed)
+    path = Path(path).absolute()
+    save_checkpoint(path, tensors, metadata)
+    return path

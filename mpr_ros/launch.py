@@ -1,0 +1,315 @@
+"""mpr_graph: the whole graph in one command (there is no ros2 launch on PyPI, so the package brings its own).
+
+    python -m mpr_ros.launch --opponents test --episodes 10            # shipped checkpoint, d = 0.5
+    python -m mpr_ros.launch --opponents train --train --refit-every 10 --train-output /tmp/m/phi.safetensors
+    mpr_graph --help
+
+Starts encoder_node, agent_node (and trainer_node with --train), then simulator_bridge, each as its own
+process in its own process group:
+
+    python -m mpr_ros.nodes.<name> --ros-args --params-file config/graph.yaml -r __ns:=<ns> -p ...
+
+forwards their output line by line with a ``[<node>]`` prefix, and runs a listener (graph_monitor) in this
+process that prints each episode's return and the nearest-known-opponent readout (the majority over the
+encoder's last 10 readings of the episode).
+
+Stops when the bridge is done (it exits after ``--episodes``), on Ctrl-C / SIGINT / SIGTERM, or when a node
+exits by itself (a crash): every remaining node gets SIGINT (its clean ROS shutdown), then SIGTERM and
+SIGKILL to its process group after ``--stop-timeout`` s; each child also gets SIGTERM if this launcher dies
+(PR_SET_PDEATHSIG), so no orphan is left. Exit code 0 when the bridge finished (or the user stopped the graph)
+and every node stopped cleanly; 1 when a node crashed or had to be killed; 2 for bad arguments.
+
+This module imports no ROS at import time (the core stays ROS-free); the listener is imported in main().
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+NODES = ("encoder_node", "agent_node", "trainer_node", "simulator_bridge")
+CLEAN_EXIT = (0, -signal.SIGINT, 128 + signal.SIGINT)
+
+
+def default_params_file() -> Path:
+    """config/graph.yaml of the source tree, else the installed share/mpr_ros/config/graph.yaml."""
+    source = PACKAGE_DIR.parent / "config" / "graph.yaml"
+    if source.is_file():
+        return source
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        installed = Path(get_package_share_directory("mpr_ros")) / "config" / "graph.yaml"
+        if installed.is_file():
+            return installed
+    except Exception:  # not installed with an ament index, or AMENT_PREFIX_PATH unset
+        pass
+    raise FileNotFoundError(f"no graph.yaml found at {source} or in the mpr_ros share directory; "
+                            f"pass --params-file")
+
+
+def _set_pdeathsig() -> None:
+    """In the child, before exec: SIGTERM when the launcher dies (Linux), so nothing outlives it."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG = 1
+    except OSError:
+        pass
+
+
+@dataclass
+class Child:
+    name: str
+    cmd: list[str]
+    proc: subprocess.Popen | None = None
+    stop_requested: bool = False
+    killed: bool = False
+    thread: threading.Thread | None = None
+    lines: list[str] = field(default_factory=list)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+
+class Launcher:
+    """Starts, watches and stops the node processes of one graph."""
+
+    def __init__(self, out=sys.stdout, stop_timeout: float = 10.0):
+        self.out = out
+        self.stop_timeout = stop_timeout
+        self.children: list[Child] = []
+        self._lock = threading.Lock()
+
+    def say(self, text: str) -> None:
+        with self._lock:
+            self.out.write(text + "\n")
+            self.out.flush()
+
+    def start(self, name: str, cmd: list[str], env: dict) -> Child:
+        child = Child(name, cmd)
+        child.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                      stderr=subprocess.STDOUT, env=env, start_new_session=True,
+                                      preexec_fn=_set_pdeathsig, text=True, bufsize=1, errors="replace")
+        child.thread = threading.Thread(target=self._forward, args=(child,), daemon=True, name=f"log-{name}")
+        child.thread.start()
+        self.children.append(child)
+        self.say(f"[launch] started {name} (pid {child.pid})")
+        return child
+
+    def _forward(self, child: Child) -> None:
+        for line in child.proc.stdout:
+            self.say(f"[{child.name}] {line.rstrip()}")
+
+    def _signal(self, child: Child, sig: int) -> None:
+        try:
+            os.killpg(child.pid, sig)  # the child's own process group (start_new_session)
+        except ProcessLookupError:
+            pass
+
+    def stop_all(self) -> None:
+        """SIGINT to every running node, then SIGTERM, then SIGKILL after the timeouts; reap all."""
+        running = [c for c in self.children if c.alive()]
+        for c in running:
+            c.stop_requested = True
+            self._signal(c, signal.SIGINT)
+        for sig, timeout in ((signal.SIGTERM, self.stop_timeout), (signal.SIGKILL, 3.0)):
+            deadline = time.monotonic() + timeout
+            while any(c.alive() for c in running) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            for c in running:
+                if c.alive():
+                    self.say(f"[launch] {c.name} did not stop within {timeout:.0f} s: "
+                             f"{signal.Signals(sig).name}")
+                    c.killed = True
+                    self._signal(c, sig)
+        for c in self.children:
+            c.proc.wait()
+            # also whatever the node itself started in its group
+            self._signal(c, signal.SIGKILL)
+            if c.thread is not None:
+                c.thread.join(timeout=2.0)
+
+
+def node_params(args, name: str, checkpoint: str) -> list[str]:
+    p = {"env": args.env}
+    if name == "simulator_bridge":
+        p.update(opponents=args.opponents, seed=args.seed, episodes=args.episodes,
+                 min_subscribers=3 if args.train else 2)
+    elif name == "encoder_node":
+        p.update(checkpoint=checkpoint)
+    elif name == "agent_node":
+        p.update(checkpoint=checkpoint, seed=args.seed, epsilon=args.epsilon)
+    elif name == "trainer_node":
+        p.update(checkpoint=checkpoint, output=str(Path(args.train_output).absolute()),
+                 refit_every=args.refit_every, epochs=args.epochs, seed=args.seed)
+    out = []
+    for k, v in p.items():
+        text = str(v).lower() if isinstance(v, bool) else str(v)
+        out += ["-p", f"{k}:={text}"]
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="mpr_graph", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--env", default="push", help="environment (default push)")
+    p.add_argument("--opponents", default="test",
+                   help="'train', 'test' (d = 0.5) or a comma list of d such as 0.1,0.3 (default test)")
+    p.add_argument("--checkpoint", default="",
+                   help="checkpoint for encoder_node, agent_node and the trainer's start (default: shipped)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the env, opponent draw and agent (default 0)")
+    p.add_argument("--episodes", type=int, default=10, help="episodes before the bridge is done; 0 = forever")
+    p.add_argument("--epsilon", type=float, default=0.0, help="agent's epsilon (default 0: greedy)")
+    p.add_argument("--ns", default="/mpr", help="namespace of every node (default /mpr)")
+    p.add_argument("--params-file", type=Path, help="ROS parameter file (default: the package's graph.yaml)")
+    p.add_argument("--train", action="store_true", help="also run trainer_node (online training)")
+    p.add_argument("--train-output", default="mpr_train/phi.safetensors",
+                   help="trainer output; versions are <stem>_<n>.safetensors "
+                        "(default mpr_train/phi.safetensors)")
+    p.add_argument("--refit-every", type=int, default=20,
+                   help="trainer: episodes between refits (default 20)")
+    p.add_argument("--epochs", type=int, default=20, help="trainer: epochs per refit (default 20)")
+    p.add_argument("--stop-timeout", type=float, default=10.0,
+                   help="seconds a node gets to stop on SIGINT before SIGTERM/SIGKILL (default 10)")
+    p.add_argument("--no-monitor", action="store_true", help="do not print per-episode readouts")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.episodes < 0 or args.refit_every < 1 or args.epochs < 1 or not args.ns.startswith("/"):
+        parser.error("--episodes >= 0, --refit-every >= 1, --epochs >= 1 and an absolute --ns are required")
+    try:
+        params_file = args.params_file or default_params_file()
+    except FileNotFoundError as e:
+        parser.error(str(e))
+    if not params_file.is_file():
+        parser.error(f"parameter file {params_file} does not exist")
+    checkpoint = args.checkpoint
+    if checkpoint:
+        checkpoint = str(Path(checkpoint).absolute())
+        if not Path(checkpoint).is_file():
+            parser.error(f"checkpoint {checkpoint} does not exist")
+    elif args.train:
+        checkpoint = str(PACKAGE_DIR / "data" / "push_mpr_nors.safetensors")
+
+    env = dict(os.environ)
+    env["PYTHONUNBUFFERED"] = "1"
+    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "1"
+    env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+    # the children import the same mpr_ros as this launcher
+    paths = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+    env["PYTHONPATH"] = os.pathsep.join([str(PACKAGE_DIR.parent)] + paths)
+
+    launcher = Launcher(stop_timeout=args.stop_timeout)
+    stop = threading.Event()
+    reason = {"why": None}
+
+    def on_signal(signum, _frame):
+        reason["why"] = reason["why"] or f"stopped by {signal.Signals(signum).name}"
+        stop.set()
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+    monitor = _start_monitor(args, launcher) if not args.no_monitor else None
+    names = [n for n in NODES if n != "trainer_node" or args.train]
+    code = 0
+    try:
+        for name in names:
+            cmd = [sys.executable, "-m", f"mpr_ros.nodes.{name}", "--ros-args",
+                   "--params-file", str(params_file), "-r", f"__ns:={args.ns}",
+                   *node_params(args, name, checkpoint)]
+            launcher.start(name, cmd, env)
+        bridge = launcher.children[-1]
+        while not stop.is_set():
+            if not bridge.alive():
+                rc = bridge.proc.returncode
+                reason["why"] = "bridge done" if rc == 0 else f"simulator_bridge exited with code {rc}"
+                code = 0 if rc == 0 else 1
+                break
+            crashed = [c for c in launcher.children if not c.alive()]
+            if crashed:
+                c = crashed[0]
+                reason["why"] = f"{c.name} exited by itself with code {c.proc.returncode}"
+                code = 1
+                break
+            stop.wait(0.1)
+        if monitor is not None and reason["why"] == "bridge done":
+            monitor.drain(timeout=3.0)  # the last episode's final readings
+    finally:
+        running = sum(c.alive() for c in launcher.children)
+        launcher.say(f"[launch] {reason['why'] or 'stopping'}: stopping {running} running node(s)")
+        launcher.stop_all()
+        if monitor is not None:
+            monitor.close()
+    for c in launcher.children:
+        rc = c.proc.returncode
+        clean = rc == 0 or (c.stop_requested and rc in CLEAN_EXIT)
+        if c.killed or not clean:
+            code = 1
+        launcher.say(f"[launch] {c.name}: exit code {rc}{' (killed)' if c.killed else ''}")
+    if monitor is not None and monitor.node is not None and monitor.node.summaries:
+        s = monitor.node.summaries
+        mean = sum(x.ret for x in s) / len(s)
+        launcher.say(f"[launch] {len(s)} episodes, mean return {mean:.3f}")
+    return code
+
+
+class _Monitor:
+    """graph_monitor spinning in a thread of this process, on its own context (no signal handlers)."""
+
+    def __init__(self, args, launcher: Launcher):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        from mpr_ros.nodes.graph_monitor import GraphMonitor
+
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(args=["--ros-args", "-r", f"__ns:={args.ns}"], context=self.context,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = GraphMonitor(printer=lambda line: launcher.say(f"[monitor] {line}"), context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._running = True
+        self.thread = threading.Thread(target=self._spin, daemon=True, name="monitor")
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while self._running and self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.1)
+            except Exception:  # context shut down under us
+                break
+
+    def drain(self, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while self.node.pending() and time.monotonic() < deadline:
+            time.sleep(0.05)
+
+    def close(self) -> None:
+        self._running = False
+        self.thread.join(timeout=2.0)
+        self.node.flush(force=True)
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.context)
+
+
+def _start_monitor(args, launcher: Launcher) -> _Monitor:
+    return _Monitor(args, launcher)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,230 @@
+"""trainer_node, online mode: buffers complete episodes of the running graph and refits phi every N episodes.
+
+Subscribes (relative names, remappable): observation, joint_action (Float64MultiArray, STEP_QOS), episode
+(DiagnosticStatus, EVENT_QOS). Publishes: checkpoint (std_msgs/String, LATCHED_QOS: reliable,
+transient_local, depth 1) with the absolute path of each new checkpoint; diagnostics (1 Hz counters).
+
+Every ``refit_every`` complete episodes it calls ``mpr_ros.fit.fit`` (the routine the offline trainer uses)
+on the buffered episodes in a worker thread, so the subscriptions keep draining while phi trains, and writes
+``<output stem>_<n>.safetensors`` atomically (a new name per version: a reader never sees a half-written
+file, and the file it loaded stays). Each fit starts from the previous one's phi; the first from the
+``checkpoint`` parameter, whose q.* weights every written checkpoint keeps, so agent_node goes on acting.
+
+    python -m mpr_ros.nodes.trainer_node --ros-args -p checkpoint:=/abs/start.safetensors \
+        -p output:=/tmp/train/phi.safetensors -p refit_every:=20
+"""
+from __future__ import annotations
+
+import re
+import threading
+from collections import deque
+from pathlib import Path
+
+import torch
+from diagnostic_msgs.msg import DiagnosticStatus
+from std_msgs.msg import Float64MultiArray, String
+
+from msg_bridge import contract, qos
+from msg_bridge.errors import ContractError
+from mpr_ros.assembly import EpisodeAssembler
+from mpr_ros.checkpoint import CheckpointError, load_checkpoint
+from mpr_ros.fit import FitConfig, fit, write_checkpoint
+from mpr_ros.nodes.common import CountedNode, declare, run
+from mpr_ros.simulation import env_spec
+
+NODE_NAME = "trainer_node"
+
+
+def versioned_path(output: Path, n: int) -> Path:
+    return output.with_name(f"{output.stem}_{n}{output.suffix or '.safetensors'}")
+
+
+def next_version(output: Path) -> int:
+    """1 + the highest version already written beside output, so that nothing is written over."""
+    pattern = re.compile(rf"^{re.escape(output.stem)}_(\d+){re.escape(output.suffix or '.safetensors')}$")
+    found = [int(m.group(1)) for p in output.parent.glob(f"{output.stem}_*") if (m := pattern.match(p.name))]
+    return max(found, default=0) + 1
+
+
+class TrainerNode(CountedNode):
+    """Online trainer: topics -> EpisodeAssembler -> buffer -> fit.fit (worker thread) -> checkpoint."""
+
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        d = FitConfig()
+
+        def param(name, default, description):
+            return declare(self, name, default, description)
+
+        self.env = param("env", "push", "Environment of the graph; the starting checkpoint must be for it.")
+        start = param("checkpoint", "", "Starting checkpoint (absolute path): its phi is the first fit's "
+                                        "starting point and its q.* weights are kept in every output.")
+        output = param("output", "", "Output path; versions are written as <stem>_<n>.safetensors beside it.")
+        self.refit_every = param("refit_every", 20, "Complete episodes between refits of phi.")
+        self.max_episodes = param("max_episodes", 500, "Most recent complete episodes kept in the buffer.")
+        self.config = FitConfig(
+            epochs=param("epochs", d.epochs, "FitConfig.epochs: passes over the buffered episodes per refit"),
+            batch_size=param("batch_size", d.batch_size, "FitConfig.batch_size: episodes per Adam step."),
+            learning_rate=param("learning_rate", d.learning_rate, "FitConfig.learning_rate: Adam step size."),
+            seed=param("seed", d.seed, "FitConfig.seed: batch sampling and correlation pairs."),
+            loss_steps=param("loss_steps", d.loss_steps,
+                             "FitConfig.loss_steps: final steps the metric loss applies to (0: all)."),
+        )
+        if self.refit_every < 1 or self.max_episodes < 2:
+            raise ValueError(f"refit_every must be >= 1 and max_episodes >= 2, got {self.refit_every}, "
+                             f"{self.max_episodes}")
+        if not output:
+            raise ValueError("parameter 'output' (where checkpoints are written) is required")
+        self.output = Path(output).absolute()
+        self.spec = env_spec(self.env)
+        self.start = None
+        if start:
+            tensors, metadata = load_checkpoint(Path(start))
+            if metadata.get("env") != self.env:
+                raise CheckpointError(f"checkpoint {start} is for env {metadata.get('env')!r}, "
+                                      f"not {self.env!r}")
+            if tuple(metadata.get("obs_labels", ())) != self.spec.obs_labels:
+                raise CheckpointError(f"checkpoint {start} reads {metadata.get('obs_labels')}, the env "
+                                      f"publishes {list(self.spec.obs_labels)}")
+            self.start = (tensors, metadata)
+        else:
+            self.get_logger().warning("no starting checkpoint: phi starts fresh and the output has no q.* "
+                                      "weights (agent_node cannot act on it)")
+
+        self.assembler = EpisodeAssembler(len(self.spec.obs_labels))
+        self.buffer = deque(maxlen=self.max_episodes)
+        self.since_refit = 0
+        self.version = next_version(self.output)
+        self.last_report = {}
+        self._lock = threading.Lock()
+        self._worker: threading.Thread | None = None
+
+        self.pub_checkpoint = self.create_publisher(String, "checkpoint", qos.LATCHED_QOS)
+        self.sub_obs = self.create_subscription(Float64MultiArray, "observation", self.on_observation,
+                                                qos.STEP_QOS)
+        self.sub_joint = self.create_subscription(Float64MultiArray, "joint_action", self.on_joint_action,
+                                                  qos.STEP_QOS)
+        self.sub_episode = self.create_subscription(DiagnosticStatus, "episode", self.on_episode,
+                                                    qos.EVENT_QOS)
+        self.get_logger().info(
+            f"refit every {self.refit_every} episodes ({self.config.epochs} epochs), buffer "
+            f"{self.max_episodes}, output {versioned_path(self.output, self.version)}; QoS observation/"
+            f"joint_action {qos.describe(qos.STEP_QOS)}, checkpoint {qos.describe(qos.LATCHED_QOS)}")
+
+    # --- input ----------------------------------------------------------------------------
+
+    def _rejected(self, reason: str, message: str) -> None:
+        self.reject(reason, message)
+
+    def _note(self, error: str | None) -> None:
+        if error:
+            self.get_logger().warning(f"dropped: {error}", throttle_duration_sec=1.0)
+        self._collect()
+
+    def on_observation(self, msg: Float64MultiArray) -> None:
+        self.counters["observations_received"] += 1
+        try:
+            s = contract.unpack_step(msg, self.spec.obs_labels)
+        except ContractError as e:
+            return self._rejected(e.reason, f"observation: {e}")
+        self._note(self.assembler.observation(s.episode, s.step, s.values))
+
+    def on_joint_action(self, msg: Float64MultiArray) -> None:
+        self.counters["joint_actions_received"] += 1
+        try:
+            s = contract.unpack_step(msg, self.spec.joint_action_labels)
+        except ContractError as e:
+            return self._rejected(e.reason, f"joint_action: {e}")
+        self._note(self.assembler.joint_action(s.episode, s.step, s.values[0], s.values[1]))
+
+    def on_episode(self, msg: DiagnosticStatus) -> None:
+        self.counters["episode_events_received"] += 1
+        try:
+            ev = contract.parse_episode_event(msg)
+        except ContractError as e:
+            return self._rejected(e.reason, f"episode event: {e}")
+        if ev["env"] != self.env:
+            return self._rejected("wrong_env", f"episode event for env {ev['env']!r}, expected {self.env!r}")
+        if ev["kind"] == contract.EPISODE_START:
+            self._note(self.assembler.start(ev["episode"], ev["opponent"], ev["episode_length"]))
+        else:
+            self._note(self.assembler.end(ev["episode"], ev["steps"], ev["status"]))
+
+    def _collect(self) -> None:
+        for episode in self.assembler.take():
+            self.buffer.append(episode)
+            self.since_refit += 1
+        if self.since_refit >= self.refit_every:
+            self.maybe_refit()
+
+    # --- fitting --------------------------------------------------------------------------
+
+    def maybe_refit(self) -> None:
+        if self._worker is not None and self._worker.is_alive():
+            return  # the next episode after this fit finishes triggers the next one
+        episodes = list(self.buffer)
+        if len({e.label for e in episodes}) < 2:
+            self.get_logger().info(f"{len(episodes)} buffered episodes of < 2 opponent labels: waiting for "
+                                   f"more before refitting", throttle_duration_sec=10.0)
+            return
+        self.since_refit = 0
+        path = versioned_path(self.output, self.version)
+        self.version += 1
+        self._worker = threading.Thread(target=self._refit, args=(episodes, path), daemon=True,
+                                        name="trainer-fit")
+        self._worker.start()
+
+    def _refit(self, episodes, path: Path) -> None:
+        log = self.get_logger()
+        try:
+            result = fit(episodes, self.config, start=self.start)
+            written = write_checkpoint(path, result, env=self.env, obs_labels=self.spec.obs_labels)
+        except Exception as e:  # a failed fit must not stop the node; it is logged and counted
+            self.counters["fit_failed"] += 1
+            log.error(f"refit on {len(episodes)} episodes failed: {e!r}")
+            return
+        # the next fit starts from this one (metadata and q.* carried over)
+        tensors, metadata = load_checkpoint(written)
+        self.start = (tensors, metadata)
+        with self._lock:
+            self.counters["refits"] += 1
+            self.last_report = {"loss": result.losses[-1], "correlation_before": result.correlations[0],
+                                "correlation": result.correlations[-1], "episodes": len(episodes),
+                                "checkpoint": str(written), "fit_s": result.wall_s}
+        log.info(f"refit {self.counters['refits']}: {len(episodes)} episodes {result.episodes_per_label}, "
+                 f"loss {result.losses[0]:.5f} -> {result.losses[-1]:.5f}, rank correlation with d2 "
+                 f"{result.correlations[0]:.3f} -> {result.correlations[-1]:.3f} ({result.wall_s:.1f} s); "
+                 f"wrote {written}")
+        self.pub_checkpoint.publish(contract.checkpoint_announcement(str(written)))
+        self.counters["checkpoints_published"] += 1
+
+    # --- diagnostics ----------------------------------------------------------------------
+
+    def publish_diagnostics(self) -> None:
+        # the assembler's counters (episodes_complete/incomplete, its rejections) join the node's
+        counters = self.counters + self.assembler.counters
+        counters["buffered_episodes"] = len(self.buffer)
+        status = contract.counters_status(self.get_fully_qualified_name(), counters,
+                                          message=f"{len(self.buffer)} episodes buffered, "
+                                                  f"{counters['refits']} refits, "
+                                                  f"{counters['rejected']} rejected",
+                                          extra=self.diagnostics_extra())
+        self._diag_pub.publish(contract.diagnostics_array([status], self.get_clock().now().to_msg()))
+
+    def diagnostics_extra(self) -> dict:
+        with self._lock:
+            return {k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in self.last_report.items()}
+
+    def destroy_node(self) -> None:
+        if self._worker is not None:
+            self._worker.join(timeout=30.0)  # let a running fit finish its (atomic) write
+        super().destroy_node()
+
+
+def main(args=None) -> int:
+    torch.set_num_threads(1)
+    return run(TrainerNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
