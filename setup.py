@@ -14,9 +14,12 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
+        # the small checkpoint the graph ships with (mpr_ros/data/README.md: the command that made it)
+        ('share/' + package_name + '/checkpoints', ['mpr_ros/data/push_mpr_nors.safetensors']),
     ],
     install_requires=['setuptools'],
-    zip_safe=True,
+    package_data={package_name: ['data/*.safetensors', 'data/README.md']},
+    zip_safe=False,
     maintainer='mpr_ros maintainers',
     maintainer_email='mpr_ros@example.com',
     keywords=['ROS'],
@@ -31,6 +34,9 @@ setup(
     entry_points={
         'console_scripts': [
             'study = mpr_ros.study:main',
+            'simulator_bridge = mpr_ros.nodes.simulator_bridge:main',
+            'encoder_node = mpr_ros.nodes.encoder_node:main',
+            'agent_node = mpr_ros.nodes.agent_node:main',
         ],
     },
 )

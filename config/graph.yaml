@@ -1,0 +1,25 @@
+# ROS 2 parameter file of the default graph (namespace /mpr): ros2 run mpr_ros <node> --ros-args
+#   -r __ns:=/mpr --params-file config/graph.yaml   (the keys below match nodes in any namespace)
+# Defaults as declared by the nodes; the README's topic table lists what each topic carries.
+/**/simulator_bridge:
+  ros__parameters:
+    env: push
+    opponents: test          # 'train', 'test' (d = 0.5) or a comma list of d such as '0.1,0.3'
+    seed: 0
+    episodes: 10             # 0 = run forever
+    action_timeout: 5.0      # s; then re-publish the step's observation, up to max_retries times
+    max_retries: 3           # then the episode ends with status=aborted
+    min_subscribers: 2       # encoder_node + agent_node (3 with trainer_node)
+    startup_timeout: 120.0
+    publish_clock: true
+/**/encoder_node:
+  ros__parameters:
+    env: push
+    checkpoint: ""           # empty = the shipped mpr_ros/data/push_mpr_nors.safetensors
+    novelty_threshold: 0.0   # 0 = the checkpoint's largest d2 between training opponents
+/**/agent_node:
+  ros__parameters:
+    env: push
+    checkpoint: ""
+    epsilon: 0.0
+    seed: 0

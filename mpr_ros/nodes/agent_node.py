@@ -1,0 +1,204 @@
+"""agent_node: the ego. Pairs observation(e, t) with representation(e, t) and publishes action(e, t).
+
+Acts greedily by default (``epsilon``), with the DQN of the checkpoint. It does not act on the final
+observation of an episode (t = episode_length, known from episode_start). A repeated observation (e, t) (the
+bridge re-publishes after an action timeout) gets the same action again, from the cache. Observations and
+representations wait (keyed by (e, t)) until their partner and their episode_start are in; anything older
+than the current episode is dropped and counted. A checkpoint announcement is loaded at once (a damaged file
+or one for another env is rejected and the old one stays) and switched in at the next episode start.
+"""
+from __future__ import annotations
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from std_msgs.msg import Float64MultiArray, String
+
+from msg_bridge.contract import (EPISODE_START, pack_step, parse_checkpoint_announcement, parse_episode_event,
+                                 unpack_step)
+from msg_bridge.errors import ContractError
+from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
+from mpr_ros.checkpoint import CheckpointError
+from mpr_ros.nodes.common import CountedNode, declare, run
+from mpr_ros.policy import SHIPPED_CHECKPOINT, act, load_learner
+from mpr_ros.simulation import env_spec
+
+MAX_WAITING = 2000
+
+
+class AgentNode(CountedNode):
+
+    def __init__(self):
+        super().__init__("agent_node")
+        path = declare(self, "checkpoint", "", "Checkpoint file (.safetensors); empty = the checkpoint "
+                                               "shipped "
+                                               "in the package.")
+        self.env = declare(self, "env", "push", "Env of the observations; checkpoints of another env are "
+                                                "rejected.")
+        self.epsilon = declare(self, "epsilon", 0.0, "Probability of a uniformly random action (0 = greedy).")
+        seed = declare(self, "seed", 0, "Seed of the epsilon-greedy generator.")
+        if not 0.0 <= self.epsilon <= 1.0:
+            raise ValueError(f"epsilon must be in [0, 1], got {self.epsilon}")
+        self.spec = env_spec(self.env)
+        self.rng = np.random.default_rng(seed)
+        self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
+        self.learner, _ = load_learner(self.checkpoint_path, self.env)
+        self.pending_learner = None
+
+        self.action_pub = self.create_publisher(Float64MultiArray, "action", EVENT_QOS)
+        self.create_subscription(Float64MultiArray, "observation", self.on_observation, STEP_QOS)
+        self.create_subscription(Float64MultiArray, "representation", self.on_representation, STEP_QOS)
+        self.create_subscription(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
+        self.create_subscription(String, "checkpoint", self.on_checkpoint, LATCHED_QOS)
+
+        self.episode: int | None = None
+        self.episode_length = 0
+        self.lengths: dict[int, int] = {}
+        self.ended = True
+        self.obs: dict[tuple[int, int], np.ndarray] = {}
+        self.reps: dict[tuple[int, int], np.ndarray] = {}
+        self.last: tuple[tuple[int, int], Float64MultiArray] | None = None
+        self.get_logger().info(f"checkpoint {self.checkpoint_path}, epsilon {self.epsilon}, seed {seed}; "
+                               f"action QoS {describe(EVENT_QOS)}")
+
+    @property
+    def z_labels(self) -> tuple[str, ...]:
+        return tuple(f"z_{i}" for i in range(self.learner.config.embedding_dim))
+
+    @property
+    def uses_representation(self) -> bool:
+        return self.learner.phi is not None
+
+    def on_checkpoint(self, msg: String) -> None:
+        try:
+            path = parse_checkpoint_announcement(msg)
+            learner, _ = load_learner(path, self.env)
+            if learner.config.embedding_dim != self.learner.config.embedding_dim:
+                raise CheckpointError(f"checkpoint {path} has {learner.config.embedding_dim}-d "
+                                      f"representations, "
+                                      f"expected {self.learner.config.embedding_dim}")
+        except (ContractError, CheckpointError, ValueError) as err:
+            self.reject("checkpoint", f"expected a readable {self.env} checkpoint; keeping "
+                                      f"{self.checkpoint_path}: {err}")
+            return
+        self.counters["checkpoints_received"] += 1
+        self.pending_learner = (path, learner)
+        if self.ended:
+            self.swap_checkpoint()
+
+    def swap_checkpoint(self) -> None:
+        if self.pending_learner is not None:
+            self.checkpoint_path, self.learner = self.pending_learner
+            self.pending_learner = None
+            self.counters["checkpoint_loads"] += 1
+            self.get_logger().info(f"now acting with {self.checkpoint_path}")
+
+    def on_episode(self, msg: DiagnosticStatus) -> None:
+        try:
+            event = parse_episode_event(msg)
+        except ContractError as err:
+            self.reject(err.reason, f"episode event: {err}")
+            return
+        e = event["episode"]
+        if event["kind"] == EPISODE_START:
+            if e == self.episode:
+                self.counters["duplicate_episode_start"] += 1
+                return
+            if self.episode is not None and e < self.episode:
+                self.reject("stale_episode", f"episode_start for {e}, expected one after {self.episode}")
+                return
+            self.swap_checkpoint()
+            self.episode, self.episode_length, self.ended = e, event["episode_length"], False
+            self.lengths = {k: v for k, v in self.lengths.items() if k >= e - 1}
+            self.lengths[e] = self.episode_length
+            self.counters["episodes_started"] += 1
+            for store in (self.obs, self.reps):
+                for key in [k for k in store if k[0] < e]:
+                    del store[key]
+                    self.reject("stale_episode", f"{key} of an episode that never started")
+            for key in sorted(self.obs):
+                self.try_act(key)
+        else:
+            if e != self.episode:
+                self.reject("unknown_episode", f"episode_end for {e}, expected the current episode "
+                                               f"{self.episode}")
+                return
+            self.ended = True
+            self.counters["episodes_ended"] += 1
+            self.swap_checkpoint()
+
+    def accept(self, msg: Float64MultiArray, labels: tuple[str, ...], store: dict, kind: str):
+        self.counters[f"{kind}s_received"] += 1
+        try:
+            step = unpack_step(msg, labels)
+        except ContractError as err:
+            self.reject(err.reason, f"{kind}: {err}")
+            return None
+        length = self.lengths.get(step.episode)
+        if length is not None and step.step == length:
+            # the final observation (the trainer's T+1-th) and its representation: no action, even when the
+            # next episode has already started
+            self.counters[f"final_{kind}s"] += 1
+            return None
+        if length is not None and step.step > length:
+            self.reject("wrong_step", f"{kind} {step.key} beyond episode length {length}")
+            return None
+        if self.episode is not None and step.episode < self.episode:
+            self.reject("stale_episode", f"{kind} {step.key}, expected episode {self.episode}")
+            return None
+        if self.episode is not None and step.episode > self.episode + 1:
+            self.reject("unknown_episode", f"{kind} {step.key}: episode {step.episode} has not started "
+                                           f"(current {self.episode})")
+            return None
+        if self.last is not None and self.last[0] == step.key:
+            self.counters[f"duplicate_{kind}s"] += 1
+            if kind == "observation":  # a re-published step: answer it again
+                self.action_pub.publish(self.last[1])
+                self.counters["actions_republished"] += 1
+            return None
+        if len(store) >= MAX_WAITING:
+            self.reject("pending_overflow", f"{kind} {step.key}: {MAX_WAITING} already wait for a partner")
+            return None
+        store[step.key] = step.values
+        return step.key
+
+    def on_observation(self, msg: Float64MultiArray) -> None:
+        key = self.accept(msg, self.spec.obs_labels, self.obs, "observation")
+        if key is not None:
+            self.try_act(key)
+
+    def on_representation(self, msg: Float64MultiArray) -> None:
+        if not self.uses_representation:
+            self.counters["representations_ignored"] += 1
+            return
+        key = self.accept(msg, self.z_labels, self.reps, "representation")
+        if key is not None:
+            self.try_act(key)
+
+    def try_act(self, key: tuple[int, int]) -> None:
+        e, t = key
+        if e != self.episode or key not in self.obs or (self.uses_representation and key not in self.reps):
+            return
+        obs = self.obs.pop(key)
+        z = self.reps.pop(key, None)
+        if t >= self.episode_length:  # held before its episode_start told the length
+            if t == self.episode_length:
+                self.counters["final_observations"] += 1
+            else:
+                self.reject("wrong_step", f"observation {key} beyond episode length {self.episode_length}")
+            return
+        action = act(self.learner, obs, z, self.epsilon, self.rng)
+        msg = pack_step(e, t, self.spec.action_labels, [action])
+        self.action_pub.publish(msg)
+        self.last = (key, msg)
+        self.counters["actions_published"] += 1
+
+    def diagnostics_extra(self) -> dict:
+        return {"checkpoint": self.checkpoint_path, "episode": -1 if self.episode is None else self.episode}
+
+
+def main(args=None) -> int:
+    return run(AgentNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,79 @@
+"""What every node of the graph shares: typed, described parameters, counted rejections, 1 Hz diagnostics,
+and a main loop that shuts down cleanly."""
+from __future__ import annotations
+
+import collections
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+from msg_bridge.contract import counters_status, diagnostics_array
+from msg_bridge.qos import DIAGNOSTICS_QOS
+
+
+def declare(node: Node, name: str, default, description: str, dynamic_typing: bool = False):
+    """Declare a parameter with a typed default and a description; return its value.
+
+    ``dynamic_typing`` lets a string parameter also take a number from ``-p name:=0.5``.
+    """
+    descriptor = ParameterDescriptor(description=description, dynamic_typing=dynamic_typing)
+    return node.declare_parameter(name, default, descriptor).value
+
+
+class CountedNode(Node):
+    """A Node with named counters, published on ``diagnostics`` once per second.
+
+    ``reject(reason, text)`` logs what was expected, counts ``rejected_<reason>`` and ``rejected``; the
+    caller drops the message and goes on.
+    """
+
+    def __init__(self, name: str, **kwargs):
+        super().__init__(name, **kwargs)
+        self.counters: collections.Counter = collections.Counter(rejected=0)
+        self.done = False
+        self.exit_code = 0
+        self._diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
+        self._diag_timer = self.create_timer(1.0, self.publish_diagnostics)
+
+    def reject(self, reason: str, text: str) -> None:
+        self.counters["rejected"] += 1
+        self.counters[f"rejected_{reason}"] += 1
+        self.get_logger().warning(f"dropped ({reason}): {text}")
+
+    def diagnostics_extra(self) -> dict:
+        """Non-counter values for the diagnostics status (checkpoint path, current episode...)."""
+        return {}
+
+    def publish_diagnostics(self) -> None:
+        status = counters_status(self.get_fully_qualified_name(), self.counters,
+                                 message=f"{self.counters['rejected']} "
+                                         f"rejected", extra=self.diagnostics_extra())
+        self._diag_pub.publish(diagnostics_array([status], self.get_clock().now().to_msg()))
+
+
+def run(node_cls, args=None) -> int:
+    """rclpy.init, spin the node until Ctrl-C, an external shutdown or ``node.done``; clean shutdown."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = node_cls()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not node.done:
+            executor.spin_once(timeout_sec=0.1)
+        code = node.exit_code
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            try:
+                node.publish_diagnostics()
+            except Exception:  # context already shut down
+                pass
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

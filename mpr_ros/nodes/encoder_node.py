@@ -1,0 +1,203 @@
+"""encoder_node: phi, one LSTM step per observation, publishing the representation and the nearest opponent.
+
+Subscribes: observation (per step), episode (start resets the recurrent state), checkpoint (latched path).
+Publishes: representation(e, t) with labels z_0..z_{D-1}; nearest_opponent(e, t) (DiagnosticStatus).
+
+Each observation (e, t) is processed exactly once, in step order. A repeated (e, t) (the bridge re-publishes
+after an action timeout) is answered from the cache without stepping phi again. Observations of the next
+episode that arrive before its episode_start (separate topics are not ordered) wait for it.
+
+Checkpoint reload: a new checkpoint is loaded and validated as soon as it is announced (a damaged file or one
+for another env is rejected there and the old one stays), and it is switched in at the next episode_start
+(at once when no episode is running), so one episode is encoded by one phi from start to end and no
+observation is dropped or processed twice. ``observations_processed`` and ``checkpoint_loads`` in diagnostics
+count it.
+"""
+from __future__ import annotations
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from std_msgs.msg import Float64MultiArray, String
+
+from msg_bridge.contract import (EPISODE_START, StepData, nearest_opponent_status, pack_step,
+                                 parse_checkpoint_announcement, parse_episode_event, unpack_step)
+from msg_bridge.errors import ContractError
+from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
+from mpr_ros.checkpoint import CheckpointError
+from mpr_ros.nodes.common import CountedNode, declare, run
+from mpr_ros.policy import SHIPPED_CHECKPOINT, EpisodeEncoder, load_learner
+from mpr_ros.simulation import env_spec
+
+MAX_PENDING = 1000
+
+
+class EncoderNode(CountedNode):
+
+    def __init__(self):
+        super().__init__("encoder_node")
+        path = declare(self, "checkpoint", "", "Checkpoint file (.safetensors); empty = the checkpoint "
+                                               "shipped "
+                                               "in the package (mpr_ros/data/push_mpr_nors.safetensors).")
+        self.env = declare(self, "env", "push", "Env the observations come from; checkpoints of another env "
+                                                "are "
+                                                "rejected.")
+        self.novelty_threshold = declare(self, "novelty_threshold", 0.0,
+                                         "Distance to the nearest reference beyond which the opponent is "
+                                         "'unknown'; 0 = the checkpoint's largest d2 between training "
+                                         "opponents.")
+        self.spec = env_spec(self.env)
+        self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
+        self.encoder = self.load(self.checkpoint_path)
+        self.pending_encoder: tuple[str, EpisodeEncoder] | None = None
+        self.z_labels = tuple(f"z_{i}" for i in range(self.encoder.embedding_dim))
+
+        self.rep_pub = self.create_publisher(Float64MultiArray, "representation", STEP_QOS)
+        self.near_pub = self.create_publisher(DiagnosticStatus, "nearest_opponent", EVENT_QOS)
+        self.create_subscription(Float64MultiArray, "observation", self.on_observation, STEP_QOS)
+        self.create_subscription(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
+        self.create_subscription(String, "checkpoint", self.on_checkpoint, LATCHED_QOS)
+
+        self.episode: int | None = None
+        self.episode_length = 0
+        self.next_step = 0
+        self.ended = True
+        self.last: tuple[tuple[int, int], list] | None = None
+        self.pending: dict[tuple[int, int], StepData] = {}
+        self.get_logger().info(
+            f"checkpoint {self.checkpoint_path} ({self.encoder.metadata['method']}), novelty threshold "
+            f"{self.encoder.novelty_threshold:.4g}; observation/representation QoS {describe(STEP_QOS)}, "
+            f"checkpoint {describe(LATCHED_QOS)}")
+
+    def load(self, path: str) -> EpisodeEncoder:
+        learner, metadata = load_learner(path, self.env)
+        if len(metadata.get("reference_representations") or []) == 0:
+            raise CheckpointError(f"checkpoint {path} has no reference representations")
+        return EpisodeEncoder(learner, metadata, self.novelty_threshold)
+
+    # --- checkpoints -------------------------------------------------------------------------
+    def on_checkpoint(self, msg: String) -> None:
+        try:
+            path = parse_checkpoint_announcement(msg)
+            encoder = self.load(path)
+            if encoder.embedding_dim != self.encoder.embedding_dim:
+                raise CheckpointError(f"checkpoint {path} has {encoder.embedding_dim}-d representations, "
+                                      f"expected {self.encoder.embedding_dim}")
+        except (ContractError, CheckpointError, ValueError) as err:
+            self.reject("checkpoint", f"expected a readable {self.env} checkpoint; keeping "
+                                      f"{self.checkpoint_path}: {err}")
+            return
+        self.counters["checkpoints_received"] += 1
+        self.pending_encoder = (path, encoder)
+        if self.ended:
+            self.swap_checkpoint()
+        else:
+            self.get_logger().info(f"checkpoint {path} loaded; switching at the next episode start")
+
+    def swap_checkpoint(self) -> None:
+        if self.pending_encoder is None:
+            return
+        self.checkpoint_path, self.encoder = self.pending_encoder
+        self.pending_encoder = None
+        self.counters["checkpoint_loads"] += 1
+        self.counters["processed_since_checkpoint"] = 0
+        self.get_logger().info(f"now encoding with {self.checkpoint_path}")
+
+    # --- episodes ----------------------------------------------------------------------------
+    def on_episode(self, msg: DiagnosticStatus) -> None:
+        try:
+            event = parse_episode_event(msg)
+        except ContractError as err:
+            self.reject(err.reason, f"episode event: {err}")
+            return
+        e = event["episode"]
+        if event["kind"] == EPISODE_START:
+            if e == self.episode:
+                self.counters["duplicate_episode_start"] += 1
+                return
+            if self.episode is not None and e < self.episode:
+                self.reject("stale_episode", f"episode_start for {e}, expected one after {self.episode}")
+                return
+            self.swap_checkpoint()
+            self.encoder.reset()
+            self.episode, self.episode_length = e, event["episode_length"]
+            self.next_step, self.ended = 0, False
+            self.counters["episodes_started"] += 1
+            for key in sorted(k for k in self.pending if k[0] <= e):
+                step = self.pending.pop(key)
+                if key[0] == e:
+                    self.process(step)
+                else:
+                    self.reject("stale_episode", f"observation {key} of an episode that never started")
+        else:
+            if e != self.episode:
+                self.reject("unknown_episode", f"episode_end for {e}, expected the current episode "
+                                               f"{self.episode}")
+                return
+            self.ended = True
+            self.counters["episodes_ended"] += 1
+            self.swap_checkpoint()
+
+    # --- observations ------------------------------------------------------------------------
+    def on_observation(self, msg: Float64MultiArray) -> None:
+        self.counters["observations_received"] += 1
+        try:
+            step = unpack_step(msg, self.spec.obs_labels)
+        except ContractError as err:
+            self.reject(err.reason, f"observation: {err}")
+            return
+        e, t = step.key
+        if self.episode is not None and e == self.episode:
+            self.process(step)
+        elif self.episode is None or e == self.episode + 1:
+            if len(self.pending) >= MAX_PENDING:
+                self.reject("pending_overflow", f"observation {step.key}: {MAX_PENDING} already wait for "
+                                                "their episode_start")
+                return
+            self.pending[step.key] = step  # waits for its episode_start
+        elif e < self.episode:
+            self.reject("stale_episode", f"observation {step.key}, expected episode {self.episode}")
+        else:
+            self.reject("unknown_episode", f"observation {step.key}: episode {e} has not started (current "
+                                           f"{self.episode})")
+
+    def process(self, step: StepData) -> None:
+        e, t = step.key
+        if self.last is not None and self.last[0] == step.key:
+            self.counters["duplicate_observations"] += 1
+            for out in self.last[1]:
+                self.publish(out)
+            return
+        if t != self.next_step or t > self.episode_length:
+            self.reject("wrong_step", f"observation {step.key}, expected step {self.next_step} of episode "
+                                      f"{e} "
+                                      f"(length {self.episode_length})")
+            return
+        z = self.encoder.step(step.values)
+        self.next_step += 1
+        self.counters["observations_processed"] += 1
+        self.counters["processed_since_checkpoint"] += 1
+        outs = [pack_step(e, t, self.z_labels, z)]
+        reading = self.encoder.nearest(z)
+        if reading is not None:
+            outs.append(nearest_opponent_status(e, t, reading.opponent, reading.distance, reading.novel))
+        self.last = (step.key, outs)
+        for out in outs:
+            self.publish(out)
+
+    def publish(self, msg) -> None:
+        if isinstance(msg, Float64MultiArray):
+            self.rep_pub.publish(msg)
+            self.counters["representations_published"] += 1
+        else:
+            self.near_pub.publish(msg)
+
+    def diagnostics_extra(self) -> dict:
+        return {"checkpoint": self.checkpoint_path, "episode": -1 if self.episode is None else self.episode,
+                "novelty_threshold": f"{self.encoder.novelty_threshold:g}"}
+
+
+def main(args=None) -> int:
+    return run(EncoderNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,218 @@
+"""simulator_bridge: owns the env and the scripted opponent; steps in lockstep with the ego agent.
+
+Per step: observation(e, t) out, wait for action(e, t), step, joint_action(e, t) and reward(e, t) out, then
+observation(e, t+1). ``episode`` carries episode_start before the first observation and episode_end (return,
+steps, status) after the final one (t = episode_length). ``/clock`` carries sim time = global step * dt.
+
+Startup: no episode starts before ``min_subscribers`` subscriptions match observation and episode and an
+action publisher matches (so nothing of the first episode is lost); ``startup_timeout`` s at most.
+
+Timeout (README, "Lockstep timeout"): when no action for the current step arrives within ``action_timeout`` s,
+the bridge logs, counts ``action_timeouts`` and re-publishes the same observation (and episode_start at
+t = 0); the encoder and agent answer a repeated step from their cache, never by re-running phi. After
+``max_retries`` re-publications the episode ends as ``status=aborted`` with the return so far; the env never
+steps with a stale or invented action. Actions for any other step are logged, counted and dropped.
+
+Exits (code 0) after ``episodes`` episodes (0 = run forever), so a launcher knows it is done.
+"""
+from __future__ import annotations
+
+import time
+
+from rosgraph_msgs.msg import Clock
+from rclpy.duration import Duration
+from rclpy.time import Time
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from msg_bridge.contract import EPISODE_END, EPISODE_START, episode_event, pack_step, unpack_step
+from msg_bridge.errors import ContractError
+from msg_bridge.qos import CLOCK_QOS, EVENT_QOS, STEP_QOS, describe
+from mpr_ros.nodes.common import CountedNode, declare, run
+from mpr_ros.simulation import Simulation
+from std_msgs.msg import Float64MultiArray
+
+
+class SimulatorBridge(CountedNode):
+
+    def __init__(self):
+        super().__init__("simulator_bridge")
+        env = declare(self, "env", "push", "Environment of the core to simulate (push).")
+        opponents = declare(self, "opponents", "test",
+                            "Opponent set, one drawn uniformly per episode: 'train', 'test', or a comma list "
+                            "of "
+                            "thresholds d such as '0.5' or '0.1,0.3'.", dynamic_typing=True)
+        seed = declare(self, "seed", 0, "Seed of the env and of the opponent draw (same seed, same "
+                                        "episodes).")
+        self.episodes = declare(self, "episodes", 0, "Episodes to play before exiting; 0 = run forever.")
+        self.action_timeout = declare(self, "action_timeout", 5.0,
+                                      "Seconds to wait for the action of the current step before "
+                                      "re-publishing "
+                                      "its observation.")
+        self.max_retries = declare(self, "max_retries", 3,
+                                   "Re-publications of one step's observation before the episode ends as "
+                                   "aborted.")
+        self.min_subscribers = declare(self, "min_subscribers", 2,
+                                       "Subscriptions to observation and episode to wait for before the "
+                                       "first "
+                                       "episode (encoder_node + agent_node).")
+        self.startup_timeout = declare(self, "startup_timeout", 120.0,
+                                       "Seconds to wait for subscribers before giving up (exit code 1).")
+        self.publish_clock = declare(self, "publish_clock", True, "Publish /clock (sim time = global step * "
+                                                                  "dt).")
+        if self.episodes < 0 or self.action_timeout <= 0 or self.max_retries < 0:
+            raise ValueError("episodes >= 0, action_timeout > 0 and max_retries >= 0 are required")
+        self.sim = Simulation(env, str(opponents), seed)
+        self.env_name = env
+
+        self.obs_pub = self.create_publisher(Float64MultiArray, "observation", STEP_QOS)
+        self.joint_pub = self.create_publisher(Float64MultiArray, "joint_action", STEP_QOS)
+        self.reward_pub = self.create_publisher(Float64MultiArray, "reward", STEP_QOS)
+        self.episode_pub = self.create_publisher(DiagnosticStatus, "episode", EVENT_QOS)
+        self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS) if self.publish_clock else None
+        self.action_sub = self.create_subscription(Float64MultiArray, "action", self.on_action, EVENT_QOS)
+
+        self.current: tuple[int, int] | None = None
+        self.awaiting = False
+        self.ret = 0.0
+        self.retries = 0
+        self.global_step = 0
+        self.episodes_done = 0
+        self.last_sent = 0.0
+        self.obs_msg = None
+        self.start_msg = None
+        self.started_at = time.monotonic()
+        self.ready_at = None
+        self.startup_timer = self.create_timer(0.1, self.check_ready)
+        self.timeout_timer = self.create_timer(min(0.05, self.action_timeout / 4), self.check_timeout)
+        self.get_logger().info(
+            f"env {env}, opponents {[o.label for o in self.sim.opponents]}, seed {seed}, episodes "
+            f"{self.episodes or 'forever'}, action_timeout {self.action_timeout} s x {self.max_retries} "
+            f"retries; "
+            f"observation/joint_action/reward QoS {describe(STEP_QOS)}, action/episode {describe(EVENT_QOS)}")
+
+    # --- startup ---------------------------------------------------------------------------
+    def check_ready(self) -> None:
+        now = time.monotonic()
+        matched = (self.obs_pub.get_subscription_count() >= self.min_subscribers
+                   and self.episode_pub.get_subscription_count() >= self.min_subscribers
+                   and self.action_sub.get_publisher_count() >= 1)
+        if matched and self.ready_at is None:
+            self.ready_at = now
+        if self.ready_at is not None and now - self.ready_at >= 0.5:  # let discovery finish on the far side
+            self.startup_timer.cancel()
+            self.get_logger().info(f"{self.obs_pub.get_subscription_count()} observation subscribers "
+                                   f"matched; "
+                                   "starting")
+            self.begin_episode()
+        elif now - self.started_at > self.startup_timeout:
+            self.startup_timer.cancel()
+            self.get_logger().error(
+                f"no graph after {self.startup_timeout} s: {self.obs_pub.get_subscription_count()} "
+                f"observation "
+                f"subscribers (need {self.min_subscribers}), {self.action_sub.get_publisher_count()} action "
+                "publishers (need 1)")
+            self.exit_code = 1
+            self.done = True
+
+    # --- lockstep --------------------------------------------------------------------------
+    def begin_episode(self) -> None:
+        e, label, obs = self.sim.start_episode()
+        self.ret, self.retries = 0.0, 0
+        self.counters["episodes_started"] += 1
+        self.start_msg = episode_event(EPISODE_START, e, label, self.env_name, self.sim.episode_length)
+        self.episode_pub.publish(self.start_msg)
+        self.send_observation(e, 0, obs)
+
+    def send_observation(self, e: int, t: int, obs) -> None:
+        self.obs_msg = pack_step(e, t, self.sim.obs_labels, obs)
+        self.obs_pub.publish(self.obs_msg)
+        self.counters["observations_published"] += 1
+        self.current = (e, t)
+        self.awaiting = t < self.sim.episode_length
+        self.last_sent = time.monotonic()
+
+    def on_action(self, msg: Float64MultiArray) -> None:
+        self.counters["actions_received"] += 1
+        try:
+            step = unpack_step(msg, self.sim.action_labels)
+        except ContractError as err:
+            self.reject(err.reason, f"action: {err}")
+            return
+        if not self.awaiting or step.key != self.current:
+            expected = (f"action for (episode, step) = {self.current}" if self.awaiting
+                        else "no action (between steps)")
+            self.reject("action_wrong_step", f"expected {expected}, got {step.key}")
+            return
+        value = step.values[0]
+        if value != int(value) or not 0 <= value < self.sim.spec.num_actions:
+            self.reject("action_out_of_range",
+                        f"expected an integer action in 0..{self.sim.spec.num_actions - 1}, got {value}")
+            return
+        self.counters["actions_accepted"] += 1
+        e, t = self.current
+        obs, joint, reward, done = self.sim.step(int(value))
+        self.ret += reward
+        self.global_step += 1
+        self.joint_pub.publish(pack_step(e, t, self.sim.joint_action_labels, joint))
+        self.reward_pub.publish(pack_step(e, t, ("reward",), [reward]))
+        self.publish_time()
+        self.retries = 0
+        self.send_observation(e, t + 1, obs)
+        if done:
+            self.end_episode("complete")
+
+    def end_episode(self, status: str) -> None:
+        e, t = self.current
+        self.awaiting = False
+        self.episode_pub.publish(episode_event(EPISODE_END, e, self.sim.opponent.label, self.env_name,
+                                               self.sim.episode_length, ret=self.ret, steps=t, status=status))
+        self.counters[f"episodes_{status}"] += 1
+        self.episodes_done += 1
+        self.get_logger().info(f"episode {e} {status} vs {self.sim.opponent.label}: return {self.ret:.4f}")
+        if self.episodes and self.episodes_done >= self.episodes:
+            self.finish()
+        else:
+            self.begin_episode()
+
+    def check_timeout(self) -> None:
+        if not self.awaiting or time.monotonic() - self.last_sent < self.action_timeout:
+            return
+        self.counters["action_timeouts"] += 1
+        e, t = self.current
+        if self.retries >= self.max_retries:
+            self.get_logger().error(f"no action for (episode, step) = ({e}, {t}) after {self.retries} "
+                                    "re-publications: ending the episode as aborted")
+            self.end_episode("aborted")
+            return
+        self.retries += 1
+        self.get_logger().warning(f"no action for (episode, step) = ({e}, {t}) within {self.action_timeout} "
+                                  f"s: "
+                                  f"re-publishing its observation ({self.retries}/{self.max_retries})")
+        if t == 0:
+            self.episode_pub.publish(self.start_msg)
+        self.obs_pub.publish(self.obs_msg)
+        self.counters["observations_republished"] += 1
+        self.last_sent = time.monotonic()
+
+    def publish_time(self) -> None:
+        if self.clock_pub is not None:
+            stamp = Time(nanoseconds=round(self.global_step * self.sim.dt * 1e9))
+            self.clock_pub.publish(Clock(clock=stamp.to_msg()))
+
+    def finish(self) -> None:
+        self.publish_diagnostics()
+        for pub in (self.episode_pub, self.obs_pub, self.reward_pub, self.joint_pub):
+            pub.wait_for_all_acked(Duration(seconds=2.0))
+        self.get_logger().info(f"done: {self.episodes_done} episodes, {dict(self.counters)}")
+        self.done = True
+
+    def diagnostics_extra(self) -> dict:
+        return {"episode": self.current[0] if self.current else -1, "episodes_done": self.episodes_done}
+
+
+def main(args=None) -> int:
+    return run(SimulatorBridge, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

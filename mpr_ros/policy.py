@@ -1,0 +1,122 @@
+"""A checkpoint as a running policy, ROS-free: load it into a DQN, step phi, act, name the nearest opponent.
+
+The encoder and agent nodes are thin wrappers around these functions.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mpr_ros.checkpoint import CheckpointError, load_checkpoint
+from mpr_ros.learners.dqn import DQN, DQNConfig
+from mpr_ros.methods import get_method
+from mpr_ros.simulation import env_spec
+
+SHIPPED_CHECKPOINT = Path(__file__).resolve().parent / "data" / "push_mpr_nors.safetensors"
+"""The small checkpoint the package ships (mpr_ros/data/README.md says how it was made)."""
+REQUIRED_METADATA = ("env", "method", "dqn", "obs_labels", "opponents")
+
+
+def load_learner(path: str | Path, env: str = "push") -> tuple[DQN, dict]:
+    """(DQN with the checkpoint's weights, its metadata). CheckpointError for a damaged file, a checkpoint
+    of another env or with other observation labels, or weights that do not fit the method's networks."""
+    tensors, metadata = load_checkpoint(Path(path))
+    missing = [k for k in REQUIRED_METADATA if k not in metadata]
+    if missing:
+        raise CheckpointError(f"checkpoint {path} lacks metadata {missing}")
+    spec = env_spec(env)
+    if metadata["env"] != env:
+        raise CheckpointError(f"checkpoint {path} is for env {metadata['env']!r}, expected {env!r}")
+    if tuple(metadata["obs_labels"]) != spec.obs_labels:
+        raise CheckpointError(f"checkpoint {path} has observation labels {metadata['obs_labels']}, "
+                              f"expected {list(spec.obs_labels)}")
+    try:
+        method = get_method(metadata["method"])
+        config = DQNConfig(**metadata["dqn"])
+        learner = DQN(len(spec.obs_labels), spec.num_actions, spec.num_actions, method, config)
+        learner.load_state_dict(tensors)
+    except (ValueError, TypeError, RuntimeError, KeyError) as e:
+        raise CheckpointError(f"checkpoint {path} does not fit method {metadata['method']!r}: {e}") from e
+    refs = metadata.get("reference_representations")
+    if refs is not None:
+        arr = np.asarray(refs, dtype=np.float64)
+        if arr.shape != (len(metadata["opponents"]), config.embedding_dim) or not np.all(np.isfinite(arr)):
+            raise CheckpointError(f"checkpoint {path}: reference_representations of shape {arr.shape}, "
+                                  f"expected "
+                                  f"({len(metadata['opponents'])}, {config.embedding_dim}) finite values")
+    learner.q.eval()
+    if learner.phi is not None:
+        learner.phi.eval()
+    return learner, metadata
+
+
+def default_novelty_threshold(metadata: dict) -> float:
+    """The largest d2 between training opponents: farther than the two most different known opponents
+    are from each other counts as 'nothing seen before'. phi is trained so that L2 distances equal d2."""
+    d2 = np.asarray(metadata.get("d2") or [[0.0]], dtype=np.float64)
+    return float(d2.max())
+
+
+def nearest_opponent(z, reference_representations, labels, novelty_threshold: float
+                     ) -> tuple[str, float]:
+    """(label of the nearest reference, or "unknown" when farther than novelty_threshold; the distance)."""
+    refs = np.asarray(reference_representations, dtype=np.float64)
+    if refs.ndim != 2 or refs.shape[0] != len(labels) or refs.shape[0] == 0:
+        raise ValueError(f"need one reference per label, got shape {refs.shape} for {len(labels)} labels")
+    dist = np.linalg.norm(refs - np.asarray(z, dtype=np.float64).reshape(1, -1), axis=1)
+    k = int(np.argmin(dist))
+    label = labels[k] if dist[k] <= novelty_threshold else "unknown"
+    return label, float(dist[k])
+
+
+@dataclass
+class Reading:
+    """The nearest reference of one representation."""
+
+    opponent: str
+    distance: float
+    novel: bool
+
+
+class EpisodeEncoder:
+    """phi, one step per observation, with the recurrent state of the current episode."""
+
+    def __init__(self, learner: DQN, metadata: dict, novelty_threshold: float | None = None):
+        if learner.phi is None:
+            raise CheckpointError(f"method {metadata.get('method')!r} has no phi: nothing to encode")
+        self.learner = learner
+        self.metadata = metadata
+        refs = metadata.get("reference_representations")
+        self.references = None if refs is None else np.asarray(refs, dtype=np.float64)
+        self.labels = list(metadata["opponents"])
+        self.novelty_threshold = (default_novelty_threshold(metadata) if novelty_threshold is None
+                                  or novelty_threshold <= 0 else float(novelty_threshold))
+        self.state = None
+
+    @property
+    def embedding_dim(self) -> int:
+        return self.learner.config.embedding_dim
+
+    def reset(self) -> None:
+        self.state = None
+
+    def step(self, obs: np.ndarray) -> np.ndarray:
+        """Representation (embedding_dim,) float32 after this observation."""
+        z, self.state = self.learner.encode_step(np.asarray(obs, dtype=np.float32).reshape(1, -1), self.state)
+        return z[0].numpy()
+
+    def nearest(self, z: np.ndarray) -> Reading | None:
+        if self.references is None:
+            return None
+        label, dist = nearest_opponent(z, self.references, self.labels, np.inf)
+        return Reading(label, dist, dist > self.novelty_threshold)
+
+
+def act(learner: DQN, obs: np.ndarray, z: np.ndarray | None, epsilon: float, rng: np.random.Generator) -> int:
+    """One epsilon-greedy action for one observation and its representation (float32, as phi gave it)."""
+    obs32 = np.asarray(obs, dtype=np.float32).reshape(1, -1)
+    zt = None if z is None else torch.as_tensor(np.asarray(z, dtype=np.float32).reshape(1, -1))
+    return int(learner.act(obs32, zt, epsilon, rng)[0])

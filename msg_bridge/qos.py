@@ -1,0 +1,38 @@
+"""The QoS profiles of the graph, named once and chosen per topic kind (see the README topic table)."""
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+"""Per-step data that trains or feeds the lockstep: observation, representation, joint_action, reward."""
+
+EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+"""One message per step or episode that must not be lost: action, episode, nearest_opponent."""
+
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""Latest value wins and late joiners get it: checkpoint announcements."""
+
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+"""Counters at 1 Hz (rclpy's default profile, written out)."""
+
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+"""/clock, as rclpy's time source subscribes to it (reliable, keep_last 10)."""
+
+TOPIC_QOS = {
+    "observation": STEP_QOS, "representation": STEP_QOS, "joint_action": STEP_QOS, "reward": STEP_QOS,
+    "action": EVENT_QOS, "episode": EVENT_QOS, "nearest_opponent": EVENT_QOS,
+    "checkpoint": LATCHED_QOS, "diagnostics": DIAGNOSTICS_QOS, "/clock": CLOCK_QOS,
+}
+"""Topic name (relative, as nodes create them) -> profile."""
+
+
+def describe(qos: QoSProfile) -> str:
+    """'reliable, volatile, keep_last 1000' for logs."""
+    return (f"{qos.reliability.name.lower()}, {qos.durability.name.lower()}, "
+            f"{qos.history.name.lower()} {qos.depth}")

@@ -1,0 +1,139 @@
+"""msg_bridge.contract round trips and rejections: plain pytest, messages built as data, no rclpy.init()."""
+import math
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout, String
+
+from msg_bridge import (BridgeError, ContractError, checkpoint_announcement, counters_status, episode_event,
+                        nearest_opponent_status, pack_step, parse_checkpoint_announcement, parse_counters,
+                        parse_episode_event, parse_nearest_opponent, unpack_step)
+from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, TOPIC_QOS
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+OBS = ("target_dx", "target_dy", "defender_dx", "defender_dy", "vel_x", "vel_y")
+
+
+def test_step_round_trip_is_exact():
+    values = np.random.default_rng(0).normal(size=6).astype(np.float32)
+    msg = pack_step(3, 17, OBS, values)
+    assert list(msg.data[:2]) == [3.0, 17.0]
+    dim = msg.layout.dim[0]
+    assert dim.label == "episode,step," + ",".join(OBS) and dim.size == 8 and dim.stride == 8
+    assert msg.layout.data_offset == 0
+    out = unpack_step(msg, OBS)
+    assert (out.episode, out.step, out.labels) == (3, 17, OBS)
+    assert out.key == (3, 17)
+    np.testing.assert_array_equal(out.values.astype(np.float32), values)  # f32 -> f64 -> f32: exact
+    assert not out.values.flags.writeable
+
+
+def test_large_ids_survive():
+    msg = pack_step(2 ** 53 - 1, 0, ("reward",), [1.5])
+    assert unpack_step(msg).episode == 2 ** 53 - 1
+
+
+def _raw(data, label="episode,step,a,b", size=None):
+    n = len(data) if size is None else size
+    dim = MultiArrayDimension(label=label, size=n, stride=n)
+    return Float64MultiArray(layout=MultiArrayLayout(dim=[dim]),
+                             data=list(data))
+
+
+@pytest.mark.parametrize("msg,reason", [
+    (_raw([0, 1, 2.0, 3.0, 4.0], size=4), "wrong_length"),
+    (_raw([0, 1, 2.0]), "bad_layout"),
+    (_raw([0, 1, float("nan"), 3.0]), "non_finite"),
+    (_raw([0, 1, float("inf"), 3.0]), "non_finite"),
+    (_raw([0.5, 1, 2.0, 3.0]), "bad_id"),
+    (_raw([-1, 1, 2.0, 3.0]), "bad_id"),
+    (_raw([0, float("nan"), 2.0, 3.0]), "bad_id"),
+    (_raw([0, 1, 2.0, 3.0], label="step,episode,a,b"), "bad_layout"),
+    (Float64MultiArray(data=[0.0, 1.0]), "bad_layout"),
+])
+def test_unpack_rejects(msg, reason):
+    with pytest.raises(ContractError) as err:
+        unpack_step(msg)
+    assert err.value.reason == reason
+    assert isinstance(err.value, BridgeError)
+
+
+def test_unpack_checks_expected_labels():
+    msg = pack_step(0, 0, OBS[:5], np.zeros(5))
+    with pytest.raises(ContractError, match="expected labels") as err:
+        unpack_step(msg, OBS)
+    assert err.value.reason == "wrong_labels"
+
+
+@pytest.mark.parametrize("args", [
+    (0, 0, ("a", "b"), [1.0]), (0, 0, ("a",), [math.nan]), (-1, 0, ("a",), [1.0]), (0, 1.5, ("a",), [1.0]),
+    (0, 0, ("a,b",), [1.0]), (0, 0, ("a", "a"), [1.0, 2.0]), (0, 0, ("step",), [1.0]),
+    (True, 0, ("a",), [1.0]),
+])
+def test_pack_rejects(args):
+    with pytest.raises(ContractError):
+        pack_step(*args)
+
+
+def test_episode_events_round_trip():
+    start = episode_event("episode_start", 4, "d=0.5", "push", 25)
+    assert start.name == "episode_start"
+    assert parse_episode_event(start) == {"kind": "episode_start", "episode": 4, "opponent": "d=0.5",
+                                          "env": "push", "episode_length": 25}
+    ret = -7.123456789012345
+    end = episode_event("episode_end", 4, "d=0.5", "push", 25, ret=ret, steps=25)
+    parsed = parse_episode_event(end)
+    assert parsed["return"] == ret and parsed["steps"] == 25 and parsed["status"] == "complete"
+    aborted = episode_event("episode_end", 5, "d=0.5", "push", 25, ret=1.0, steps=3, status="aborted")
+    assert parse_episode_event(aborted)["status"] == "aborted" and aborted.level == DiagnosticStatus.WARN
+
+
+@pytest.mark.parametrize("msg", [
+    DiagnosticStatus(name="episode_middle"),
+    DiagnosticStatus(name="episode_start", values=[KeyValue(key="episode", value="x")]),
+    DiagnosticStatus(name="episode_start", values=[KeyValue(key="episode", value="1")]),
+    DiagnosticStatus(name="episode_end", values=[KeyValue(key=k, value=v) for k, v in
+                                                 dict(episode="1", episode_length="25", opponent="d=1",
+                                                      env="push").items()]),
+])
+def test_bad_episode_events(msg):
+    with pytest.raises(ContractError) as err:
+        parse_episode_event(msg)
+    assert err.value.reason == "bad_event"
+
+
+def test_episode_end_needs_return():
+    with pytest.raises(ContractError):
+        episode_event("episode_end", 0, "d=1", "push", 25)
+
+
+def test_nearest_opponent_round_trip():
+    msg = nearest_opponent_status(2, 20, "d=0.3", 0.0071234, False)
+    assert msg.name == "nearest_opponent" and msg.message == "d=0.3"
+    r = parse_nearest_opponent(msg)
+    assert (r.episode, r.step, r.opponent, r.distance, r.novel) == (2, 20, "d=0.3", 0.0071234, False)
+    novel = nearest_opponent_status(2, 21, "d=1", 0.5, True)
+    assert novel.message == "unknown" and parse_nearest_opponent(novel).readout == "unknown"
+    assert {kv.key for kv in novel.values} == {"episode", "step", "opponent", "distance", "novel"}
+    with pytest.raises(ContractError):
+        nearest_opponent_status(0, 0, "d=1", math.nan, False)
+
+
+def test_checkpoint_and_counters():
+    path = "/tmp/a.safetensors"
+    assert parse_checkpoint_announcement(checkpoint_announcement(path)) == path
+    with pytest.raises(ContractError):
+        checkpoint_announcement("relative.safetensors")
+    with pytest.raises(ContractError):
+        parse_checkpoint_announcement(String(data=""))
+    status = counters_status("/mpr/encoder_node", {"rejected": 2, "rejected_nan": 2},
+                             extra={"checkpoint": "/x"})
+    assert parse_counters(status) == {"rejected": 2, "rejected_nan": 2, "checkpoint": "/x"}
+
+
+def test_qos_profiles():
+    assert STEP_QOS.depth == 1000 and STEP_QOS.reliability == ReliabilityPolicy.RELIABLE
+    assert EVENT_QOS.depth == 100 and EVENT_QOS.reliability == ReliabilityPolicy.RELIABLE
+    assert LATCHED_QOS.depth == 1 and LATCHED_QOS.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert TOPIC_QOS["checkpoint"] is LATCHED_QOS and TOPIC_QOS["observation"] is STEP_QOS
