@@ -144,7 +144,7 @@ def node_params(args, name: str, checkpoint: str) -> list[str]:
     p = {"env": args.env}
     if name == "simulator_bridge":
         p.update(opponents=args.opponents, seed=args.seed, episodes=args.episodes,
-                 min_subscribers=3 if args.train else 2)
+                 min_subscribers=args.min_subscribers or (3 if args.train else 2))
     elif name == "encoder_node":
         p.update(checkpoint=checkpoint)
     elif name == "agent_node":
@@ -154,6 +154,8 @@ def node_params(args, name: str, checkpoint: str) -> list[str]:
                  refit_every=args.refit_every, epochs=args.epochs, seed=args.seed)
     out = []
     for k, v in p.items():
+        if v == "":
+            continue  # rcl refuses "-p name:="; the params file's default (empty) stands
         text = str(v).lower() if isinstance(v, bool) else str(v)
         out += ["-p", f"{k}:={text}"]
     return out
@@ -179,6 +181,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--refit-every", type=int, default=20,
                    help="trainer: episodes between refits (default 20)")
     p.add_argument("--epochs", type=int, default=20, help="trainer: epochs per refit (default 20)")
+    p.add_argument("--min-subscribers", type=int, default=0,
+                   help="observation subscribers the bridge waits for (default: 2, 3 with --train; add "
+                        "your own listeners)")
     p.add_argument("--stop-timeout", type=float, default=10.0,
                    help="seconds a node gets to stop on SIGINT before SIGTERM/SIGKILL (default 10)")
     p.add_argument("--no-monitor", action="store_true", help="do not print per-episode readouts")

@@ -1,0 +1,77 @@
+"""phi per-step latency: one LSTM step with carried state (what encoder_node does) against re-encoding the
+whole history, at history length T (default 150). Goal: incremental >= 10x faster at p50.
+
+Usage: python bench/encoder_latency.py [--T 150] [--repeats 300] [--out encoder_latency.csv]
+"""
+import argparse
+import csv
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from mpr_ros.encoder import Phi  # noqa: E402
+from mpr_ros.envs.push import OBS_DIM  # noqa: E402
+
+
+@torch.no_grad()
+def measure(T: int, repeats: int, seed: int) -> dict:
+    torch.manual_seed(seed)
+    phi = Phi(OBS_DIM).eval()
+    history = torch.randn(1, T, OBS_DIM)
+    # incremental: the step that receives observation T, with the state carried over T-1 steps
+    _, state = phi(history[:, :-1])
+    last = history[:, -1]
+    incremental, full = [], []
+    for _ in range(10):  # warm-up
+        phi.step(last, state)
+        phi(history)
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        z_step, _ = phi.step(last, state)
+        incremental.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        z_full, _ = phi(history)
+        full.append(time.perf_counter() - t0)
+    assert torch.allclose(z_step, z_full[:, -1], atol=1e-5), "incremental and full encodings differ"
+    inc, ful = np.array(incremental) * 1e6, np.array(full) * 1e6
+    return {"T": T, "repeats": repeats,
+            "incremental_p50_us": float(np.percentile(inc, 50)),
+            "incremental_p99_us": float(np.percentile(inc, 99)),
+            "full_p50_us": float(np.percentile(ful, 50)), "full_p99_us": float(np.percentile(ful, 99)),
+            "speedup_p50": float(np.percentile(ful, 50) / np.percentile(inc, 50))}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--T", type=int, default=150, help="history length (default 150)")
+    p.add_argument("--repeats", type=int, default=300)
+    p.add_argument("--threads", type=int, default=1, help="torch threads (encoder_node uses the default)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, help="append the figures to this CSV")
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    r = measure(args.T, args.repeats, args.seed)
+    print(f"phi at T = {r['T']} ({platform.processor() or platform.machine()}, torch {torch.__version__}, "
+          f"{args.threads} thread(s), {r['repeats']} repeats)")
+    print(f"  incremental (one LSTM step, carried state): p50 {r['incremental_p50_us']:8.1f} us, "
+          f"p99 {r['incremental_p99_us']:8.1f} us")
+    print(f"  re-encode the whole history:                p50 {r['full_p50_us']:8.1f} us, "
+          f"p99 {r['full_p99_us']:8.1f} us")
+    print(f"  speedup at p50: {r['speedup_p50']:.1f}x (goal >= 10x)")
+    if args.out:
+        new = not args.out.exists()
+        with open(args.out, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(r))
+            if new:
+                w.writeheader()
+            w.writerow(r)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

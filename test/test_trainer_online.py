@@ -1,0 +1,128 @@
+"""Online training in the graph: trainer_node refits phi, encoder_node switches to it, nothing lost.
+
+The launcher runs bridge, encoder, agent and trainer against the training opponents; a probe in
+this process records every observation and representation. Checks: the trainer wrote new checkpoints
+whose phi differs from the start's; the encoder switched to them (its log, and the representations
+themselves: episodes after the
+switch are exactly the new phi's outputs on their observations, not the old phi's); and every observation
+the bridge published got exactly one representation (counts equal, same (episode, step) keys).
+"""
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from test_launch import REPO, gone, launcher_env, started_pids
+
+DOMAIN = 73
+NS = "/t_train"
+
+
+class Probe:
+    def __init__(self):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from std_msgs.msg import Float64MultiArray
+
+        from msg_bridge.contract import unpack_step
+        from msg_bridge.qos import STEP_QOS
+
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(args=["--ros-args", "-r", f"__ns:={NS}"], context=self.context, domain_id=DOMAIN)
+        self.node = rclpy.create_node("probe", context=self.context)
+        self.obs, self.reps = {}, {}
+        self.dup_reps = 0
+
+        def on_obs(msg):
+            s = unpack_step(msg)
+            self.obs[s.key] = s.values
+
+        def on_rep(msg):
+            s = unpack_step(msg)
+            self.dup_reps += s.key in self.reps
+            self.reps[s.key] = s.values
+        self.node.create_subscription(Float64MultiArray, "observation", on_obs, STEP_QOS)
+        self.node.create_subscription(Float64MultiArray, "representation", on_rep, STEP_QOS)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.running = True
+        self.thread = threading.Thread(target=self.spin, daemon=True)
+        self.thread.start()
+
+    def spin(self):
+        while self.running:
+            self.executor.spin_once(timeout_sec=0.1)
+
+    def close(self):
+        time.sleep(1.0)
+        self.running = False
+        self.thread.join()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.context)
+
+
+def phi_outputs(path, obs_seq):
+    from mpr_ros.policy import load_learner
+    learner, _ = load_learner(path, "push")
+    with torch.no_grad():
+        z, _ = learner.phi(torch.as_tensor(np.asarray(obs_seq, np.float32))[None])
+    return z[0].numpy()
+
+
+def test_online_training_switches_phi_without_losing_an_observation(tmp_path):
+    os.environ["ROS_DOMAIN_ID"] = str(DOMAIN)
+    probe = Probe()
+    try:
+        out_path = tmp_path / "train" / "phi.safetensors"
+        proc = subprocess.run(
+            [sys.executable, "-m", "mpr_ros.launch", "--opponents", "train", "--episodes", "24", "--ns", NS,
+             "--train", "--refit-every", "4", "--epochs", "2", "--train-output", str(out_path),
+             "--min-subscribers", "4"],
+            cwd=tmp_path, env=launcher_env(DOMAIN), capture_output=True, text=True, timeout=400)
+    finally:
+        probe.close()
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    assert all(gone(pid) for pid in started_pids(out).values())
+
+    written = sorted(out_path.parent.glob("phi_*.safetensors"))
+    assert len(written) >= 1, out
+    start = REPO / "mpr_ros" / "data" / "push_mpr_nors.safetensors"
+    from mpr_ros.checkpoint import load_checkpoint
+    t0, _ = load_checkpoint(start)
+    t1, meta1 = load_checkpoint(written[0])
+    assert any(not torch.equal(t0[k], t1[k]) for k in t0 if k.startswith("phi."))
+    assert all(torch.equal(t0[k], t1[k]) for k in t0 if k.startswith("q."))
+    # the labels of the buffered episodes (the first refit may not have seen all four yet)
+    assert 2 <= len(meta1["opponents"]) and set(meta1["opponents"]) <= {"d=0.1", "d=0.3", "d=0.75", "d=1"}
+    assert "fit" in meta1
+    switched = re.findall(r"\[encoder_node\].*now encoding with (\S+)", out)
+    assert switched and all(Path(p) in written for p in switched), out
+
+    # nothing lost or doubled between the old and the new checkpoint
+    published = int(re.search(r"'observations_published': (\d+)", out).group(1))
+    assert published == 24 * 26
+    assert len(probe.obs) == published and set(probe.reps) <= set(probe.obs) and probe.dup_reps == 0
+    # the probe's representation subscription may match the encoder's publisher a little after the bridge
+    # started (discovery is per pair), so episode 0 is left out; from episode 1 on every key is there
+    assert {k for k in probe.obs if k[0] >= 1} == {k for k in probe.reps if k[0] >= 1}
+
+    # each episode was encoded by one phi; the last ones by a refitted phi, not the start's
+    candidates = [start] + written
+    last = max(e for e, _ in probe.obs)
+    matched = []
+    for e in range(1, last + 1):
+        obs_seq = [probe.obs[(e, t)] for t in range(26)]
+        reps = np.stack([probe.reps[(e, t)] for t in range(26)])
+        hits = [c for c in candidates if np.allclose(phi_outputs(c, obs_seq), reps, atol=1e-5)]
+        assert len(hits) == 1, f"episode {e} matches {hits}"
+        matched.append(hits[0])
+    assert matched[0] == start and matched[-1] != start, matched
+    assert matched == sorted(matched, key=candidates.index)  # switches only forward, at episode starts
