@@ -343,6 +343,7 @@ def run_study(cfg: StudyConfig, out: Path, workers: int = 2, quiet: bool = False
     todo = [(m, s) for m in cfg.methods for s in cfg.seeds
             if not (run_dir(out, m, s) / "result.json").exists()]
     failures = []
+    started = time.time()
     if todo:
         ctx = mp.get_context("spawn")
         queue = ctx.Manager().Queue()
@@ -370,11 +371,25 @@ def run_study(cfg: StudyConfig, out: Path, workers: int = 2, quiet: bool = False
                 time.sleep(0.2)
             while not queue.empty():
                 bar.update(queue.get())
+    if todo:
+        log_invocation(out, started, len(todo) - len(failures), workers)
     results = summarize(out, cfg)
     if failures:
         raise RuntimeError(f"{len(failures)} run(s) failed: " +
                            "; ".join(f"{m} seed {s}: {e!r}" for m, s, e in failures))
     return results
+
+
+def log_invocation(out: Path, started: float, runs: int, workers: int) -> None:
+    """Append this invocation's wall time to timing.csv (a resumed study has several rows)."""
+    path = out / "timing.csv"
+    new = not path.exists()
+    with open(path, "a", newline="") as f:
+        w = csv.writer(f)
+        if new:
+            w.writerow(["started_utc", "wall_s", "runs_finished", "workers"])
+        w.writerow([time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(started)),
+                    round(time.time() - started, 1), runs, workers])
 
 
 def summarize(out: Path, cfg: StudyConfig) -> list[dict]:

@@ -84,12 +84,14 @@ def test_study_writes_its_folder_resumes_and_refuses_another_study(tmp_path):
     out = tmp_path / "study"
     rows = run_study(cfg, out, workers=2, quiet=True)
     assert {r["method"] for r in rows} == {"dqn", "dqn+mpr-nors"}
-    for name in ("config.json", "summary.csv", "curves.png", "heatmaps.png", "mds.png", "mds_distances.json"):
+    for name in ("config.json", "summary.csv", "curves.png", "heatmaps.png", "mds.png", "mds_distances.json",
+                 "timing.csv"):
         assert (out / name).stat().st_size > 0, name
     done = out / "runs" / "dqn" / "seed_0" / "result.json"
     before = done.stat().st_mtime_ns
     run_study(cfg, out, workers=1, quiet=True)  # same study: nothing to redo
     assert done.stat().st_mtime_ns == before
+    assert len((out / "timing.csv").read_text().splitlines()) == 2  # header + the one invocation that ran
     config_before = (out / "config.json").read_text()
     other = StudyConfig(methods=("dqn",), seeds=(0,), **{**TINY, "total_steps": 1600})
     with pytest.raises(ValueError, match="holds another study.*total_steps"):
