@@ -78,6 +78,8 @@ class StudyConfig:
     """MPR-RS: env steps between re-estimates of d2."""
     mds_episodes: int = 10
     """Episodes per opponent whose last 10 representations go into the MDS picture."""
+    normalize_d2: bool = False
+    """Divide d2 by its largest entry before fitting phi (not in the paper; README, "Push results")."""
     dqn: DQNConfig = field(default_factory=DQNConfig)
     """DQN and phi hyperparameters."""
 
@@ -188,6 +190,12 @@ def estimate_tables(env: push.PushBatch, learner: DQN | None, train_d: np.ndarra
         for k in range(len(train_d))])
 
 
+def policy_distance(tables: np.ndarray, normalize: bool) -> np.ndarray:
+    """d2 by symmetric KL; scaled so that its largest entry is 1 when normalize is set."""
+    d2 = kl_d2_matrix(tables)
+    return d2 / d2.max() if normalize and d2.max() > 0 else d2
+
+
 # --- one run --------------------------------------------------------------------------------
 
 def run_dir(out: Path, method: str, seed: int) -> Path:
@@ -214,7 +222,7 @@ def train_run(cfg: StudyConfig, method_name: str, seed: int, out: Path, progress
 
     # Lines 2-8: the initial tables, with a uniformly random ego (every method logs them; MPR uses d2).
     tables = estimate_tables(sample_env, None, train_d, cfg.num_sample, 1.0, sample_rng)
-    initial_tables, d2 = tables, kl_d2_matrix(tables)
+    initial_tables, d2 = tables, policy_distance(tables, cfg.normalize_d2)
     d2_history = [(0, d2)]
 
     exploration_steps = cfg.dqn.exploration_fraction * cfg.total_steps
@@ -242,7 +250,7 @@ def train_run(cfg: StudyConfig, method_name: str, seed: int, out: Path, progress
             next_target += cfg.dqn.target_network_frequency
         if method.resample and step >= next_resample:
             tables = estimate_tables(sample_env, learner, train_d, cfg.num_sample, epsilon, sample_rng)
-            d2 = kl_d2_matrix(tables)
+            d2 = policy_distance(tables, cfg.normalize_d2)
             d2_history.append((step, d2))
             next_resample += cfg.resample_every
         while step >= next_test:
@@ -321,8 +329,15 @@ def prepare_folder(out: Path, cfg: StudyConfig) -> None:
             held = json.loads(config_file.read_text())
         except json.JSONDecodeError as e:
             raise ValueError(f"{config_file} is not valid JSON ({e}); refusing to write into {out}") from e
-        if held != cfg.to_dict():
-            diff = sorted(k for k in set(held) | set(cfg.to_dict()) if held.get(k) != cfg.to_dict().get(k))
+        try:
+            # through the dataclass, so settings added since the folder was written take their defaults
+            held = StudyConfig.from_dict(held).to_dict()
+        except TypeError as e:
+            raise ValueError(f"{config_file} is not a study config ({e}); "
+                             f"refusing to write into {out}") from e
+        wanted = cfg.to_dict()
+        if held != wanted:
+            diff = sorted(k for k in set(held) | set(wanted) if held.get(k) != wanted.get(k))
             raise ValueError(f"results folder {out} holds another study (differs in: {', '.join(diff)}); "
                              f"choose another --out or remove it")
     elif out.exists() and any(out.iterdir()):
@@ -439,6 +454,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--total-steps", type=int, help="env steps of training per run")
     p.add_argument("--num-envs", type=int, help="episodes collected per iteration")
     p.add_argument("--test-every", type=int, help="env steps between tests")
+    p.add_argument("--normalize-d2", action="store_true", default=None,
+                   help="scale d2 so that its largest entry is 1 (not in the paper)")
     p.add_argument("--workers", type=int, default=2,
                    help="runs in parallel (default 2; no effect on results)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -448,7 +465,7 @@ def build_parser() -> argparse.ArgumentParser:
 def config_from_args(args: argparse.Namespace) -> StudyConfig:
     settings = dict(PRESETS[args.preset])
     for key in ("env", "methods", "seeds", "train_opponents", "test_opponent", "total_steps",
-                "num_envs", "test_every"):
+                "num_envs", "test_every", "normalize_d2"):
         value = getattr(args, key)
         if value is not None:
             settings[key] = value
