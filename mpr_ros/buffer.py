@@ -65,3 +65,8 @@ class EpisodeBuffer:
         if self.size == 0:
             raise ValueError("cannot sample from an empty episode buffer")
         return rng.integers(0, self.size, size=batch_size)
+
+    def recent_indices(self) -> np.ndarray:
+        """Indices of the stored episodes, oldest first."""
+        start = self._next if self.size == self.capacity else 0
+        return np.roll(np.arange(self.size), -start)

@@ -292,7 +292,7 @@ def train_run(cfg: StudyConfig, method_name: str, seed: int, out: Path, progress
 def training_representations(learner: DQN, buffer: EpisodeBuffer, k: int, per_opponent: int
                              ) -> tuple[np.ndarray, np.ndarray]:
     """phi over the most recent buffered episodes of each training opponent: last 10 steps each."""
-    recent = np.roll(np.arange(buffer.size), -buffer._next if buffer.size == buffer.capacity else 0)
+    recent = buffer.recent_indices()
     picks = []
     for label in range(k):
         of_label = recent[buffer.labels[recent] == label]
