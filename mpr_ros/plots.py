@@ -108,7 +108,7 @@ def mds(out: Path, cfg) -> dict | None:
     sel = point_labels == -1
     ax.scatter(xy[sel, 0], xy[sel, 1], s=14, marker="x", c="k", label=f"d={cfg.test_opponent:g} (test)")
     ax.legend(fontsize=8)
-    ax.set_title(f"MDS of representations, last 10 steps ({method}, seed {seed})")
+    ax.set_title(f"MDS of phi, last 10 steps ({method}, seed {seed})", fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "mds.png", dpi=120)
     plt.close(fig)
