@@ -64,6 +64,14 @@ def test_every_method_runs_and_repeats_exactly(tmp_path, method):
         assert ("z_train" in analysis.files) == (method != "dqn")
 
 
+def test_normalized_d2_has_largest_entry_one(tmp_path):
+    cfg = StudyConfig(methods=("dqn+mpr-nors",), seeds=(0,), normalize_d2=True, **TINY)
+    train_run(cfg, "dqn+mpr-nors", 0, tmp_path)
+    _, meta = load_checkpoint(tmp_path / "runs" / "dqn+mpr-nors" / "seed_0" / "checkpoint.safetensors")
+    d2 = np.asarray(meta["d2"])
+    assert d2.max() == pytest.approx(1.0) and np.all(np.diag(d2) == 0)
+
+
 def test_checkpoint_restores_the_same_greedy_policy(tmp_path):
     cfg = StudyConfig(methods=("dqn+mpr-nors",), seeds=(0,), **TINY)
     train_run(cfg, "dqn+mpr-nors", 0, tmp_path)
@@ -84,12 +92,14 @@ def test_study_writes_its_folder_resumes_and_refuses_another_study(tmp_path):
     out = tmp_path / "study"
     rows = run_study(cfg, out, workers=2, quiet=True)
     assert {r["method"] for r in rows} == {"dqn", "dqn+mpr-nors"}
-    for name in ("config.json", "summary.csv", "curves.png", "heatmaps.png", "mds.png", "mds_distances.json"):
+    for name in ("config.json", "summary.csv", "curves.png", "heatmaps.png", "mds.png", "mds_distances.json",
+                 "timing.csv"):
         assert (out / name).stat().st_size > 0, name
     done = out / "runs" / "dqn" / "seed_0" / "result.json"
     before = done.stat().st_mtime_ns
     run_study(cfg, out, workers=1, quiet=True)  # same study: nothing to redo
     assert done.stat().st_mtime_ns == before
+    assert len((out / "timing.csv").read_text().splitlines()) == 2  # header + the one invocation that ran
     config_before = (out / "config.json").read_text()
     other = StudyConfig(methods=("dqn",), seeds=(0,), **{**TINY, "total_steps": 1600})
     with pytest.raises(ValueError, match="holds another study.*total_steps"):
