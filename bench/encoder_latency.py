@@ -1,5 +1,5 @@
-"""phi per-step latency: one LSTM step with carried state (what encoder_node does) against re-encoding the
-whole history, at history length T (default 150). Goal: incremental >= 10x faster at p50.
+"""phi per-step latency: one LSTM step with carried state (PhiStepper, what encoder_node does) against
+re-encoding the whole history with torch, at history length T (default 150). Goal: >= 10x at p50.
 
 Usage: python bench/encoder_latency.py [--T 150] [--repeats 300] [--out encoder_latency.csv]
 """
@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from mpr_ros.encoder import Phi  # noqa: E402
+from mpr_ros.encoder import Phi, PhiStepper  # noqa: E402
 from mpr_ros.envs.push import OBS_DIM  # noqa: E402
 
 
@@ -22,26 +22,35 @@ from mpr_ros.envs.push import OBS_DIM  # noqa: E402
 def measure(T: int, repeats: int, seed: int) -> dict:
     torch.manual_seed(seed)
     phi = Phi(OBS_DIM).eval()
+    stepper = PhiStepper(phi)
     history = torch.randn(1, T, OBS_DIM)
     # incremental: the step that receives observation T, with the state carried over T-1 steps
     _, state = phi(history[:, :-1])
+    np_state = (state[0][:, 0].numpy().copy(), state[1][:, 0].numpy().copy())
     last = history[:, -1]
-    incremental, full = [], []
+    last_np = last[0].numpy()
+    incremental, torch_step, full = [], [], []
     for _ in range(10):  # warm-up
+        stepper.step(last_np, np_state)
         phi.step(last, state)
         phi(history)
     for _ in range(repeats):
         t0 = time.perf_counter()
-        z_step, _ = phi.step(last, state)
+        z_np, _ = stepper.step(last_np, np_state)
         incremental.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        phi.step(last, state)
+        torch_step.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         z_full, _ = phi(history)
         full.append(time.perf_counter() - t0)
-    assert torch.allclose(z_step, z_full[:, -1], atol=1e-5), "incremental and full encodings differ"
-    inc, ful = np.array(incremental) * 1e6, np.array(full) * 1e6
+    assert np.allclose(z_np, z_full[0, -1].numpy(), atol=1e-5), "incremental and full encodings differ"
+    inc, tst, ful = (np.array(x) * 1e6 for x in (incremental, torch_step, full))
     return {"T": T, "repeats": repeats,
             "incremental_p50_us": float(np.percentile(inc, 50)),
             "incremental_p99_us": float(np.percentile(inc, 99)),
+            "torch_step_p50_us": float(np.percentile(tst, 50)),
+            "torch_step_p99_us": float(np.percentile(tst, 99)),
             "full_p50_us": float(np.percentile(ful, 50)), "full_p99_us": float(np.percentile(ful, 99)),
             "speedup_p50": float(np.percentile(ful, 50) / np.percentile(inc, 50))}
 
@@ -58,8 +67,10 @@ def main(argv=None) -> int:
     r = measure(args.T, args.repeats, args.seed)
     print(f"phi at T = {r['T']} ({platform.processor() or platform.machine()}, torch {torch.__version__}, "
           f"{args.threads} thread(s), {r['repeats']} repeats)")
-    print(f"  incremental (one LSTM step, carried state): p50 {r['incremental_p50_us']:8.1f} us, "
+    print(f"  incremental (PhiStepper, as encoder_node):  p50 {r['incremental_p50_us']:8.1f} us, "
           f"p99 {r['incremental_p99_us']:8.1f} us")
+    print(f"  incremental with torch (Phi.step):          p50 {r['torch_step_p50_us']:8.1f} us, "
+          f"p99 {r['torch_step_p99_us']:8.1f} us")
     print(f"  re-encode the whole history:                p50 {r['full_p50_us']:8.1f} us, "
           f"p99 {r['full_p99_us']:8.1f} us")
     print(f"  speedup at p50: {r['speedup_p50']:.1f}x (goal >= 10x)")

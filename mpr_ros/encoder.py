@@ -107,3 +107,50 @@ def in_batch_triplets(labels: np.ndarray, rng: np.random.Generator
 def action_prediction_loss(logits: torch.Tensor, opponent_actions: torch.Tensor) -> torch.Tensor:
     """Cross-entropy of predicted opponent actions: logits (B, T, A_o), actions (B, T) int."""
     return F.cross_entropy(logits.reshape(-1, logits.shape[-1]), opponent_actions.reshape(-1))
+
+
+class PhiStepper:
+    """phi for one observation at a time, in float32 numpy, with the weights of a trained Phi.
+
+    For a batch of one, torch spends most of an nn.LSTM call on dispatch; the same arithmetic in numpy
+    takes a fraction of it, and encoder_node pays it once per message (bench/encoder_latency.py). The
+    graph and its in-process reference both step with this class; test/test_encoder.py holds it to
+    Phi.forward.
+    """
+
+    def __init__(self, phi: Phi):
+        lstm = phi.lstm
+        self.num_layers, self.hidden_size = lstm.num_layers, lstm.hidden_size
+        self.embedding_dim = phi.embedding_dim
+        weights = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in phi.state_dict().items()}
+        # torch's gate order: input, forget, cell, output; the two biases add up
+        self._w_ih = [weights[f"lstm.weight_ih_l{k}"].T.copy() for k in range(self.num_layers)]
+        self._w_hh = [weights[f"lstm.weight_hh_l{k}"].T.copy() for k in range(self.num_layers)]
+        self._b = [weights[f"lstm.bias_ih_l{k}"] + weights[f"lstm.bias_hh_l{k}"]
+                   for k in range(self.num_layers)]
+        self._w_embed = weights["embed.weight"].T.copy()
+        self._b_embed = weights["embed.bias"]
+
+    def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
+        zeros = np.zeros((self.num_layers, self.hidden_size), np.float32)
+        return zeros, zeros.copy()
+
+    def step(self, obs: np.ndarray, state: tuple[np.ndarray, np.ndarray] | None = None
+             ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        """One observation (obs_dim,) -> representation (embedding_dim,) and the next state."""
+        h_prev, c_prev = state if state is not None else self.initial_state()
+        h_next, c_next = np.empty_like(h_prev), np.empty_like(c_prev)
+        x = np.asarray(obs, np.float32)
+        n = self.hidden_size
+        for k in range(self.num_layers):
+            gates = x @ self._w_ih[k] + h_prev[k] @ self._w_hh[k] + self._b[k]
+            i, f = _sigmoid(gates[:n]), _sigmoid(gates[n:2 * n])
+            g, o = np.tanh(gates[2 * n:3 * n]), _sigmoid(gates[3 * n:])
+            c_next[k] = f * c_prev[k] + i * g
+            h_next[k] = o * np.tanh(c_next[k])
+            x = h_next[k]
+        return x @ self._w_embed + self._b_embed, (h_next, c_next)
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (np.tanh(0.5 * x) + 1.0)  # overflow-free form of 1 / (1 + exp(-x))

@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from mpr_ros.checkpoint import CheckpointError, load_checkpoint
+from mpr_ros.encoder import PhiStepper
 from mpr_ros.learners.dqn import DQN, DQNConfig
 from mpr_ros.methods import get_method
 from mpr_ros.simulation import env_spec
@@ -88,6 +89,7 @@ class EpisodeEncoder:
         if learner.phi is None:
             raise CheckpointError(f"method {metadata.get('method')!r} has no phi: nothing to encode")
         self.learner = learner
+        self.stepper = PhiStepper(learner.phi)
         self.metadata = metadata
         refs = metadata.get("reference_representations")
         self.references = None if refs is None else np.asarray(refs, dtype=np.float64)
@@ -105,8 +107,8 @@ class EpisodeEncoder:
 
     def step(self, obs: np.ndarray) -> np.ndarray:
         """Representation (embedding_dim,) float32 after this observation."""
-        z, self.state = self.learner.encode_step(np.asarray(obs, dtype=np.float32).reshape(1, -1), self.state)
-        return z[0].numpy()
+        z, self.state = self.stepper.step(np.asarray(obs, dtype=np.float32).reshape(-1), self.state)
+        return z
 
     def nearest(self, z: np.ndarray) -> Reading | None:
         if self.references is None:

@@ -11,7 +11,9 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+import torch
 
+from mpr_ros.encoder import PhiStepper
 from mpr_ros.envs import push
 
 
@@ -135,13 +137,17 @@ def evaluate_in_process(learner, sim: Simulation, episodes: int, epsilon: float 
     the observation and that representation; returns are float sums in step order.
     """
     rng = rng if rng is not None else np.random.default_rng(0)
+    stepper = PhiStepper(learner.phi) if learner.phi is not None else None
     returns = []
     for _ in range(episodes):
         _, _, obs = sim.start_episode()
         state, total = None, 0.0
         for t in range(sim.episode_length + 1):
             obs32 = np.asarray(obs, dtype=np.float32)[None]
-            z, state = learner.encode_step(obs32, state)
+            z = None
+            if stepper is not None:
+                z, state = stepper.step(obs32[0], state)
+                z = torch.as_tensor(z[None])
             if t == sim.episode_length:
                 break
             action = int(learner.act(obs32, z, epsilon, rng)[0])

@@ -81,3 +81,17 @@ def test_triplet_loss_and_action_prediction_loss_behave():
     assert float(action_prediction_loss(logits, torch.full((2, 3), 2))) < 1e-6
     with pytest.raises(RuntimeError, match="no action head"):
         Phi(6).predict_opponent_action(torch.zeros(1, 32))
+
+
+def test_numpy_stepper_follows_torch_phi():
+    from mpr_ros.encoder import PhiStepper
+    torch.manual_seed(3)
+    phi = Phi(6)
+    obs = torch.randn(1, 150, 6) * 2
+    with torch.no_grad():
+        whole, _ = phi(obs)
+    stepper, state = PhiStepper(phi), None
+    for t in range(150):
+        z, state = stepper.step(obs[0, t].numpy(), state)
+        np.testing.assert_allclose(z, whole[0, t].numpy(), rtol=1e-4, atol=1e-5)
+    assert z.dtype == np.float32
