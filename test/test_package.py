@@ -7,9 +7,11 @@ import importlib
 import os
 from pathlib import Path
 import shutil
+import signal
 import subprocess
 import sys
 import sysconfig
+import time
 import xml.etree.ElementTree as ET
 
 import pytest
@@ -113,3 +115,62 @@ def test_ros_exec_depend_importable(pkg):
     exec_depends = {e.text.strip() for e in _package_xml().findall('exec_depend')}
     assert pkg in exec_depends
     importlib.import_module(pkg if pkg == 'rclpy' else pkg + '.msg')
+
+
+def test_installed_encoder_node_starts_and_publishes(install):
+    """What `ros2 run mpr_ros encoder_node` runs: the colcon-installed executable, found through the
+    ament prefix, answers an episode_start and an observation with a representation."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Float64MultiArray
+
+    from msg_bridge.contract import episode_event, pack_step, unpack_step
+    from msg_bridge.qos import EVENT_QOS, STEP_QOS
+    from mpr_ros.envs.push import EGO_OBS_LABELS
+
+    exe = install / 'lib' / 'mpr_ros' / 'encoder_node'
+    assert os.access(exe, os.X_OK), f'missing or not executable: {exe}'
+    env, _ = _installed_env(install)
+    domain = str(40 + os.getpid() % 20)
+    env.update(ROS_DOMAIN_ID=domain, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    node_proc = subprocess.Popen([str(exe), '--ros-args', '-r', '__ns:=/pkgtest'], env=env, cwd=install,
+                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    old_domain = os.environ.get('ROS_DOMAIN_ID')
+    os.environ['ROS_DOMAIN_ID'] = domain
+    rclpy.init()
+    try:
+        node = rclpy.create_node('package_probe', namespace='/pkgtest')
+        got = []
+        episode_pub = node.create_publisher(DiagnosticStatus, 'episode', EVENT_QOS)
+        obs_pub = node.create_publisher(Float64MultiArray, 'observation', STEP_QOS)
+        node.create_subscription(Float64MultiArray, 'representation', got.append, STEP_QOS)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        deadline = time.monotonic() + 60
+        while (obs_pub.get_subscription_count() < 1 or episode_pub.get_subscription_count() < 1
+               or node.count_publishers('representation') < 1) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        assert node_proc.poll() is None, node_proc.stdout.read()
+        time.sleep(0.5)  # let discovery settle on the node's side
+        episode_pub.publish(episode_event('episode_start', 0, 'd=0.5', 'push', 25))
+        obs_pub.publish(pack_step(0, 0, EGO_OBS_LABELS, [0.5, -0.2, 0.1, 0.3, 0.0, 0.0]))
+        while not got and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        assert got, 'no representation from the installed encoder_node'
+        step = unpack_step(got[0])
+        assert step.key == (0, 0) and step.values.shape == (32,)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+        if old_domain is None:
+            os.environ.pop('ROS_DOMAIN_ID', None)
+        else:
+            os.environ['ROS_DOMAIN_ID'] = old_domain
+        node_proc.send_signal(signal.SIGINT)
+        try:
+            node_proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            node_proc.kill()
+            node_proc.wait()
+    assert node_proc.returncode == 0, node_proc.stdout.read()
