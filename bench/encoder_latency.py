@@ -29,23 +29,24 @@ def measure(T: int, repeats: int, seed: int) -> dict:
     np_state = (state[0][:, 0].numpy().copy(), state[1][:, 0].numpy().copy())
     last = history[:, -1]
     last_np = last[0].numpy()
-    incremental, torch_step, full = [], [], []
-    for _ in range(10):  # warm-up
-        stepper.step(last_np, np_state)
-        phi.step(last, state)
-        phi(history)
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        z_np, _ = stepper.step(last_np, np_state)
-        incremental.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        phi.step(last, state)
-        torch_step.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        z_full, _ = phi(history)
-        full.append(time.perf_counter() - t0)
+    z_np, _ = stepper.step(last_np, np_state)
+    z_full, _ = phi(history)
+
+    def timed(call) -> np.ndarray:
+        """Microseconds per call over ``repeats`` calls, after a warm-up, each variant in its own loop."""
+        for _ in range(20):
+            call()
+        times = np.empty(repeats)
+        for i in range(repeats):
+            t0 = time.perf_counter()
+            call()
+            times[i] = time.perf_counter() - t0
+        return times * 1e6
+
+    inc = timed(lambda: stepper.step(last_np, np_state))
+    tst = timed(lambda: phi.step(last, state))
+    ful = timed(lambda: phi(history))
     assert np.allclose(z_np, z_full[0, -1].numpy(), atol=1e-5), "incremental and full encodings differ"
-    inc, tst, ful = (np.array(x) * 1e6 for x in (incremental, torch_step, full))
     return {"T": T, "repeats": repeats,
             "incremental_p50_us": float(np.percentile(inc, 50)),
             "incremental_p99_us": float(np.percentile(inc, 99)),
@@ -58,7 +59,7 @@ def measure(T: int, repeats: int, seed: int) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--T", type=int, default=150, help="history length (default 150)")
-    p.add_argument("--repeats", type=int, default=300)
+    p.add_argument("--repeats", type=int, default=1000)
     p.add_argument("--threads", type=int, default=1, help="torch threads (encoder_node uses the default)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, help="append the figures to this CSV")

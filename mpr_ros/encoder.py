@@ -123,9 +123,10 @@ class PhiStepper:
         self.num_layers, self.hidden_size = lstm.num_layers, lstm.hidden_size
         self.embedding_dim = phi.embedding_dim
         weights = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in phi.state_dict().items()}
-        # torch's gate order: input, forget, cell, output; the two biases add up
-        self._w_ih = [weights[f"lstm.weight_ih_l{k}"].T.copy() for k in range(self.num_layers)]
-        self._w_hh = [weights[f"lstm.weight_hh_l{k}"].T.copy() for k in range(self.num_layers)]
+        # torch's gate order: input, forget, cell, output. [x, h] @ [W_ih; W_hh] is one matrix product
+        # where torch makes two, and the two biases add up.
+        self._w = [np.vstack([weights[f"lstm.weight_ih_l{k}"].T, weights[f"lstm.weight_hh_l{k}"].T])
+                   for k in range(self.num_layers)]
         self._b = [weights[f"lstm.bias_ih_l{k}"] + weights[f"lstm.bias_hh_l{k}"]
                    for k in range(self.num_layers)]
         self._w_embed = weights["embed.weight"].T.copy()
@@ -143,11 +144,11 @@ class PhiStepper:
         x = np.asarray(obs, np.float32)
         n = self.hidden_size
         for k in range(self.num_layers):
-            gates = x @ self._w_ih[k] + h_prev[k] @ self._w_hh[k] + self._b[k]
-            i, f = _sigmoid(gates[:n]), _sigmoid(gates[n:2 * n])
-            g, o = np.tanh(gates[2 * n:3 * n]), _sigmoid(gates[3 * n:])
-            c_next[k] = f * c_prev[k] + i * g
-            h_next[k] = o * np.tanh(c_next[k])
+            gates = np.concatenate((x, h_prev[k])) @ self._w[k]
+            gates += self._b[k]
+            sig = _sigmoid(gates)  # the cell gate's slice is recomputed with tanh below
+            c_next[k] = sig[n:2 * n] * c_prev[k] + sig[:n] * np.tanh(gates[2 * n:3 * n])
+            h_next[k] = sig[3 * n:] * np.tanh(c_next[k])
             x = h_next[k]
         return x @ self._w_embed + self._b_embed, (h_next, c_next)
 

@@ -153,11 +153,12 @@ class SimulatorBridge(CountedNode):
         obs, joint, reward, done = self.sim.step(int(value))
         self.ret += reward
         self.global_step += 1
+        self.retries = 0
+        # the next observation first: it is what the encoder and agent wait for
+        self.send_observation(e, t + 1, obs)
         self.joint_pub.publish(pack_step(e, t, self.sim.joint_action_labels, joint))
         self.reward_pub.publish(pack_step(e, t, ("reward",), [reward]))
         self.publish_time()
-        self.retries = 0
-        self.send_observation(e, t + 1, obs)
         if done:
             self.end_episode("complete")
 
