@@ -5,10 +5,11 @@ this process records every observation and representation. Checks: the trainer w
 whose phi differs from the start's; the encoder switched to them (its log, and the representations
 themselves: episodes after the
 switch are exactly the new phi's outputs on their observations, not the old phi's); and every observation
-the bridge published got exactly one representation (counts equal, same (episode, step) keys).
+of an ended episode got exactly one representation (same (episode, step) keys, none doubled).
 """
 import os
 import re
+import signal
 import subprocess
 import sys
 import threading
@@ -27,11 +28,12 @@ NS = "/t_train"
 class Probe:
     def __init__(self):
         import rclpy
+        from diagnostic_msgs.msg import DiagnosticStatus
         from rclpy.executors import SingleThreadedExecutor
-        from std_msgs.msg import Float64MultiArray
+        from std_msgs.msg import Float64MultiArray, String
 
-        from msg_bridge.contract import unpack_step
-        from msg_bridge.qos import STEP_QOS
+        from msg_bridge.contract import EPISODE_END, parse_episode_event, unpack_step
+        from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS
 
         self.rclpy = rclpy
         self.context = rclpy.Context()
@@ -39,6 +41,8 @@ class Probe:
         self.node = rclpy.create_node("probe", context=self.context)
         self.obs, self.reps = {}, {}
         self.dup_reps = 0
+        self.ended = []  # episode ids, in the order their episode_end arrived
+        self.ended_at_first_checkpoint = None
 
         def on_obs(msg):
             s = unpack_step(msg)
@@ -48,6 +52,17 @@ class Probe:
             s = unpack_step(msg)
             self.dup_reps += s.key in self.reps
             self.reps[s.key] = s.values
+
+        def on_episode(msg):
+            event = parse_episode_event(msg)
+            if event["kind"] == EPISODE_END:
+                self.ended.append(event["episode"])
+
+        def on_checkpoint(msg):
+            if self.ended_at_first_checkpoint is None:
+                self.ended_at_first_checkpoint = len(self.ended)
+        self.node.create_subscription(DiagnosticStatus, "episode", on_episode, EVENT_QOS)
+        self.node.create_subscription(String, "checkpoint", on_checkpoint, LATCHED_QOS)
         self.node.create_subscription(Float64MultiArray, "observation", on_obs, STEP_QOS)
         self.node.create_subscription(Float64MultiArray, "representation", on_rep, STEP_QOS)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -81,14 +96,29 @@ def test_online_training_switches_phi_without_losing_an_observation(tmp_path):
     probe = Probe()
     try:
         out_path = tmp_path / "train" / "phi.safetensors"
-        proc = subprocess.run(
-            [sys.executable, "-m", "mpr_ros.launch", "--opponents", "train", "--episodes", "24", "--ns", NS,
+        # episodes without end, stopped with Ctrl-C once three episodes have ended after the first refit:
+        # how many episodes a refit takes depends on the machine, what is checked does not
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "mpr_ros.launch", "--opponents", "train", "--episodes", "0", "--ns", NS,
              "--train", "--refit-every", "4", "--epochs", "2", "--train-output", str(out_path),
              "--min-subscribers", "4"],
-            cwd=tmp_path, env=launcher_env(DOMAIN), capture_output=True, text=True, timeout=400)
+            cwd=tmp_path, env=launcher_env(DOMAIN), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True)
+        output = []
+        reader = threading.Thread(target=lambda: output.extend(proc.stdout), daemon=True)
+        reader.start()
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and proc.poll() is None and (
+                probe.ended_at_first_checkpoint is None
+                or len(probe.ended) < probe.ended_at_first_checkpoint + 3):
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=60)
+        reader.join(timeout=10)
     finally:
         probe.close()
-    out = proc.stdout + proc.stderr
+    out = "".join(output)
+    assert probe.ended_at_first_checkpoint is not None, f"no checkpoint announced within 300 s:\n{out}"
     assert proc.returncode == 0, out
     assert all(gone(pid) for pid in started_pids(out).values())
 
@@ -106,17 +136,18 @@ def test_online_training_switches_phi_without_losing_an_observation(tmp_path):
     switched = re.findall(r"\[encoder_node\].*now encoding with (\S+)", out)
     assert switched and all(Path(p) in written for p in switched), out
 
-    # nothing lost or doubled between the old and the new checkpoint
-    published = int(re.search(r"'observations_published': (\d+)", out).group(1))
-    assert published == 24 * 26
-    assert len(probe.obs) == published and set(probe.reps) <= set(probe.obs) and probe.dup_reps == 0
-    # the probe's representation subscription may match the encoder's publisher a little after the bridge
-    # started (discovery is per pair), so episode 0 is left out; from episode 1 on every key is there
-    assert {k for k in probe.obs if k[0] >= 1} == {k for k in probe.reps if k[0] >= 1}
+    # nothing lost or doubled between the old and the new checkpoint: every ended episode has all its 26
+    # observations and one representation of each. The probe's representation subscription may match the
+    # encoder's publisher a little after the bridge started (discovery is per pair), so episode 0 is left out.
+    last = max(probe.ended)
+    assert sorted(probe.ended) == list(range(last + 1))
+    complete = {(e, t) for e in range(1, last + 1) for t in range(26)}
+    assert complete <= set(probe.obs)
+    assert {k for k in probe.reps if 1 <= k[0] <= last} == complete and probe.dup_reps == 0
+    assert set(probe.reps) <= set(probe.obs)
 
     # each episode was encoded by one phi; the last ones by a refitted phi, not the start's
     candidates = [start] + written
-    last = max(e for e, _ in probe.obs)
     matched = []
     for e in range(1, last + 1):
         obs_seq = [probe.obs[(e, t)] for t in range(26)]
