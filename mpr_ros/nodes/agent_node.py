@@ -13,19 +13,18 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from std_msgs.msg import Float64MultiArray, String
 
-from msg_bridge.contract import (EPISODE_START, pack_step, parse_checkpoint_announcement, parse_episode_event,
-                                 unpack_step)
+from msg_bridge.contract import EPISODE_START, pack_step, parse_checkpoint_announcement, unpack_step
 from msg_bridge.errors import ContractError
 from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
 from mpr_ros.checkpoint import CheckpointError
-from mpr_ros.nodes.common import CountedNode, declare, run
+from mpr_ros.nodes.common import EpisodeNode, declare, run
 from mpr_ros.policy import SHIPPED_CHECKPOINT, act, load_learner
 from mpr_ros.simulation import env_spec
 
 MAX_WAITING = 2000
 
 
-class AgentNode(CountedNode):
+class AgentNode(EpisodeNode):
 
     def __init__(self):
         super().__init__("agent_node")
@@ -50,10 +49,7 @@ class AgentNode(CountedNode):
         self.create_subscription(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
         self.create_subscription(String, "checkpoint", self.on_checkpoint, LATCHED_QOS)
 
-        self.episode: int | None = None
-        self.episode_length = 0
         self.lengths: dict[int, int] = {}
-        self.ended = True
         self.obs: dict[tuple[int, int], np.ndarray] = {}
         self.reps: dict[tuple[int, int], np.ndarray] = {}
         self.last: tuple[tuple[int, int], Float64MultiArray] | None = None
@@ -93,38 +89,17 @@ class AgentNode(CountedNode):
             self.get_logger().info(f"now acting with {self.checkpoint_path}")
 
     def on_episode(self, msg: DiagnosticStatus) -> None:
-        try:
-            event = parse_episode_event(msg)
-        except ContractError as err:
-            self.reject(err.reason, f"episode event: {err}")
+        if self.follow_episode(msg) != EPISODE_START:
             return
-        e = event["episode"]
-        if event["kind"] == EPISODE_START:
-            if e == self.episode:
-                self.counters["duplicate_episode_start"] += 1
-                return
-            if self.episode is not None and e < self.episode:
-                self.reject("stale_episode", f"episode_start for {e}, expected one after {self.episode}")
-                return
-            self.swap_checkpoint()
-            self.episode, self.episode_length, self.ended = e, event["episode_length"], False
-            self.lengths = {k: v for k, v in self.lengths.items() if k >= e - 1}
-            self.lengths[e] = self.episode_length
-            self.counters["episodes_started"] += 1
-            for store in (self.obs, self.reps):
-                for key in [k for k in store if k[0] < e]:
-                    del store[key]
-                    self.reject("stale_episode", f"{key} of an episode that never started")
-            for key in sorted(self.obs):
-                self.try_act(key)
-        else:
-            if e != self.episode:
-                self.reject("unknown_episode", f"episode_end for {e}, expected the current episode "
-                                               f"{self.episode}")
-                return
-            self.ended = True
-            self.counters["episodes_ended"] += 1
-            self.swap_checkpoint()
+        e = self.episode
+        self.lengths = {k: v for k, v in self.lengths.items() if k >= e - 1}
+        self.lengths[e] = self.episode_length
+        for store in (self.obs, self.reps):
+            for key in [k for k in store if k[0] < e]:
+                del store[key]
+                self.reject("stale_episode", f"{key} of an episode that never started")
+        for key in sorted(self.obs):
+            self.try_act(key)
 
     def accept(self, msg: Float64MultiArray, labels: tuple[str, ...], store: dict, kind: str):
         self.counters[f"{kind}s_received"] += 1

@@ -10,7 +10,9 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
-from msg_bridge.contract import counters_status, diagnostics_array
+from msg_bridge.contract import (EPISODE_END, EPISODE_START, counters_status, diagnostics_array,
+                                 parse_episode_event)
+from msg_bridge.errors import ContractError
 from msg_bridge.qos import DIAGNOSTICS_QOS
 
 
@@ -52,6 +54,55 @@ class CountedNode(Node):
                                  message=f"{self.counters['rejected']} "
                                          f"rejected", extra=self.diagnostics_extra())
         self._diag_pub.publish(diagnostics_array([status], self.get_clock().now().to_msg()))
+
+
+class EpisodeNode(CountedNode):
+    """A CountedNode that follows the bridge's episodes (encoder_node, agent_node).
+
+    Keeps the current episode id and length and whether it ended; a new checkpoint is switched in
+    (``swap_checkpoint``) at an episode boundary, so one episode runs on one checkpoint.
+    """
+
+    def __init__(self, name: str, **kwargs):
+        super().__init__(name, **kwargs)
+        self.episode: int | None = None
+        self.episode_length = 0
+        self.ended = True
+
+    def swap_checkpoint(self) -> None:
+        """Switch to a checkpoint announced during the episode; the nodes override it."""
+
+    def follow_episode(self, msg) -> str | None:
+        """Check an episode event against the current episode and move on with it.
+
+        Returns EPISODE_START or EPISODE_END when the event moved the episode on; None for a repeated
+        episode_start (counted) or a rejected event (logged, counted).
+        """
+        try:
+            event = parse_episode_event(msg)
+        except ContractError as err:
+            self.reject(err.reason, f"episode event: {err}")
+            return None
+        e = event["episode"]
+        if event["kind"] == EPISODE_START:
+            if e == self.episode:
+                self.counters["duplicate_episode_start"] += 1
+                return None
+            if self.episode is not None and e < self.episode:
+                self.reject("stale_episode", f"episode_start for {e}, expected one after {self.episode}")
+                return None
+            self.swap_checkpoint()
+            self.episode, self.episode_length, self.ended = e, event["episode_length"], False
+            self.counters["episodes_started"] += 1
+            return EPISODE_START
+        if e != self.episode:
+            self.reject("unknown_episode",
+                        f"episode_end for {e}, expected the current episode {self.episode}")
+            return None
+        self.ended = True
+        self.counters["episodes_ended"] += 1
+        self.swap_checkpoint()
+        return EPISODE_END
 
 
 def run(node_cls, args=None) -> int:

@@ -19,18 +19,18 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from std_msgs.msg import Float64MultiArray, String
 
 from msg_bridge.contract import (EPISODE_START, StepData, nearest_opponent_status, pack_step,
-                                 parse_checkpoint_announcement, parse_episode_event, unpack_step)
+                                 parse_checkpoint_announcement, unpack_step)
 from msg_bridge.errors import ContractError
 from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
 from mpr_ros.checkpoint import CheckpointError
-from mpr_ros.nodes.common import CountedNode, declare, run
+from mpr_ros.nodes.common import EpisodeNode, declare, run
 from mpr_ros.policy import SHIPPED_CHECKPOINT, EpisodeEncoder, load_learner
 from mpr_ros.simulation import env_spec
 
 MAX_PENDING = 1000
 
 
-class EncoderNode(CountedNode):
+class EncoderNode(EpisodeNode):
 
     def __init__(self):
         super().__init__("encoder_node")
@@ -56,10 +56,7 @@ class EncoderNode(CountedNode):
         self.create_subscription(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
         self.create_subscription(String, "checkpoint", self.on_checkpoint, LATCHED_QOS)
 
-        self.episode: int | None = None
-        self.episode_length = 0
         self.next_step = 0
-        self.ended = True
         self.last: tuple[tuple[int, int], list] | None = None
         self.pending: dict[tuple[int, int], StepData] = {}
         self.get_logger().info(
@@ -103,38 +100,16 @@ class EncoderNode(CountedNode):
 
     # --- episodes ----------------------------------------------------------------------------
     def on_episode(self, msg: DiagnosticStatus) -> None:
-        try:
-            event = parse_episode_event(msg)
-        except ContractError as err:
-            self.reject(err.reason, f"episode event: {err}")
+        if self.follow_episode(msg) != EPISODE_START:
             return
-        e = event["episode"]
-        if event["kind"] == EPISODE_START:
-            if e == self.episode:
-                self.counters["duplicate_episode_start"] += 1
-                return
-            if self.episode is not None and e < self.episode:
-                self.reject("stale_episode", f"episode_start for {e}, expected one after {self.episode}")
-                return
-            self.swap_checkpoint()
-            self.encoder.reset()
-            self.episode, self.episode_length = e, event["episode_length"]
-            self.next_step, self.ended = 0, False
-            self.counters["episodes_started"] += 1
-            for key in sorted(k for k in self.pending if k[0] <= e):
-                step = self.pending.pop(key)
-                if key[0] == e:
-                    self.process(step)
-                else:
-                    self.reject("stale_episode", f"observation {key} of an episode that never started")
-        else:
-            if e != self.episode:
-                self.reject("unknown_episode", f"episode_end for {e}, expected the current episode "
-                                               f"{self.episode}")
-                return
-            self.ended = True
-            self.counters["episodes_ended"] += 1
-            self.swap_checkpoint()
+        self.encoder.reset()
+        self.next_step = 0
+        for key in sorted(k for k in self.pending if k[0] <= self.episode):
+            step = self.pending.pop(key)
+            if key[0] == self.episode:
+                self.process(step)
+            else:
+                self.reject("stale_episode", f"observation {key} of an episode that never started")
 
     # --- observations ------------------------------------------------------------------------
     def on_observation(self, msg: Float64MultiArray) -> None:
