@@ -26,6 +26,12 @@ class PlannerProbe(Node):
         self.create_subscription(Float64MultiArray, "representation", self.on_rep, STEP_QOS)
         self.create_subscription(DiagnosticStatus, "nearest_opponent", self.on_near, EVENT_QOS)
         self.create_subscription(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
+        # counted by the bridge before it starts (min_subscribers), so no episode begins unseen
+        self.observations = 0
+        self.create_subscription(Float64MultiArray, "observation", self.on_observation, STEP_QOS)
+
+    def on_observation(self, msg):
+        self.observations += 1
 
     def on_rep(self, msg):
         step = unpack_step(msg)

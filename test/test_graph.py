@@ -111,7 +111,7 @@ class Listener:
     def wait_for_graph(self, subscribers, timeout=90):
         """Until encoder and agent (and planners) are discovered: obs subscribers, action publisher."""
         ns = self.ns.rstrip("/")
-        self.spin_until(lambda: self.node.count_subscribers(f"{ns}/observation") >= 3
+        self.spin_until(lambda: self.node.count_subscribers(f"{ns}/observation") >= 2 + subscribers
                         and self.node.count_publishers(f"{ns}/action") >= 1
                         and self.node.count_subscribers(f"{ns}/representation") >= subscribers
                         and self.node.count_publishers(f"{ns}/representation") >= 1, timeout, "the graph")
@@ -142,9 +142,11 @@ def run_graph(tmp_path, offset, ns="/mpr", bridge=(), encoder=(), agent=(), plan
     listener = Listener(ns, domain)
     try:
         listener.wait_for_graph(2 if planner_episodes else 1)
+        # encoder, agent, this listener (and the planner) subscribe to observation and episode
+        subscribers = 4 if planner_episodes else 3
         bridge_proc = _node("simulator_bridge", ns,
-                            ["-p", f"episodes:={episodes}", "-p", "min_subscribers:=3", *FAST, *bridge],
-                            domain, log)
+                            ["-p", f"episodes:={episodes}", "-p", f"min_subscribers:={subscribers}", *FAST,
+                             *bridge], domain, log)
         procs.append(bridge_proc)
         if during is not None:
             listener.spin_until(lambda: listener.starts, 90, "the first episode_start")

@@ -13,7 +13,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from std_msgs.msg import Float64MultiArray, String
 
-from msg_bridge.contract import EPISODE_START, pack_step, parse_checkpoint_announcement, unpack_step
+from msg_bridge.contract import EPISODE_START, pack_step, unpack_step
 from msg_bridge.errors import ContractError
 from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
 from mpr_ros.checkpoint import CheckpointError
@@ -29,8 +29,7 @@ class AgentNode(EpisodeNode):
     def __init__(self):
         super().__init__("agent_node")
         path = declare(self, "checkpoint", "", "Checkpoint file (.safetensors); empty = the checkpoint "
-                                               "shipped "
-                                               "in the package.")
+                                               "shipped in the package.")
         self.env = declare(self, "env", "push", "Env of the observations; checkpoints of another env are "
                                                 "rejected.")
         self.epsilon = declare(self, "epsilon", 0.0, "Probability of a uniformly random action (0 = greedy).")
@@ -41,7 +40,6 @@ class AgentNode(EpisodeNode):
         self.rng = np.random.default_rng(seed)
         self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
         self.learner, _ = load_learner(self.checkpoint_path, self.env)
-        self.pending_learner = None
 
         self.action_pub = self.create_publisher(Float64MultiArray, "action", EVENT_QOS)
         self.create_subscription(Float64MultiArray, "observation", self.on_observation, STEP_QOS)
@@ -64,29 +62,17 @@ class AgentNode(EpisodeNode):
     def uses_representation(self) -> bool:
         return self.learner.phi is not None
 
-    def on_checkpoint(self, msg: String) -> None:
-        try:
-            path = parse_checkpoint_announcement(msg)
-            learner, _ = load_learner(path, self.env)
-            if learner.config.embedding_dim != self.learner.config.embedding_dim:
-                raise CheckpointError(f"checkpoint {path} has {learner.config.embedding_dim}-d "
-                                      f"representations, "
-                                      f"expected {self.learner.config.embedding_dim}")
-        except (ContractError, CheckpointError, ValueError) as err:
-            self.reject("checkpoint", f"expected a readable {self.env} checkpoint; keeping "
-                                      f"{self.checkpoint_path}: {err}")
-            return
-        self.counters["checkpoints_received"] += 1
-        self.pending_learner = (path, learner)
-        if self.ended:
-            self.swap_checkpoint()
+    # --- checkpoints (EpisodeNode switches them at episode boundaries) ------------------------
+    def load_checkpoint(self, path: str):
+        learner, _ = load_learner(path, self.env)
+        if learner.config.embedding_dim != self.learner.config.embedding_dim:
+            raise CheckpointError(f"checkpoint {path} has {learner.config.embedding_dim}-d representations, "
+                                  f"expected {self.learner.config.embedding_dim}")
+        return learner
 
-    def swap_checkpoint(self) -> None:
-        if self.pending_learner is not None:
-            self.checkpoint_path, self.learner = self.pending_learner
-            self.pending_learner = None
-            self.counters["checkpoint_loads"] += 1
-            self.get_logger().info(f"now acting with {self.checkpoint_path}")
+    def use_checkpoint(self, learner) -> None:
+        self.learner = learner
+        self.get_logger().info(f"now acting with {self.checkpoint_path}")
 
     def on_episode(self, msg: DiagnosticStatus) -> None:
         if self.follow_episode(msg) != EPISODE_START:

@@ -11,8 +11,9 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from msg_bridge.contract import (EPISODE_END, EPISODE_START, counters_status, diagnostics_array,
-                                 parse_episode_event)
+                                 parse_checkpoint_announcement, parse_episode_event)
 from msg_bridge.errors import ContractError
+from mpr_ros.checkpoint import CheckpointError
 from msg_bridge.qos import DIAGNOSTICS_QOS
 
 
@@ -57,10 +58,12 @@ class CountedNode(Node):
 
 
 class EpisodeNode(CountedNode):
-    """A CountedNode that follows the bridge's episodes (encoder_node, agent_node).
+    """A CountedNode that follows the bridge's episodes and reloads its checkpoint (encoder_node, agent_node).
 
-    Keeps the current episode id and length and whether it ended; a new checkpoint is switched in
-    (``swap_checkpoint``) at an episode boundary, so one episode runs on one checkpoint.
+    Keeps the current episode id and length and whether it ended. An announced checkpoint is loaded and
+    validated at once (``load_checkpoint``; a bad one is rejected and the old one stays) and switched in
+    (``use_checkpoint``) at the next episode boundary, so one episode runs on one checkpoint. Subclasses set
+    ``env`` and ``checkpoint_path``.
     """
 
     def __init__(self, name: str, **kwargs):
@@ -68,9 +71,38 @@ class EpisodeNode(CountedNode):
         self.episode: int | None = None
         self.episode_length = 0
         self.ended = True
+        self.pending_checkpoint: tuple[str, object] | None = None
+
+    def load_checkpoint(self, path: str):
+        """What this node runs, loaded from path; raises CheckpointError or ValueError when unusable."""
+        raise NotImplementedError
+
+    def use_checkpoint(self, loaded) -> None:
+        """Start running what load_checkpoint returned."""
+        raise NotImplementedError
+
+    def on_checkpoint(self, msg) -> None:
+        try:
+            path = parse_checkpoint_announcement(msg)
+            loaded = self.load_checkpoint(path)
+        except (ContractError, CheckpointError, ValueError) as err:
+            self.reject("checkpoint", f"expected a readable {self.env} checkpoint; keeping "
+                                      f"{self.checkpoint_path}: {err}")
+            return
+        self.counters["checkpoints_received"] += 1
+        self.pending_checkpoint = (path, loaded)
+        if self.ended:
+            self.swap_checkpoint()
+        else:
+            self.get_logger().info(f"checkpoint {path} loaded; switching at the next episode start")
 
     def swap_checkpoint(self) -> None:
-        """Switch to a checkpoint announced during the episode; the nodes override it."""
+        if self.pending_checkpoint is None:
+            return
+        self.checkpoint_path, loaded = self.pending_checkpoint
+        self.pending_checkpoint = None
+        self.use_checkpoint(loaded)
+        self.counters["checkpoint_loads"] += 1
 
     def follow_episode(self, msg) -> str | None:
         """Check an episode event against the current episode and move on with it.

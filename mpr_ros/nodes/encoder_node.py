@@ -19,7 +19,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from std_msgs.msg import Float64MultiArray, String
 
 from msg_bridge.contract import (EPISODE_START, StepData, nearest_opponent_status, pack_step,
-                                 parse_checkpoint_announcement, unpack_step)
+                                 unpack_step)
 from msg_bridge.errors import ContractError
 from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
 from mpr_ros.checkpoint import CheckpointError
@@ -34,12 +34,11 @@ class EncoderNode(EpisodeNode):
 
     def __init__(self):
         super().__init__("encoder_node")
-        path = declare(self, "checkpoint", "", "Checkpoint file (.safetensors); empty = the checkpoint "
-                                               "shipped "
-                                               "in the package (mpr_ros/data/push_mpr_nors.safetensors).")
+        path = declare(self, "checkpoint", "",
+                       "Checkpoint file (.safetensors); empty = the checkpoint shipped in the package "
+                       "(mpr_ros/data/push_mpr_nors.safetensors).")
         self.env = declare(self, "env", "push", "Env the observations come from; checkpoints of another env "
-                                                "are "
-                                                "rejected.")
+                                                "are rejected.")
         self.novelty_threshold = declare(self, "novelty_threshold", 0.0,
                                          "Distance to the nearest reference beyond which the opponent is "
                                          "'unknown'; 0 = the checkpoint's largest d2 between training "
@@ -47,7 +46,6 @@ class EncoderNode(EpisodeNode):
         self.spec = env_spec(self.env)
         self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
         self.encoder = self.load(self.checkpoint_path)
-        self.pending_encoder: tuple[str, EpisodeEncoder] | None = None
         self.z_labels = tuple(f"z_{i}" for i in range(self.encoder.embedding_dim))
 
         self.rep_pub = self.create_publisher(Float64MultiArray, "representation", STEP_QOS)
@@ -70,31 +68,16 @@ class EncoderNode(EpisodeNode):
             raise CheckpointError(f"checkpoint {path} has no reference representations")
         return EpisodeEncoder(learner, metadata, self.novelty_threshold)
 
-    # --- checkpoints -------------------------------------------------------------------------
-    def on_checkpoint(self, msg: String) -> None:
-        try:
-            path = parse_checkpoint_announcement(msg)
-            encoder = self.load(path)
-            if encoder.embedding_dim != self.encoder.embedding_dim:
-                raise CheckpointError(f"checkpoint {path} has {encoder.embedding_dim}-d representations, "
-                                      f"expected {self.encoder.embedding_dim}")
-        except (ContractError, CheckpointError, ValueError) as err:
-            self.reject("checkpoint", f"expected a readable {self.env} checkpoint; keeping "
-                                      f"{self.checkpoint_path}: {err}")
-            return
-        self.counters["checkpoints_received"] += 1
-        self.pending_encoder = (path, encoder)
-        if self.ended:
-            self.swap_checkpoint()
-        else:
-            self.get_logger().info(f"checkpoint {path} loaded; switching at the next episode start")
+    # --- checkpoints (EpisodeNode switches them at episode boundaries) ------------------------
+    def load_checkpoint(self, path: str) -> EpisodeEncoder:
+        encoder = self.load(path)
+        if encoder.embedding_dim != self.encoder.embedding_dim:
+            raise CheckpointError(f"checkpoint {path} has {encoder.embedding_dim}-d representations, "
+                                  f"expected {self.encoder.embedding_dim}")
+        return encoder
 
-    def swap_checkpoint(self) -> None:
-        if self.pending_encoder is None:
-            return
-        self.checkpoint_path, self.encoder = self.pending_encoder
-        self.pending_encoder = None
-        self.counters["checkpoint_loads"] += 1
+    def use_checkpoint(self, encoder: EpisodeEncoder) -> None:
+        self.encoder = encoder
         self.counters["processed_since_checkpoint"] = 0
         self.get_logger().info(f"now encoding with {self.checkpoint_path}")
 
