@@ -151,6 +151,11 @@ def run(node_cls, args=None) -> int:
         code = node.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # Ctrl-C shuts the context down under a running take_message, which then raises; that is the
+        # shutdown, not a fault. A RuntimeError while the context is still up is one.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             try:
