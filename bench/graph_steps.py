@@ -1,16 +1,23 @@
 """Lockstep steps/s of the whole graph against raw two-process rclpy ping-pong, in one run.
 
 graph: mpr_ros.launch starts simulator_bridge, encoder_node and agent_node (separate processes); a listener in
-this process timestamps the first episode_start and the last episode_end; steps/s = env steps / that time.
-One lockstep step is observation -> representation -> action -> (joint_action, reward, next observation).
+this process timestamps episode events; steps/s = env steps / time, from the start of episode ``--warmup`` to
+the last episode_end (the first episodes pay for the processes' first calls). One lockstep step is
+observation -> representation -> action -> (joint_action, reward, next observation): three one-way hops.
 ping-pong: this process publishes Float64MultiArray(40) on ping, a second process echoes it on pong
-(reliable, keep_last 1000); round trips/s over N sequential round trips. Goal: graph >= 0.5x ping-pong.
+(reliable, keep_last 1000); round trips/s over N sequential round trips: two one-way hops.
 
-Usage: python bench/graph_steps.py [--episodes 20] [--round-trips 2000] [--out graph_steps.csv]
+Both are measured with each rclpy executor: 'single' (SingleThreadedExecutor, what rclpy.spin uses: the
+plain-rclpy peer of the goal) and 'events' (EventsExecutor, what the graph's nodes use by default). The
+machine is shared and noisy, so ``--rounds`` repeats all four measurements in turn and the ratios are the
+medians over rounds, each ratio taken within one round. Goal: graph (events) >= 0.5x ping-pong (single).
+
+Usage: python bench/graph_steps.py [--rounds 3] [--episodes 60] [--round-trips 3000] [--out graph_steps.csv]
 """
 import argparse
 import csv
 import os
+import statistics
 import subprocess
 import sys
 import threading
@@ -19,6 +26,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+EXECUTORS = ("single", "events")
 
 
 def qos():
@@ -26,7 +34,13 @@ def qos():
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def pong_main() -> int:
+def make_executor(kind: str):
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor() if kind == "events" else SingleThreadedExecutor()
+
+
+def pong_main(kind: str) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from std_msgs.msg import Float64MultiArray
@@ -34,8 +48,11 @@ def pong_main() -> int:
     node = rclpy.create_node("bench_pong")
     pub = node.create_publisher(Float64MultiArray, "pong", qos())
     node.create_subscription(Float64MultiArray, "ping", pub.publish, qos())
+    executor = make_executor(kind)
+    executor.add_node(node)
     try:
-        rclpy.spin(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -44,12 +61,14 @@ def pong_main() -> int:
     return 0
 
 
-def ping_pong(round_trips: int, env: dict) -> float:
+def ping_pong(kind: str, round_trips: int, env: dict) -> float:
     import rclpy
     from std_msgs.msg import Float64MultiArray
-    child = subprocess.Popen([sys.executable, __file__, "--pong"], env=env)
+    child = subprocess.Popen([sys.executable, __file__, "--pong", kind], env=env)
+    node = rclpy.create_node(f"bench_ping_{kind}")
+    executor = make_executor(kind)
+    executor.add_node(node)
     try:
-        node = rclpy.create_node("bench_ping")
         got = threading.Event()
         pub = node.create_publisher(Float64MultiArray, "ping", qos())
         node.create_subscription(Float64MultiArray, "pong", lambda m: got.set(), qos())
@@ -57,89 +76,140 @@ def ping_pong(round_trips: int, env: dict) -> float:
         deadline = time.monotonic() + 60
         while (pub.get_subscription_count() < 1 or node.count_publishers("pong") < 1) \
                 and time.monotonic() < deadline:
-            rclpy.spin_once(node, timeout_sec=0.05)
-        for _ in range(20):  # warm-up, also waits for the reverse path
-            got.clear()
-            pub.publish(msg)
-            while not got.is_set():
-                rclpy.spin_once(node, timeout_sec=0.5)
+            executor.spin_once(timeout_sec=0.05)
+
+        def trips(n: int) -> None:
+            for _ in range(n):
+                got.clear()
+                pub.publish(msg)
+                while not got.is_set():
+                    executor.spin_once(timeout_sec=0.5)
+        trips(50)  # warm-up, also waits for the reverse path
         t0 = time.perf_counter()
-        for _ in range(round_trips):
-            got.clear()
-            pub.publish(msg)
-            while not got.is_set():
-                rclpy.spin_once(node, timeout_sec=0.5)
-        rate = round_trips / (time.perf_counter() - t0)
-        node.destroy_node()
-        return rate
+        trips(round_trips)
+        return round_trips / (time.perf_counter() - t0)
     finally:
+        executor.shutdown()
+        node.destroy_node()
         child.terminate()
         child.wait(timeout=10)
 
 
-def graph(episodes: int, env: dict) -> tuple[float, int]:
+def graph(kind: str, episodes: int, warmup: int, env: dict) -> tuple[float, int]:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
     from msg_bridge.contract import EPISODE_END, EPISODE_START, parse_episode_event
     from msg_bridge.qos import EVENT_QOS
-    node = rclpy.create_node("bench_graph", namespace="/bench")
-    times = {"start": None, "end": None, "steps": 0, "ended": 0}
+    ns = f"/bench_{kind}"
+    node = rclpy.create_node("bench_graph", namespace=ns)
+    seen = {"start": None, "end": None, "steps": 0, "ended": 0}
 
     def on_episode(msg):
         ev = parse_episode_event(msg)
-        if ev["kind"] == EPISODE_START and times["start"] is None:
-            times["start"] = time.perf_counter()
+        if ev["kind"] == EPISODE_START and ev["episode"] == warmup:
+            seen["start"] = time.perf_counter()
         elif ev["kind"] == EPISODE_END:
-            times["end"] = time.perf_counter()
-            times["steps"] += ev["steps"]
-            times["ended"] += 1
+            seen["ended"] += 1
+            if ev["episode"] >= warmup:
+                seen["end"] = time.perf_counter()
+                seen["steps"] += ev["steps"]
     node.create_subscription(DiagnosticStatus, "episode", on_episode, EVENT_QOS)
+    # the bridge does not wait for this listener (it counts encoder and agent); it has seconds to match
+    # while the nodes start, and only the episodes after the warm-up count
     launcher = subprocess.Popen([sys.executable, "-m", "mpr_ros.launch", "--episodes", str(episodes),
-                                 "--ns", "/bench", "--no-monitor", "--opponents", "train"],
+                                 "--ns", ns, "--no-monitor", "--opponents", "train", "--executor", kind],
                                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     while launcher.poll() is None:
         rclpy.spin_once(node, timeout_sec=0.05)
     for _ in range(20):
         rclpy.spin_once(node, timeout_sec=0.05)
     node.destroy_node()
-    if launcher.returncode != 0 or times["ended"] < episodes:
+    if launcher.returncode != 0 or seen["ended"] < episodes - warmup or seen["start"] is None:
         raise RuntimeError(f"graph run failed: launcher exit {launcher.returncode}, "
-                           f"{times['ended']} episodes")
-    return times["steps"] / (times["end"] - times["start"]), times["steps"]
+                           f"{seen['ended']} of {episodes} episodes seen")
+    return seen["steps"] / (seen["end"] - seen["start"]), seen["steps"]
+
+
+def measure_main(args, env: dict) -> int:
+    """One measurement in a process of its own (no rclpy state shared between measurements); prints
+    'rate steps'."""
+    import rclpy
+    what, kind = args.measure.split(":")
+    rclpy.init()
+    try:
+        if what == "ping_pong":
+            rate, steps = ping_pong(kind, args.round_trips, env), args.round_trips
+        else:
+            rate, steps = graph(kind, args.episodes, args.warmup, env)
+    finally:
+        rclpy.try_shutdown()
+    print(f"{rate} {steps}")
+    return 0
+
+
+def run_measure(what: str, args, env: dict) -> tuple[float, int]:
+    out = subprocess.run([sys.executable, __file__, "--measure", what, "--episodes", str(args.episodes),
+                          "--warmup", str(args.warmup), "--round-trips", str(args.round_trips)],
+                         env=env, check=True, stdout=subprocess.PIPE, text=True).stdout.split()
+    return float(out[-2]), int(out[-1])
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--episodes", type=int, default=20, help="graph episodes (25 steps each)")
-    p.add_argument("--round-trips", type=int, default=2000)
-    p.add_argument("--pong", action="store_true", help=argparse.SUPPRESS)
-    p.add_argument("--out", type=Path, help="append the figures to this CSV")
+    p.add_argument("--rounds", type=int, default=3, help="repetitions of the four measurements")
+    p.add_argument("--episodes", type=int, default=60, help="graph episodes per run (25 steps each)")
+    p.add_argument("--warmup", type=int, default=2, help="graph episodes left out of the timing")
+    p.add_argument("--round-trips", type=int, default=3000)
+    p.add_argument("--pong", choices=EXECUTORS, help=argparse.SUPPRESS)
+    p.add_argument("--measure", choices=[f"{m}:{k}" for m in ("ping_pong", "graph") for k in EXECUTORS],
+                   help=argparse.SUPPRESS)
+    p.add_argument("--out", type=Path, help="append one row per round to this CSV")
     args = p.parse_args(argv)
     if args.pong:
-        return pong_main()
+        return pong_main(args.pong)
     env = dict(os.environ)
     paths = [x for x in env.get("PYTHONPATH", "").split(os.pathsep) if x]
     env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + paths)
-    import rclpy
-    rclpy.init()
-    try:
-        pp = ping_pong(args.round_trips, env)
-        steps_s, steps = graph(args.episodes, env)
-    finally:
-        rclpy.try_shutdown()
-    ratio = steps_s / pp
-    print(f"raw rclpy ping-pong, two processes, Float64MultiArray(40), reliable: {pp:8.0f} round trips/s")
-    print(f"graph lockstep (bridge + encoder + agent processes), {steps} steps:   {steps_s:8.0f} steps/s")
-    print(f"ratio {ratio:.2f}x (goal >= 0.5x)")
+    if args.measure:
+        return measure_main(args, env)
+    if args.rounds < 1 or args.episodes <= args.warmup or args.round_trips < 1:
+        p.error("--rounds >= 1, --episodes > --warmup and --round-trips >= 1 are required")
+    rows = []
+    for r in range(args.rounds):
+        row = {"round": r}
+        for kind in EXECUTORS:
+            row[f"ping_pong_{kind}_round_trips_s"] = round(run_measure(f"ping_pong:{kind}", args, env)[0], 1)
+        for kind in EXECUTORS:
+            rate, steps = run_measure(f"graph:{kind}", args, env)
+            row[f"graph_{kind}_steps_s"] = round(rate, 1)
+        row["graph_steps"] = int(steps)
+        row["ratio_events_vs_single"] = round(row["graph_events_steps_s"]
+                                              / row["ping_pong_single_round_trips_s"], 3)
+        row["ratio_events_vs_events"] = round(row["graph_events_steps_s"]
+                                              / row["ping_pong_events_round_trips_s"], 3)
+        row["ratio_single_vs_single"] = round(row["graph_single_steps_s"]
+                                              / row["ping_pong_single_round_trips_s"], 3)
+        rows.append(row)
+        print(", ".join(f"{k} {v}" for k, v in row.items()), flush=True)
+
+    def med(key):
+        return statistics.median(row[key] for row in rows)
+    print(f"\nmedians over {len(rows)} rounds ({rows[0]['graph_steps']} timed graph steps per run):")
+    for kind in EXECUTORS:
+        print(f"  raw rclpy ping-pong, {kind:6s} executor: {med(f'ping_pong_{kind}_round_trips_s'):8.0f} "
+              "round trips/s")
+    for kind in EXECUTORS:
+        print(f"  graph lockstep,      {kind:6s} executor: {med(f'graph_{kind}_steps_s'):8.0f} steps/s")
+    print(f"  graph (events) / ping-pong (single): {med('ratio_events_vs_single'):.2f}x (goal >= 0.5x)")
+    print(f"  graph (events) / ping-pong (events): {med('ratio_events_vs_events'):.2f}x")
+    print(f"  graph (single) / ping-pong (single): {med('ratio_single_vs_single'):.2f}x")
     if args.out:
-        row = {"ping_pong_round_trips_s": round(pp, 1), "graph_steps_s": round(steps_s, 1),
-               "graph_steps": steps, "ratio": round(ratio, 3)}
         new = not args.out.exists()
         with open(args.out, "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(row))
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
             if new:
                 w.writeheader()
-            w.writerow(row)
+            w.writerows(rows)
     return 0
 
 

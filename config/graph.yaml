@@ -1,8 +1,11 @@
 # ROS 2 parameter file of the default graph (namespace /mpr): ros2 run mpr_ros <node> --ros-args
 #   -r __ns:=/mpr --params-file config/graph.yaml   (the keys below match nodes in any namespace)
 # Defaults as declared by the nodes; the README's topic table lists what each topic carries.
+# (No '/**:' block: rcl files -p overrides under '/**', and a '/**' block of the file would then be
+# overridden by the node blocks below, so -p would stop working.)
 /**/simulator_bridge:
   ros__parameters:
+    executor: events         # 'events' (rclpy's EventsExecutor) or 'single' (SingleThreadedExecutor)
     env: push
     opponents: test          # 'train', 'test' (d = 0.5) or a comma list of d such as '0.1,0.3'
     seed: 0
@@ -14,11 +17,13 @@
     publish_clock: true
 /**/encoder_node:
   ros__parameters:
+    executor: events         # 'events' (rclpy's EventsExecutor) or 'single' (SingleThreadedExecutor)
     env: push
     checkpoint: ""           # empty = the shipped mpr_ros/data/push_mpr_nors.safetensors
     novelty_threshold: 0.0   # 0 = the checkpoint's largest d2 between training opponents
 /**/agent_node:
   ros__parameters:
+    executor: events         # 'events' (rclpy's EventsExecutor) or 'single' (SingleThreadedExecutor)
     env: push
     checkpoint: ""
     epsilon: 0.0

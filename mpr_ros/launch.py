@@ -141,7 +141,7 @@ class Launcher:
 
 
 def node_params(args, name: str, checkpoint: str) -> list[str]:
-    p = {"env": args.env}
+    p = {"env": args.env, "executor": args.executor}
     if name == "simulator_bridge":
         p.update(opponents=args.opponents, seed=args.seed, episodes=args.episodes,
                  min_subscribers=args.min_subscribers or (3 if args.train else 2))
@@ -172,6 +172,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the env, opponent draw and agent (default 0)")
     p.add_argument("--episodes", type=int, default=10, help="episodes before the bridge is done; 0 = forever")
     p.add_argument("--epsilon", type=float, default=0.0, help="agent's epsilon (default 0: greedy)")
+    p.add_argument("--executor", choices=("events", "single"), default="events",
+                   help="rclpy executor of every node: events (EventsExecutor, default) or single "
+                        "(SingleThreadedExecutor)")
     p.add_argument("--ns", default="/mpr", help="namespace of every node (default /mpr)")
     p.add_argument("--params-file", type=Path, help="ROS parameter file (default: the package's graph.yaml)")
     p.add_argument("--train", action="store_true", help="also run trainer_node (online training)")

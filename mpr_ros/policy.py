@@ -8,7 +8,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from mpr_ros.checkpoint import CheckpointError, load_checkpoint
 from mpr_ros.encoder import PhiStepper
@@ -115,10 +114,3 @@ class EpisodeEncoder:
             return None
         label, dist = nearest_opponent(z, self.references, self.labels, np.inf)
         return Reading(label, dist, dist > self.novelty_threshold)
-
-
-def act(learner: DQN, obs: np.ndarray, z: np.ndarray | None, epsilon: float, rng: np.random.Generator) -> int:
-    """One epsilon-greedy action for one observation and its representation (float32, as phi gave it)."""
-    obs32 = np.asarray(obs, dtype=np.float32).reshape(1, -1)
-    zt = None if z is None else torch.as_tensor(np.asarray(z, dtype=np.float32).reshape(1, -1))
-    return int(learner.act(obs32, zt, epsilon, rng)[0])

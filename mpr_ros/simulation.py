@@ -11,9 +11,9 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-import torch
 
 from mpr_ros.encoder import PhiStepper
+from mpr_ros.learners.dqn import Actor
 from mpr_ros.envs import push
 
 
@@ -138,19 +138,19 @@ def evaluate_in_process(learner, sim: Simulation, episodes: int, epsilon: float 
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     stepper = PhiStepper(learner.phi) if learner.phi is not None else None
+    actor = Actor(learner)
     returns = []
     for _ in range(episodes):
         _, _, obs = sim.start_episode()
         state, total = None, 0.0
         for t in range(sim.episode_length + 1):
-            obs32 = np.asarray(obs, dtype=np.float32)[None]
+            obs32 = np.asarray(obs, dtype=np.float32)
             z = None
             if stepper is not None:
-                z, state = stepper.step(obs32[0], state)
-                z = torch.as_tensor(z[None])
+                z, state = stepper.step(obs32, state)
             if t == sim.episode_length:
                 break
-            action = int(learner.act(obs32, z, epsilon, rng)[0])
+            action = actor.act(obs32, z, epsilon, rng)
             obs, _, reward, _ = sim.step(action)
             total += reward
         returns.append(total)

@@ -14,6 +14,7 @@ KeyValue values; floats are written with ``repr`` so they parse back bit for bit
 from __future__ import annotations
 
 import array
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Sequence
@@ -66,23 +67,37 @@ def _check_labels(labels: Sequence[str]) -> tuple[str, ...]:
     return labels
 
 
+@functools.lru_cache(maxsize=64)
+def _layout_label(labels: tuple[str, ...]) -> str:
+    """The layout label for checked labels; a graph packs a handful of label sets every step, so the
+    check and the join run once per set."""
+    return ",".join(ID_LABELS + _check_labels(labels))
+
+
 def pack_step(episode: int, step: int, labels: Sequence[str], values) -> Float64MultiArray:
     """Float64MultiArray for (episode, step) and the labelled values (finite, one per label)."""
     episode, step = _check_id("episode", episode), _check_id("step", step)
-    labels = _check_labels(labels)
+    labels = tuple(labels)
+    label = _layout_label(labels)
     vals = np.asarray(values, dtype=np.float64).reshape(-1)
     if vals.shape[0] != len(labels):
         raise ContractError("wrong_length", f"{len(labels)} labels {labels} but {vals.shape[0]} values")
-    if not np.all(np.isfinite(vals)):
+    if not np.isfinite(vals).all():
         raise ContractError("non_finite", f"values must be finite, got {vals.tolist()}")
     n = len(labels) + 2
     msg = Float64MultiArray()
-    msg.layout = MultiArrayLayout(
-        dim=[MultiArrayDimension(label=",".join(ID_LABELS + labels), size=n, stride=n)], data_offset=0)
+    msg.layout = MultiArrayLayout(dim=[MultiArrayDimension(label=label, size=n, stride=n)], data_offset=0)
     data = array.array("d", (float(episode), float(step)))
     data.frombytes(vals.tobytes())
     msg.data = data
     return msg
+
+
+@functools.lru_cache(maxsize=64)
+def _split_label(label: str) -> tuple[str, ...] | None:
+    """The value labels of a layout label, or None when it does not start with 'episode,step'."""
+    parts = tuple(label.split(","))
+    return parts[2:] if parts[:2] == ID_LABELS else None
 
 
 def step_labels(msg: Float64MultiArray) -> tuple[str, ...]:
@@ -90,11 +105,15 @@ def step_labels(msg: Float64MultiArray) -> tuple[str, ...]:
     dims = msg.layout.dim
     if len(dims) != 1:
         raise ContractError("bad_layout", f"expected one layout dimension, got {len(dims)}")
-    parts = tuple(dims[0].label.split(","))
-    if parts[:2] != ID_LABELS:
+    labels = _split_label(dims[0].label)
+    if labels is None:
         raise ContractError("bad_layout", f"layout label must start with 'episode,step', got "
                                           f"{dims[0].label!r}")
-    return parts[2:]
+    return labels
+
+
+def _is_id(x: float) -> bool:
+    return 0.0 <= x < MAX_ID and x == math.floor(x)  # False for NaN as well
 
 
 def unpack_step(msg: Float64MultiArray, expected_labels: Sequence[str] | None = None) -> StepData:
@@ -114,16 +133,15 @@ def unpack_step(msg: Float64MultiArray, expected_labels: Sequence[str] | None = 
     if n != len(labels) + 2:
         raise ContractError("wrong_length", f"expected {len(labels) + 2} values (episode, step, {labels}), "
                                             f"got {n}")
-    data = np.array(msg.data, dtype=np.float64)
-    ids = data[:2]
-    if not np.all(np.isfinite(ids)) or np.any(ids != np.floor(ids)) or np.any(ids < 0) \
-            or np.any(ids >= MAX_ID):
-        raise ContractError("bad_id", f"episode and step must be integers in [0, 2**53), got {ids.tolist()}")
-    values = data[2:].copy()
-    if not np.all(np.isfinite(values)):
+    episode, step = float(msg.data[0]), float(msg.data[1])
+    if not (_is_id(episode) and _is_id(step)):
+        raise ContractError("bad_id", f"episode and step must be integers in [0, 2**53), got "
+                                      f"{[episode, step]}")
+    values = np.array(msg.data[2:], dtype=np.float64)
+    if not np.isfinite(values).all():
         raise ContractError("non_finite", f"values must be finite, got {values.tolist()}")
     values.setflags(write=False)
-    return StepData(int(ids[0]), int(ids[1]), labels, values)
+    return StepData(int(episode), int(step), labels, values)
 
 
 # --- episode events -------------------------------------------------------------------------

@@ -43,6 +43,7 @@ Choices (the paper gives no numbers; values in the spirit of MPE simple_tag)
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -144,9 +145,9 @@ def _as_actions(action: object, num_envs: int, name: str) -> np.ndarray:
     arr = np.asarray(action)
     if arr.shape != (num_envs,):
         raise ValueError(f"{name} must have shape ({num_envs},), got shape {arr.shape}")
-    if not np.issubdtype(arr.dtype, np.integer):
+    if arr.dtype.kind not in "iu":
         raise ValueError(f"{name} must be integers in 0..{NUM_ACTIONS - 1}, got dtype {arr.dtype}")
-    if num_envs and (arr.min() < 0 or arr.max() >= NUM_ACTIONS):
+    if num_envs and not ((arr >= 0) & (arr < NUM_ACTIONS)).all():
         raise ValueError(f"{name} must be in 0..{NUM_ACTIONS - 1}, got values in [{arr.min()}, {arr.max()}]")
     return arr
 
@@ -243,7 +244,9 @@ class PushBatch:
         return ego_obs, opp_obs, self.attacker_reward(), self.t >= c.episode_length
 
 
-def _check_threshold(d: object) -> np.ndarray:
+def _check_threshold(d: object) -> np.ndarray | np.float64:
+    if type(d) is float and math.isfinite(d) and d >= 0:  # a Defender's own d, checked every step
+        return np.float64(d)
     arr = np.asarray(d, dtype=np.float64)
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):
         raise ValueError(f"defender threshold d must be finite and >= 0, got {d!r}")

@@ -77,6 +77,47 @@ class QNetwork(nn.Module):
         return self.body(x)
 
 
+class QStepper:
+    """The Q-network for one observation at a time, in float32 numpy, with the weights of a trained QNetwork.
+
+    As for PhiStepper: for a batch of one, torch spends most of a forward pass on dispatch, and agent_node
+    pays it once per step of the lockstep. The graph and its in-process reference both act with this class;
+    test/test_dqn.py holds it to QNetwork.forward.
+    """
+
+    def __init__(self, q: QNetwork):
+        w = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in q.state_dict().items()}
+        names = ["fc1", "body.0", "body.2", "body.4"]
+        self._layers = [(w[f"{n}.weight"].T.copy(), w[f"{n}.bias"]) for n in names]
+        self.embedding_dim = q.embedding_dim
+
+    def values(self, obs: np.ndarray, z: np.ndarray | None = None) -> np.ndarray:
+        """Q-values (num_actions,) for one observation (obs_dim,) and its representation (embedding_dim,)."""
+        (w1, b1), (w2, b2), (w3, b3), (w4, b4) = self._layers
+        x = np.maximum(np.asarray(obs, np.float32) @ w1 + b1, 0.0)
+        if self.embedding_dim:
+            x = np.concatenate((x, np.asarray(z, np.float32)))
+        x = np.maximum(x @ w2 + b2, 0.0)
+        x = np.maximum(x @ w3 + b3, 0.0)
+        return x @ w4 + b4
+
+
+class Actor:
+    """The ego's epsilon-greedy choice for one observation and its representation (float32, as phi gave it),
+    with the Q-network of the learner in numpy (QStepper)."""
+
+    def __init__(self, learner: "DQN"):
+        self.q = QStepper(learner.q)
+        self.num_actions = learner.num_actions
+
+    def act(self, obs: np.ndarray, z: np.ndarray | None, epsilon: float, rng: np.random.Generator) -> int:
+        greedy = int(np.argmax(self.q.values(np.asarray(obs, np.float32).reshape(-1), z)))
+        # the same two draws as DQN.act for a batch of one, so a seed gives the same actions either way
+        explore = rng.random(1)[0] < epsilon
+        random_action = int(rng.integers(0, self.num_actions, 1)[0])
+        return random_action if explore else greedy
+
+
 def linear_schedule(start_e: float, end_e: float, duration: float, t: int) -> float:
     slope = (end_e - start_e) / max(duration, 1.0)
     return max(slope * t + start_e, end_e)

@@ -8,6 +8,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
 from msg_bridge.contract import (EPISODE_END, EPISODE_START, counters_status, diagnostics_array,
@@ -15,6 +16,8 @@ from msg_bridge.contract import (EPISODE_END, EPISODE_START, counters_status, di
 from msg_bridge.errors import ContractError
 from mpr_ros.checkpoint import CheckpointError
 from msg_bridge.qos import DIAGNOSTICS_QOS
+
+EXECUTORS = {"events": EventsExecutor, "single": SingleThreadedExecutor}
 
 
 def declare(node: Node, name: str, default, description: str, dynamic_typing: bool = False):
@@ -38,6 +41,13 @@ class CountedNode(Node):
         self.counters: collections.Counter = collections.Counter(rejected=0)
         self.done = False
         self.exit_code = 0
+        self.executor_kind = declare(
+            self, "executor", "events",
+            "rclpy executor that spins this node: 'events' (rclpy.experimental.EventsExecutor, whose wait "
+            "and dispatch run in C++; the lockstep's hops cost about half) or 'single' "
+            "(SingleThreadedExecutor).")
+        if self.executor_kind not in EXECUTORS:
+            raise ValueError(f"executor must be one of {sorted(EXECUTORS)}, got {self.executor_kind!r}")
         self._diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
         self._diag_timer = self.create_timer(1.0, self.publish_diagnostics)
 
@@ -144,7 +154,7 @@ def run(node_cls, args=None) -> int:
     code = 0
     try:
         node = node_cls()
-        executor = SingleThreadedExecutor()
+        executor = EXECUTORS[node.executor_kind]()
         executor.add_node(node)
         while rclpy.ok() and not node.done:
             executor.spin_once(timeout_sec=0.1)
