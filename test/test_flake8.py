@@ -1,10 +1,10 @@
-"""flake8 over the package, the tests and the benchmarks (config: setup.cfg [flake8], max-line-length 110)."""
+"""flake8 over the package, tests, benchmarks and tools (config: setup.cfg [flake8], max-line-length 110)."""
 from pathlib import Path
 import subprocess
 import sys
 
 REPO = Path(__file__).resolve().parents[1]
-TARGETS = ['setup.py', 'mpr_ros', 'msg_bridge', 'test', 'bench']
+TARGETS = ['setup.py', 'mpr_ros', 'msg_bridge', 'test', 'bench', 'tools']
 
 
 def test_flake8():
