@@ -3,10 +3,13 @@ phi and for the nearest-known-opponent readout.
 
 Plays ``--episodes`` episodes against the four training defenders (drawn uniformly, as in training) with a
 given ego, and cross-validates classifiers (scikit-learn) that predict the defender from
-  - the ego's whole observation history (what phi reads),
-  - the defender's action sequence (what d2's joint-action tables count).
-If a gradient-boosted classifier on the full history stays near chance (1/4), no encoder of that history can
-place an episode nearest its own opponent, and the readout of an unseen opponent is chance as well.
+  - the ego's whole observation history, raw (what phi reads),
+  - the defender's action sequence (what d2's joint-action tables count),
+  - features of the defender's motion computed from that history by hand: per step, the cosine between the
+    defender's displacement and the directions to the target and to the attacker (the defender's rule picks
+    one of the two by the attacker's distance to the target, which is the third feature).
+Generic classifiers near chance (1/4) on the raw history but well above it on the motion features say the
+information is in the episode but takes an encoder that finds it.
 
     python tools/opponent_separability.py --ego shipped --out results/push_separability
     python tools/opponent_separability.py --ego random  --out results/push_separability
@@ -57,6 +60,20 @@ def play(ego: str, episodes: int, epsilon: float, seed: int):
     return np.array(obs_hist), np.array(opp_hist), np.array(labels)
 
 
+def motion_features(obs_hist: np.ndarray, obs_dim: int = 6) -> np.ndarray:
+    """Per step: cos(defender displacement, to target), cos(.., to attacker), attacker-target distance."""
+    o = obs_hist.reshape(len(obs_hist), -1, obs_dim)
+    target_rel, defender_rel = o[:, :, 0:2], o[:, :, 2:4]  # both relative to the attacker
+    defender = defender_rel - target_rel  # relative to the target
+    attacker = -target_rel
+    moved = np.diff(defender, axis=1)
+
+    def cos(a, b):
+        return (a * b).sum(-1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1) + 1e-9)
+    return np.concatenate([cos(moved, -defender[:, :-1]), cos(moved, (attacker - defender)[:, :-1]),
+                           np.linalg.norm(attacker[:, :-1], axis=-1)], axis=1)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--ego", choices=("shipped", "random"), default="shipped",
@@ -77,14 +94,22 @@ def main(argv=None) -> int:
     cv = StratifiedKFold(args.folds, shuffle=True, random_state=args.seed)
     result = {"config": vars(args) | {"out": str(args.out)}, "chance": 1 / len(set(labels)),
               "episodes_per_label": {k: int(v) for k, v in zip(*np.unique(labels, return_counts=True))}}
-    for name, X in (("observation_history", obs), ("opponent_actions", opp)):
+    for name, X in (("observation_history", obs), ("opponent_actions", opp),
+                    ("defender_motion_features", motion_features(obs))):
         for clf_name, clf in (("logistic_regression", LogisticRegression(max_iter=3000)),
                               ("gradient_boosting", HistGradientBoostingClassifier(random_state=args.seed))):
             acc = cross_val_score(clf, X, labels, cv=cv)
             result[f"{name}/{clf_name}"] = {"mean": round(float(acc.mean()), 4),
                                             "folds": [round(float(a), 4) for a in acc]}
-            print(f"{args.ego} ego, {name:20s} {clf_name:20s} accuracy {acc.mean():.3f} "
+            print(f"{args.ego} ego, {name:24s} {clf_name:20s} accuracy {acc.mean():.3f} "
                   f"(chance {result['chance']:.2f})", flush=True)
+        extremes = np.isin(labels, ["d=0.1", "d=1"])
+        acc = cross_val_score(HistGradientBoostingClassifier(random_state=args.seed), X[extremes],
+                              labels[extremes], cv=cv)
+        key = f"{name}/gradient_boosting/d=0.1_vs_d=1"
+        result[key] = {"mean": round(float(acc.mean()), 4), "chance": 0.5}
+        print(f"{args.ego} ego, {name:24s} d=0.1 vs d=1 only     accuracy {acc.mean():.3f} (chance 0.50)",
+              flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / f"{args.ego}.json").write_text(json.dumps(result, indent=2) + "\n")
     return 0
