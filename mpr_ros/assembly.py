@@ -23,6 +23,7 @@ class _Pending:
     label: str | None = None
     episode_length: int | None = None
     steps: int | None = None
+    ret: float | None = None
     ended: bool = False
     obs: dict[int, np.ndarray] = field(default_factory=dict)
     joint: dict[int, tuple[int, int]] = field(default_factory=dict)
@@ -103,7 +104,8 @@ class EpisodeAssembler:
         p.joint[step] = (int(ego), int(opponent))
         return self._maybe_finish(episode)
 
-    def end(self, episode: int, steps: int, status: str = "complete") -> str | None:
+    def end(self, episode: int, steps: int, status: str = "complete",
+            ret: float | None = None) -> str | None:
         p = self.pending.get(episode)
         if p is None or p.label is None:
             if episode in self.done:
@@ -111,7 +113,7 @@ class EpisodeAssembler:
             return self._reject("unknown_episode", f"episode_end for episode {episode}, never started")
         if p.ended:
             return self._reject("duplicate_event", f"episode_end for episode {episode} seen before")
-        p.ended, p.steps = True, steps
+        p.ended, p.steps, p.ret = True, steps, ret
         # older episodes that are still missing records will not get them any more
         for older in [e for e in self.pending if e < episode]:
             self._drop(older)
@@ -134,7 +136,7 @@ class EpisodeAssembler:
                 and all(s in p.joint for s in range(t)):
             joint = np.array([p.joint[s] for s in range(t)], dtype=np.int64).reshape(t, 2)
             self.completed.append(Episode(np.stack([p.obs[s] for s in range(t + 1)]), joint[:, 0],
-                                          joint[:, 1], p.label, episode))
+                                          joint[:, 1], p.label, episode, p.ret))
             del self.pending[episode]
             self.done.add(episode)
             self.counters["episodes_complete"] += 1

@@ -67,6 +67,8 @@ class Episode:
     """The opponent's label, e.g. "d=0.3" (Defender.label)."""
     episode_id: int | None = None
     """Where the episode came from (episode id of a graph run or a bag), for messages only."""
+    ret: float | None = None
+    """The ego's return, when known (the episode_end event's); fitting does not use it."""
 
 
 @dataclass(frozen=True)
@@ -180,7 +182,7 @@ def check_episodes(episodes: Sequence[Episode], what: str = "episodes") -> list[
             raise ValueError(f"{name}: observations have shape {obs.shape}, but {what}[0] has {shape}; "
                              f"all episodes of one fit must have the same length and obs_dim")
         out.append(Episode(obs, actions.astype(np.int64), opp.astype(np.int64), ep.label.strip(),
-                           ep.episode_id))
+                           ep.episode_id, ep.ret))
     return out
 
 

@@ -16,3 +16,7 @@ class ContractError(BridgeError):
     def __init__(self, reason: str, message: str):
         super().__init__(message)
         self.reason = reason
+
+
+class BagError(BridgeError):
+    """A bag that cannot be written or read as asked: the message names the file and what was expected."""

@@ -1,0 +1,188 @@
+"""Episodes from bags: the topic contract read back through the online trainer's EpisodeAssembler.
+
+    found = load_episodes(["bags/"], env="push", obs_labels=spec.obs_labels)
+    found.episodes      # mpr_ros.fit.Episode: observations o_0..o_T, joint actions, opponent label, return
+    found.failures      # [(path, message)]: bags that could not be used, each named with its problem
+    found.bags          # per bag: episodes, counters of what was dropped and why, recovery of each file
+
+A bag needs, in one namespace, the contract's ``observation`` and ``joint_action``
+(std_msgs/Float64MultiArray, ``data = [episode, step, values...]`` with a layout label naming them) and
+``episode`` (diagnostic_msgs/DiagnosticStatus episode_start / episode_end). Nothing else is assumed: not the
+writer (ours, rosbags, ``ros2 bag record``), not the namespace (found from the topic names), not the message
+order. Paths may be bag directories, bare .mcap files, or folders searched for both.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Sequence
+
+from msg_bridge.bag.reader import BagReader, Recovery
+from msg_bridge.bag.schema import full_type
+from msg_bridge.contract import EPISODE_START, parse_episode_event, step_labels, unpack_step
+from msg_bridge.errors import BagError, ContractError
+
+FLOAT_ARRAY = "std_msgs/msg/Float64MultiArray"
+STATUS = "diagnostic_msgs/msg/DiagnosticStatus"
+ROLES = {"observation": FLOAT_ARRAY, "joint_action": FLOAT_ARRAY, "episode": STATUS}
+"""Topic (last name component) -> contract type: what an episode is made of."""
+JOINT_ACTION_LABELS = ("ego_action", "opponent_action")
+
+
+@dataclass
+class BagEpisodes:
+    """What one bag gave."""
+
+    path: Path
+    episodes: list = field(default_factory=list)
+    namespace: str = ""
+    obs_labels: tuple[str, ...] = ()
+    counters: dict = field(default_factory=dict)
+    """Episode events, messages and rejections by reason (the assembler's names)."""
+    recovery: list[Recovery] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+    def describe(self) -> str:
+        labels = Counter(e.label for e in self.episodes)
+        text = (f"{self.path}: {len(self.episodes)} episodes "
+                f"({', '.join(f'{k} {v}' for k, v in sorted(labels.items()))}) on {self.namespace or '/'}*")
+        return text + "".join(f"\n  warning: {w}" for w in self.warnings)
+
+
+@dataclass
+class EpisodeSet:
+    bags: list[BagEpisodes] = field(default_factory=list)
+    failures: list[tuple[Path, str]] = field(default_factory=list)
+
+    @property
+    def episodes(self) -> list:
+        return [e for b in self.bags for e in b.episodes]
+
+
+def _is_bag_dir(path: Path) -> bool:
+    return (path / "metadata.yaml").is_file() or any(path.glob(f"{path.name}_*.mcap"))
+
+
+def expand(paths: Iterable) -> list[Path]:
+    """Bags under the given paths: bag directories, bare .mcap files, folders searched for both."""
+    out = []
+    for p in map(Path, paths):
+        if p.is_file() or not p.exists() or _is_bag_dir(p):
+            out.append(p)
+            continue
+        found = sorted(q for q in p.iterdir() if q.suffix == ".mcap" and q.is_file())
+        found += [b for q in sorted(p.iterdir()) if q.is_dir() for b in expand([q])]
+        out.extend(found if found else [p])
+    return out
+
+
+def find_namespace(topics: dict, namespace: str | None, where: Path) -> str:
+    """The namespace holding every contract topic; BagError naming what is there when none or several do."""
+    if namespace is not None:
+        return namespace.rstrip("/")
+    candidates = {name.rsplit("/", 1)[0] for name in topics if name.rsplit("/", 1)[-1] in ROLES}
+    full = sorted(ns for ns in candidates if all(f"{ns}/{role}" in topics for role in ROLES))
+    if not full:
+        have = ", ".join(f"{t} ({i.type})" for t, i in sorted(topics.items())) or "no topics"
+        raise BagError(f"{where}: no namespace holds the mpr_ros topics {', '.join(ROLES)} "
+                       f"(Float64MultiArray, Float64MultiArray, DiagnosticStatus); the bag has {have}")
+    if len(full) > 1:
+        raise BagError(f"{where}: the contract topics appear under several namespaces {full}; choose one "
+                       f"(namespace=... / --namespace)")
+    return full[0]
+
+
+def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = None,
+             namespace: str | None = None) -> BagEpisodes:
+    """Complete, labelled episodes of one bag, or a BagError naming the bag and the problem."""
+    from mpr_ros.assembly import EpisodeAssembler
+
+    reader = BagReader(path)
+    topics = reader.topics
+    out = BagEpisodes(Path(path), recovery=list(reader.recovery))
+    out.warnings += [r.describe() for r in reader.recovery if r.problem]
+    ns = find_namespace(topics, namespace, reader.path)
+    out.namespace = ns
+    names = {f"{ns}/{role}": role for role in ROLES}
+    for name, role in names.items():
+        if name not in topics:
+            raise BagError(f"{reader.path}: no topic {name} ({ROLES[role]})")
+        if full_type(topics[name].type) != ROLES[role]:
+            raise BagError(f"{reader.path}: topic {name} has type {topics[name].type}, the mpr_ros contract "
+                           f"expects {ROLES[role]}")
+    expected = tuple(obs_labels) if obs_labels is not None else None
+    if expected is None:  # the labels the bag's first observation declares
+        for _, msg in reader.decoded([f"{ns}/observation"]):
+            try:
+                expected = step_labels(msg)
+            except ContractError as e:
+                raise BagError(f"{reader.path}: {ns}/observation: {e}") from None
+            break
+        else:
+            raise BagError(f"{reader.path}: {ns}/observation holds no message")
+    assembler = EpisodeAssembler(len(expected))
+    counters: Counter = Counter()
+    first_error: dict[str, str] = {}
+
+    def note(error: str | None, reason: str = "") -> None:
+        if error:
+            first_error.setdefault(reason or "assembly", error)
+
+    for m, msg in reader.decoded(names):
+        role = names[m.topic]
+        counters[f"{role}_messages"] += 1
+        try:
+            if role == "episode":
+                values = {kv.key: kv.value for kv in msg.values}
+                if msg.name == EPISODE_START and not values.get("opponent", "").strip():
+                    counters["episodes_without_label"] += 1
+                    continue
+                ev = parse_episode_event(msg)
+                if env is not None and ev["env"] != env:
+                    counters["episodes_of_other_env"] += 1
+                    first_error.setdefault("env", f"episode {ev['episode']} is of env {ev['env']!r}, "
+                                                  f"expected {env!r}")
+                    continue
+                if ev["kind"] == EPISODE_START:
+                    note(assembler.start(ev["episode"], ev["opponent"], ev["episode_length"]))
+                else:
+                    note(assembler.end(ev["episode"], ev["steps"], ev["status"], ev["return"]))
+            elif role == "observation":
+                s = unpack_step(msg, expected)
+                note(assembler.observation(s.episode, s.step, s.values))
+            else:
+                s = unpack_step(msg, JOINT_ACTION_LABELS)
+                note(assembler.joint_action(s.episode, s.step, s.values[0], s.values[1]))
+        except ContractError as e:
+            counters[f"rejected_{e.reason}"] += 1
+            first_error.setdefault(e.reason, f"{role}: {e}")
+    counters.update(assembler.counters)
+    counters["episodes_incomplete"] += len(assembler.pending)
+    out.episodes = assembler.take()
+    out.obs_labels = tuple(expected)
+    out.counters = dict(counters)
+    if counters["episodes_without_label"]:
+        out.warnings.append(f"{counters['episodes_without_label']} episodes have no opponent label and were "
+                            f"dropped")
+    if not out.episodes:
+        reasons = "; ".join(f"{k}: {v}" for k, v in first_error.items())
+        if counters["episodes_without_label"]:
+            raise BagError(f"{reader.path}: {counters['episodes_without_label']} episodes have no opponent "
+                           f"label (episode_start without an 'opponent' value); training needs the label of "
+                           f"the opponent each episode was played against")
+        raise BagError(f"{reader.path}: no complete episode on {ns}/{{observation, joint_action, episode}} "
+                       f"({dict(counters)}){'; first problems: ' + reasons if reasons else ''}")
+    return out
+
+
+def load_episodes(paths: Iterable, env: str | None = None, obs_labels: Sequence[str] | None = None,
+                  namespace: str | None = None) -> EpisodeSet:
+    """Episodes of every bag under paths; a bag that fails is listed in ``failures`` and the others load."""
+    found = EpisodeSet()
+    for path in expand(paths):
+        try:
+            found.bags.append(read_bag(path, env, obs_labels, namespace))
+        except (BagError, OSError) as e:
+            found.failures.append((path, str(e)))
+    return found
