@@ -23,3 +23,10 @@
     checkpoint: ""
     epsilon: 0.0
     seed: 0
+/**/recorder:
+  ros__parameters:
+    output: ""               # bag directory to create (mpr_graph --record BAG sets it)
+    topics: ""               # comma list; empty = every topic of the graph
+    chunk_size: 786432       # bytes per MCAP chunk
+    flush_interval: 1.0      # s; a chunk is written out at the latest after this
+    compression: zstd        # zstd, lz4 or none

@@ -2,10 +2,11 @@
 
     python -m mpr_ros.launch --opponents test --episodes 10            # shipped checkpoint, d = 0.5
     python -m mpr_ros.launch --opponents train --train --refit-every 10 --train-output /tmp/m/phi.safetensors
+    python -m mpr_ros.launch --opponents train --epsilon 1 --episodes 200 --record /tmp/m/sampling_bag
     mpr_graph --help
 
-Starts encoder_node, agent_node (and trainer_node with --train), then simulator_bridge, each as its own
-process in its own process group:
+Starts encoder_node, agent_node (and trainer_node with --train, the recorder with --record BAG), then
+simulator_bridge, each as its own process in its own process group:
 
     python -m mpr_ros.nodes.<name> --ros-args --params-file config/graph.yaml -r __ns:=<ns> -p ...
 
@@ -35,7 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
-NODES = ("encoder_node", "agent_node", "trainer_node", "simulator_bridge")
+NODES = ("encoder_node", "agent_node", "trainer_node", "recorder", "simulator_bridge")
 CLEAN_EXIT = (0, -signal.SIGINT, 128 + signal.SIGINT)
 
 
@@ -116,9 +117,23 @@ class Launcher:
         except ProcessLookupError:
             pass
 
-    def stop_all(self) -> None:
-        """SIGINT to every running node, then SIGTERM, then SIGKILL after the timeouts; reap all."""
-        running = [c for c in self.children if c.alive()]
+    def stop_all(self, last: tuple[str, ...] = ()) -> None:
+        """SIGINT to every running node, then SIGTERM, then SIGKILL after the timeouts; reap all.
+
+        Nodes named in ``last`` are stopped after the others (the recorder, so it takes what they sent).
+        """
+        first = [c for c in self.children if c.name not in last]
+        self._stop_group(first)
+        self._stop_group([c for c in self.children if c.name in last])
+        for c in self.children:
+            c.proc.wait()
+            # also whatever the node itself started in its group
+            self._signal(c, signal.SIGKILL)
+            if c.thread is not None:
+                c.thread.join(timeout=2.0)
+
+    def _stop_group(self, children: list[Child]) -> None:
+        running = [c for c in children if c.alive()]
         for c in running:
             c.stop_requested = True
             self._signal(c, signal.SIGINT)
@@ -132,19 +147,19 @@ class Launcher:
                              f"{signal.Signals(sig).name}")
                     c.killed = True
                     self._signal(c, sig)
-        for c in self.children:
-            c.proc.wait()
-            # also whatever the node itself started in its group
-            self._signal(c, signal.SIGKILL)
-            if c.thread is not None:
-                c.thread.join(timeout=2.0)
+
+
+def recorder_counts(args) -> bool:
+    """Whether the recorder subscribes to observation and episode (then the bridge waits for it too)."""
+    topics = {t.strip() for t in args.record_topics.split(",") if t.strip()}
+    return bool(args.record) and (not topics or {"observation", "episode"} <= topics)
 
 
 def node_params(args, name: str, checkpoint: str) -> list[str]:
     p = {"env": args.env}
     if name == "simulator_bridge":
         p.update(opponents=args.opponents, seed=args.seed, episodes=args.episodes,
-                 min_subscribers=args.min_subscribers or (3 if args.train else 2))
+                 min_subscribers=args.min_subscribers or (2 + args.train + recorder_counts(args)))
     elif name == "encoder_node":
         p.update(checkpoint=checkpoint)
     elif name == "agent_node":
@@ -152,6 +167,8 @@ def node_params(args, name: str, checkpoint: str) -> list[str]:
     elif name == "trainer_node":
         p.update(checkpoint=checkpoint, output=str(Path(args.train_output).absolute()),
                  refit_every=args.refit_every, epochs=args.epochs, seed=args.seed)
+    elif name == "recorder":
+        p.update(output=str(Path(args.record).absolute()), topics=args.record_topics)
     out = []
     for k, v in p.items():
         if v == "":
@@ -181,9 +198,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--refit-every", type=int, default=20,
                    help="trainer: episodes between refits (default 20)")
     p.add_argument("--epochs", type=int, default=20, help="trainer: epochs per refit (default 20)")
+    p.add_argument("--record", default="", metavar="BAG",
+                   help="also run the recorder, writing the graph's topics to the bag directory BAG (which "
+                        "must not exist yet)")
+    p.add_argument("--record-topics", default="",
+                   help="recorder: comma list of topics (default: all of them)")
     p.add_argument("--min-subscribers", type=int, default=0,
-                   help="observation subscribers the bridge waits for (default: 2, 3 with --train; add "
-                        "your own listeners)")
+                   help="observation subscribers the bridge waits for (default: 2, +1 with --train, +1 "
+                        "with --record; add your own listeners)")
     p.add_argument("--stop-timeout", type=float, default=10.0,
                    help="seconds a node gets to stop on SIGINT before SIGTERM/SIGKILL (default 10)")
     p.add_argument("--no-monitor", action="store_true", help="do not print per-episode readouts")
@@ -208,6 +230,9 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"checkpoint {checkpoint} does not exist")
     elif args.train:
         checkpoint = str(PACKAGE_DIR / "data" / "push_mpr_nors.safetensors")
+    record = Path(args.record)
+    if args.record and record.exists() and (not record.is_dir() or any(record.iterdir())):
+        parser.error(f"--record {args.record} already exists and is not empty; a bag is never written over")
 
     env = dict(os.environ)
     env["PYTHONUNBUFFERED"] = "1"
@@ -228,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
 
     monitor = _start_monitor(args, launcher) if not args.no_monitor else None
-    names = [n for n in NODES if n != "trainer_node" or args.train]
+    names = [n for n in NODES if (n != "trainer_node" or args.train) and (n != "recorder" or args.record)]
     code = 0
     try:
         for name in names:
@@ -255,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         running = sum(c.alive() for c in launcher.children)
         launcher.say(f"[launch] {reason['why'] or 'stopping'}: stopping {running} running node(s)")
-        launcher.stop_all()
+        launcher.stop_all(last=("recorder",))
         if monitor is not None:
             monitor.close()
     for c in launcher.children:

@@ -31,6 +31,15 @@ EVENT_KINDS = (EPISODE_START, EPISODE_END)
 NEAREST_OPPONENT = "nearest_opponent"
 UNKNOWN = "unknown"
 
+TOPIC_TYPES = {
+    "observation": "std_msgs/msg/Float64MultiArray", "representation": "std_msgs/msg/Float64MultiArray",
+    "action": "std_msgs/msg/Float64MultiArray", "joint_action": "std_msgs/msg/Float64MultiArray",
+    "reward": "std_msgs/msg/Float64MultiArray", "episode": "diagnostic_msgs/msg/DiagnosticStatus",
+    "nearest_opponent": "diagnostic_msgs/msg/DiagnosticStatus", "checkpoint": "std_msgs/msg/String",
+    "diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/clock": "rosgraph_msgs/msg/Clock",
+}
+"""Every topic of the graph (relative name, as the nodes create it) -> its message type (README table)."""
+
 
 # --- per-step arrays ------------------------------------------------------------------------
 

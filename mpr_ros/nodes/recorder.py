@@ -1,0 +1,112 @@
+"""recorder: writes the graph's topics to a bag (rosbag2's Jazzy MCAP layout), as serialized bytes.
+
+rosbag2 is not on PyPI, so the package records its own bags: ``ros2 bag record -s mcap`` on a full ROS 2
+install writes the same layout, and either kind of bag trains phi (trainer_node --bags).
+
+Subscribes (relative names, remappable) to every topic of msg_bridge.contract.TOPIC_TYPES, or the
+``topics`` parameter's subset, with ``raw=True``: each message arrives as the CDR bytes the publisher sent
+and is written as it is (never deserialized or re-serialized), with log_time = the middleware's receive
+time and publish_time = the publisher's source time (int ns). Each topic's channel is added at its first
+message, with the offered QoS profiles of the publishers then matched (as rosbag2 records them). QoS of the
+subscriptions: the profile the contract gives each topic (msg_bridge.qos.TOPIC_QOS).
+
+The writer closes a chunk at ``chunk_size`` bytes or ``flush_interval`` seconds, so a killed recorder loses
+at most that; on shutdown (Ctrl-C, SIGINT from the launcher) it closes the bag: summary, footer,
+metadata.yaml. ``output`` must not exist yet (or be an empty directory): nothing is written over.
+
+    python -m mpr_ros.nodes.recorder --ros-args -r __ns:=/mpr -p output:=bags/run1
+"""
+from __future__ import annotations
+
+import sys
+from functools import partial
+
+from msg_bridge.bag import BagWriter
+from msg_bridge.bag.schema import message_class
+from msg_bridge.bag.writer import COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL
+from msg_bridge.contract import TOPIC_TYPES
+from msg_bridge.qos import TOPIC_QOS, describe
+from mpr_ros.nodes.common import CountedNode, declare, run
+
+NODE_NAME = "recorder"
+
+
+def parse_topics(text: str) -> list[str]:
+    """'observation,episode' -> the listed topics of the contract ('' = all of them)."""
+    names = [t.strip() for t in text.split(",") if t.strip()] or list(TOPIC_TYPES)
+    unknown = [t for t in names if t not in TOPIC_TYPES]
+    if unknown:
+        raise ValueError(f"unknown topics {unknown}; the graph's topics are {', '.join(TOPIC_TYPES)}")
+    return names
+
+
+class Recorder(CountedNode):
+    """Raw subscriptions -> BagWriter; the bag is closed in destroy_node."""
+
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        output = declare(self, "output", "", "Bag directory to create (must not exist, or be empty).")
+        topics = declare(self, "topics", "", "Comma list of the graph's topics to record; empty = all of "
+                                             f"them ({', '.join(TOPIC_TYPES)}).")
+        chunk_size = declare(self, "chunk_size", DEFAULT_CHUNK_SIZE,
+                             "Bytes of messages per MCAP chunk; a full chunk is written out at once.")
+        flush_interval = declare(self, "flush_interval", DEFAULT_FLUSH_INTERVAL,
+                                 "Seconds a chunk may stay open before it is written out (what a crash can "
+                                 "lose at most).")
+        compression = declare(self, "compression", "zstd", f"Chunk compression: {', '.join(COMPRESSIONS)}.")
+        if not output:
+            raise ValueError("parameter 'output' (the bag directory to create) is required")
+        self.names = parse_topics(topics)
+        self.writer = BagWriter(output, chunk_size=chunk_size, flush_interval=flush_interval,
+                                compression=compression, on_flush=self.on_flush)
+        self.channels: dict[str, int] = {}
+        self.full_names: dict[str, str] = {}
+        self.subscriptions_ = []
+        for name in self.names:
+            full = self.resolve_topic_name(name)
+            self.full_names[name] = full
+            self.subscriptions_.append(self.create_subscription(
+                message_class(TOPIC_TYPES[name]), name, partial(self.on_message, name), TOPIC_QOS[name],
+                raw=True))
+        self.flush_timer = self.create_timer(min(0.25, flush_interval / 2), self.writer.maybe_flush)
+        self.get_logger().info(
+            f"recording {len(self.names)} topics to {self.writer.path} (chunks of {chunk_size} bytes or "
+            f"{flush_interval} s, {compression}): "
+            + ", ".join(f"{self.full_names[n]} [{describe(TOPIC_QOS[n])}]" for n in self.names))
+
+    def add_channel(self, name: str) -> int:
+        full = self.full_names[name]
+        offered = [info.qos_profile for info in self.get_publishers_info_by_topic(full)]
+        channel = self.writer.add_topic(full, TOPIC_TYPES[name], offered or [TOPIC_QOS[name]])
+        self.channels[name] = channel
+        return channel
+
+    def on_message(self, name: str, data: bytes, info: dict) -> None:
+        channel = self.channels.get(name)
+        if channel is None:
+            channel = self.add_channel(name)
+        self.writer.write(channel, data, info["received_timestamp"], info["source_timestamp"])
+        self.counters[f"received_{name.lstrip('/')}"] += 1
+        self.counters["messages_written"] += 1
+
+    def on_flush(self, stats) -> None:
+        self.counters["chunks_flushed"] = stats.chunks
+        self.counters["messages_flushed"] = stats.messages
+
+    def destroy_node(self) -> None:
+        path = self.writer.close()
+        text = (f"closed bag {path}: {self.counters['messages_written']} messages on {len(self.channels)} "
+                f"topics, {self.writer.stats.chunks} chunks")
+        if self.context.ok():
+            self.get_logger().info(text)
+        else:  # after Ctrl-C the logger's rosout publisher is gone; the line still belongs in the log
+            print(f"[INFO] [{self.get_name()}]: {text}", file=sys.stderr, flush=True)
+        super().destroy_node()
+
+
+def main(args=None) -> int:
+    return run(Recorder, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
