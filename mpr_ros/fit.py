@@ -375,6 +375,19 @@ def fit(episodes: Sequence[Episode], config: FitConfig = FitConfig(), start=None
                      wall_s=time.perf_counter() - t0)
 
 
+def nearest_labels(result: FitResult, episodes: Sequence[Episode]) -> list[str]:
+    """For each episode, the label whose reference representation is nearest to the episode's final-step
+    representations (averaged over ``reference_steps``, as the references are): the readout encoder_node
+    gives, computed offline (e.g. for episodes of an opponent the fit has not seen)."""
+    episodes = check_episodes(episodes)
+    if not episodes:
+        return []
+    obs = torch.as_tensor(np.stack([ep.obs for ep in episodes]))
+    z = final_representations(result.phi, obs, result.config.reference_steps)
+    dist = np.linalg.norm(z[:, None, :] - result.reference_representations[None], axis=-1)
+    return [result.labels[k] for k in dist.argmin(axis=1)]
+
+
 # --- the checkpoint -------------------------------------------------------------------------
 
 def checkpoint_contents(result: FitResult, env: str | None = None, obs_labels: Sequence[str] | None = None,

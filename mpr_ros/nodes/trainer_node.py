@@ -1,4 +1,23 @@
-"""trainer_node, online mode: buffers complete episodes of the running graph and refits phi every N episodes.
+"""trainer_node: fits phi to d2 from the live graph (online) or from bags (offline), one routine (fit.py).
+
+Offline, from bags (directories, bare .mcap files, or folders of them; ours, rosbags', ``ros2 bag record``'s):
+
+    trainer_node --bags bags/push_sampling --output /tmp/phi.safetensors [--epochs 20] [--opponents train]
+    trainer_node --ros-args -p bags:=bags/push_sampling -p output:=/tmp/phi.safetensors   # as a node
+
+It reads the bags' episodes (msg_bridge.bag.load_episodes: the online trainer's EpisodeAssembler), estimates
+d2 per opponent label from their joint actions (the bags' episodes are the sampling episodes: record them
+with a fixed ego policy, e.g. ``mpr_graph --epsilon 1`` for the paper's uniformly random ego), fits phi on
+the episodes of the ``opponents`` labels with ``fit.fit`` and writes one checkpoint that encoder_node and
+agent_node load unchanged (the starting checkpoint's q.* carried over), plus ``<output stem>.json``: the
+bags used or skipped (each with its problem), loss and rank correlation with d2 per epoch, and for the
+episodes of other labels (e.g. the test opponent d = 0.5) the nearest known opponent of each. A bag that
+fails (truncated beyond use, corrupt, empty, without the contract's topics, of other types, episodes
+without labels) is reported with its problem and the others are used. Nothing is written over: an existing
+output is refused (``--overwrite`` to replace it). As a node it announces the checkpoint on ``checkpoint``
+and exits.
+
+Online:
 
 Subscribes (relative names, remappable): observation, joint_action (Float64MultiArray, STEP_QOS), episode
 (DiagnosticStatus, EVENT_QOS). Publishes: checkpoint (std_msgs/String, LATCHED_QOS: reliable,
@@ -15,10 +34,15 @@ file, and the file it loaded stays). Each fit starts from the previous one's phi
 """
 from __future__ import annotations
 
+import argparse
+import json
 import re
+import sys
 import threading
-from collections import deque
+import time
+from collections import Counter, deque
 from pathlib import Path
+from typing import Callable, Sequence
 
 import torch
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -28,8 +52,10 @@ from msg_bridge import contract, qos
 from msg_bridge.errors import ContractError
 from mpr_ros.assembly import EpisodeAssembler
 from mpr_ros.checkpoint import CheckpointError, load_checkpoint
-from mpr_ros.fit import FitConfig, fit, write_checkpoint
+from mpr_ros.envs.push import Defender
+from mpr_ros.fit import FitConfig, fit, nearest_labels, write_checkpoint
 from mpr_ros.nodes.common import CountedNode, declare, run
+from mpr_ros.policy import SHIPPED_CHECKPOINT
 from mpr_ros.simulation import env_spec
 
 NODE_NAME = "trainer_node"
@@ -46,6 +72,78 @@ def next_version(output: Path) -> int:
     return max(found, default=0) + 1
 
 
+def fit_labels(env: str, opponents: str, found: Sequence[str]) -> list[str]:
+    """'train' (the env's training opponents), 'all' (every label in the bags) or a comma list of labels."""
+    if opponents == "all":
+        return sorted(found)
+    if opponents == "train":
+        return [Defender(d).label for d in env_spec(env).train_opponents]
+    return [x.strip() for x in opponents.split(",") if x.strip()]
+
+
+def fit_from_bags(paths: Sequence, output: Path, config: FitConfig, start=None, env: str = "push",
+                  opponents: str = "train", namespace: str | None = None, overwrite: bool = False,
+                  log: Callable[[str], None] = print) -> dict:
+    """Offline training (module docstring): bags -> episodes -> fit.fit -> checkpoint + JSON report.
+
+    start: a checkpoint path, (tensors, metadata), or None (a fresh phi). Returns the report; ValueError
+    when no bag gives episodes of at least two of the requested labels, or when output exists.
+    """
+    from msg_bridge.bag import load_episodes
+
+    spec = env_spec(env)
+    output = Path(output).absolute()
+    report_path = output.with_suffix(".json")
+    for p in (output, report_path):
+        if p.exists() and not overwrite:
+            raise ValueError(f"{p} exists; nothing is written over (choose another --output, or --overwrite)")
+    found = load_episodes(paths, env=env, obs_labels=spec.obs_labels, namespace=namespace)
+    for bag in found.bags:
+        log(f"bag {bag.describe()}")
+    for path, problem in found.failures:
+        log(f"skipped bag {path}: {problem}")
+    episodes = found.episodes
+    labels = fit_labels(env, opponents, {e.label for e in episodes})
+    train = [e for e in episodes if e.label in labels]
+    held_out = [e for e in episodes if e.label not in labels]
+    if len({e.label for e in train}) < 2:
+        raise ValueError(f"the bags give {len(train)} episodes of the labels {labels} "
+                         f"({dict(Counter(e.label for e in episodes))} in all); fitting needs two or more "
+                         f"labels" + "".join(f"\n  skipped {p}: {m}" for p, m in found.failures))
+    log(f"fitting phi on {len(train)} episodes {dict(sorted(Counter(e.label for e in train).items()))} "
+        f"for {config.epochs} epochs; {len(held_out)} episodes of other labels held out")
+
+    def progress(epoch: int, loss: float, correlation: float) -> None:
+        log(f"epoch {epoch}/{config.epochs}: loss {loss:.6f}, rank correlation with d2 {correlation:.3f}")
+
+    result = fit(train, config, start=start, progress=progress)
+    log(f"rank correlation of embedding distances with d2: {result.correlations[0]:.3f} before, "
+        f"{result.correlations[-1]:.3f} after ({result.wall_s:.1f} s)")
+    readout = {}
+    for label in sorted({e.label for e in held_out}):
+        nearest = Counter(nearest_labels(result, [e for e in held_out if e.label == label]))
+        readout[label] = dict(nearest.most_common())
+        log(f"held-out episodes vs {label}: nearest known opponent {readout[label]}")
+    if output.exists() and not overwrite:  # appeared while fitting
+        raise ValueError(f"{output} appeared while fitting; nothing is written over")
+    written = write_checkpoint(output, result, env=env, obs_labels=spec.obs_labels)
+    report = {
+        "checkpoint": str(written), "env": env, "opponents": labels, "config": result.report()["config"],
+        "bags": [{"path": str(b.path), "episodes": len(b.episodes), "namespace": b.namespace,
+                  "labels": dict(Counter(e.label for e in b.episodes)), "counters": b.counters,
+                  "warnings": b.warnings} for b in found.bags],
+        "skipped": [{"path": str(p), "problem": m} for p, m in found.failures],
+        "d2": {"labels": result.labels, "matrix": result.d2.tolist()},
+        "losses": result.losses, "eval_losses": result.eval_losses, "correlations": result.correlations,
+        "held_out_nearest": readout, "fit_s": result.wall_s,
+    }
+    tmp = report_path.with_name(f".{report_path.name}.tmp")
+    tmp.write_text(json.dumps(report, indent=1) + "\n")
+    tmp.replace(report_path)
+    log(f"wrote {written} and {report_path}")
+    return report
+
+
 class TrainerNode(CountedNode):
     """Online trainer: topics -> EpisodeAssembler -> buffer -> fit.fit (worker thread) -> checkpoint."""
 
@@ -60,6 +158,11 @@ class TrainerNode(CountedNode):
         start = param("checkpoint", "", "Starting checkpoint (absolute path): its phi is the first fit's "
                                         "starting point and its q.* weights are kept in every output.")
         output = param("output", "", "Output path; versions are written as <stem>_<n>.safetensors beside it.")
+        bags = param("bags", "", "Comma list of bags or folders of bags: train once from them (offline) "
+                                 "instead of the live topics, announce the checkpoint and exit.")
+        self.opponents = param("opponents", "train", "Offline: labels to fit on: 'train' (the env's training "
+                                                     "opponents), 'all', or a comma list; others are held "
+                                                     "out and reported.")
         self.refit_every = param("refit_every", 20, "Complete episodes between refits of phi.")
         self.max_episodes = param("max_episodes", 500, "Most recent complete episodes kept in the buffer.")
         self.config = FitConfig(
@@ -100,6 +203,11 @@ class TrainerNode(CountedNode):
         self._worker: threading.Thread | None = None
 
         self.pub_checkpoint = self.create_publisher(String, "checkpoint", qos.LATCHED_QOS)
+        if bags:
+            self.bags = [b.strip() for b in bags.split(",") if b.strip()]
+            self._worker = threading.Thread(target=self._offline, daemon=True, name="trainer-offline")
+            self._worker.start()
+            return
         self.sub_obs = self.create_subscription(Float64MultiArray, "observation", self.on_observation,
                                                 qos.STEP_QOS)
         self.sub_joint = self.create_subscription(Float64MultiArray, "joint_action", self.on_joint_action,
@@ -198,6 +306,25 @@ class TrainerNode(CountedNode):
         self.pub_checkpoint.publish(contract.checkpoint_announcement(str(written)))
         self.counters["checkpoints_published"] += 1
 
+    def _offline(self) -> None:
+        log = self.get_logger()
+        try:
+            report = fit_from_bags(self.bags, versioned_path(self.output, self.version), self.config,
+                                   self.start, self.env, self.opponents, log=log.info)
+        except Exception as e:  # reported, and the node exits with code 1
+            log.error(f"offline training from {self.bags} failed: {e}")
+            self.exit_code = 1
+            self.done = True
+            return
+        with self._lock:
+            self.counters["refits"] += 1
+            self.last_report = {"correlation_before": report["correlations"][0],
+                                "correlation": report["correlations"][-1], "checkpoint": report["checkpoint"]}
+        self.pub_checkpoint.publish(contract.checkpoint_announcement(report["checkpoint"]))
+        self.counters["checkpoints_published"] += 1
+        time.sleep(1.0)  # let matched subscribers take the announcement before the publisher goes
+        self.done = True
+
     # --- diagnostics ----------------------------------------------------------------------
 
     def publish_diagnostics(self) -> None:
@@ -221,9 +348,55 @@ class TrainerNode(CountedNode):
         super().destroy_node()
 
 
+def build_parser() -> argparse.ArgumentParser:
+    d = FitConfig()
+    p = argparse.ArgumentParser(prog="trainer_node", description="Offline training of phi from bags (with "
+                                "--ros-args and no --bags: the online trainer node).")
+    p.add_argument("--bags", nargs="+", required=True, metavar="PATH",
+                   help="bag directories, .mcap files, or folders searched for them")
+    p.add_argument("--output", required=True, help="checkpoint to write (refused if it exists)")
+    p.add_argument("--checkpoint", default=str(SHIPPED_CHECKPOINT),
+                   help="starting checkpoint: its phi is the starting point, its q.* are kept (default: "
+                        "the shipped one)")
+    p.add_argument("--fresh", action="store_true",
+                   help="start from a fresh phi and write no q.* (agent_node cannot act on the output)")
+    p.add_argument("--env", default="push")
+    p.add_argument("--opponents", default="train",
+                   help="labels to fit on: 'train' (default), 'all', or a comma list; the others are held "
+                        "out and their nearest known opponent reported")
+    p.add_argument("--namespace", default=None, help="namespace of the contract topics (default: found)")
+    p.add_argument("--epochs", type=int, default=d.epochs)
+    p.add_argument("--batch-size", type=int, default=d.batch_size)
+    p.add_argument("--learning-rate", type=float, default=d.learning_rate)
+    p.add_argument("--loss-steps", type=int, default=d.loss_steps)
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output")
+    return p
+
+
+def offline_main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    config = FitConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.learning_rate,
+                       seed=args.seed, loss_steps=args.loss_steps)
+    try:
+        start = None if args.fresh else load_checkpoint(Path(args.checkpoint))
+        fit_from_bags(args.bags, Path(args.output), config, start, args.env, args.opponents, args.namespace,
+                      args.overwrite, log=lambda line: print(line, flush=True))
+    except (ValueError, CheckpointError, OSError) as e:
+        print(f"trainer_node: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def main(args=None) -> int:
     torch.set_num_threads(1)
-    return run(TrainerNode, args)
+    from rclpy.utilities import remove_ros_args
+
+    argv = list(sys.argv if args is None else args)
+    rest = remove_ros_args(argv)[1:]
+    if rest:
+        return offline_main(rest)
+    return run(TrainerNode, argv)
 
 
 if __name__ == "__main__":
