@@ -102,6 +102,8 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
     topics = reader.topics
     out = BagEpisodes(Path(path), recovery=list(reader.recovery))
     out.warnings += [r.describe() for r in reader.recovery if r.problem]
+    if out.warnings and not any(r.messages for r in reader.recovery):
+        raise BagError("; ".join(out.warnings))
     ns = find_namespace(topics, namespace, reader.path)
     out.namespace = ns
     names = {f"{ns}/{role}": role for role in ROLES}
@@ -166,7 +168,7 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
         out.warnings.append(f"{counters['episodes_without_label']} episodes have no opponent label and were "
                             f"dropped")
     if not out.episodes:
-        reasons = "; ".join(f"{k}: {v}" for k, v in first_error.items())
+        reasons = "; ".join([f"{k}: {v}" for k, v in first_error.items()] + out.warnings)
         if counters["episodes_without_label"]:
             raise BagError(f"{reader.path}: {counters['episodes_without_label']} episodes have no opponent "
                            f"label (episode_start without an 'opponent' value); training needs the label of "
