@@ -8,7 +8,9 @@ Subscribes (relative names, remappable) to every topic of msg_bridge.contract.TO
 and is written as it is (never deserialized or re-serialized), with log_time = the middleware's receive
 time and publish_time = the publisher's source time (int ns). Each topic's channel is added at its first
 message, with the offered QoS profiles of the publishers then matched (as rosbag2 records them). QoS of the
-subscriptions: the profile the contract gives each topic (msg_bridge.qos.TOPIC_QOS).
+subscriptions: the reliability and durability the contract gives each topic (msg_bridge.qos.TOPIC_QOS),
+with a queue of at least ``RECORD_DEPTH`` (a recorder must not drop what a busy moment brings: with /clock's
+keep_last 10 it lost messages in a test).
 
 The writer closes a chunk at ``chunk_size`` bytes or ``flush_interval`` seconds, so a killed recorder loses
 at most that; on shutdown (Ctrl-C, SIGINT from the launcher) it closes the bag: summary, footer,
@@ -21,6 +23,8 @@ from __future__ import annotations
 import sys
 from functools import partial
 
+from rclpy.qos import QoSProfile
+
 from msg_bridge.bag import BagWriter
 from msg_bridge.bag.schema import message_class
 from msg_bridge.bag.writer import COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL
@@ -29,6 +33,13 @@ from msg_bridge.qos import TOPIC_QOS, describe
 from mpr_ros.nodes.common import CountedNode, declare, run
 
 NODE_NAME = "recorder"
+RECORD_DEPTH = 1000
+
+
+def record_qos(profile: QoSProfile) -> QoSProfile:
+    """The contract's profile for a topic with a queue deep enough for a recorder."""
+    return QoSProfile(history=profile.history, depth=max(profile.depth, RECORD_DEPTH),
+                      reliability=profile.reliability, durability=profile.durability)
 
 
 def parse_topics(text: str) -> list[str]:
@@ -66,13 +77,13 @@ class Recorder(CountedNode):
             full = self.resolve_topic_name(name)
             self.full_names[name] = full
             self.subscriptions_.append(self.create_subscription(
-                message_class(TOPIC_TYPES[name]), name, partial(self.on_message, name), TOPIC_QOS[name],
-                raw=True))
+                message_class(TOPIC_TYPES[name]), name, partial(self.on_message, name),
+                record_qos(TOPIC_QOS[name]), raw=True))
         self.flush_timer = self.create_timer(min(0.25, flush_interval / 2), self.writer.maybe_flush)
         self.get_logger().info(
             f"recording {len(self.names)} topics to {self.writer.path} (chunks of {chunk_size} bytes or "
             f"{flush_interval} s, {compression}): "
-            + ", ".join(f"{self.full_names[n]} [{describe(TOPIC_QOS[n])}]" for n in self.names))
+            + ", ".join(f"{self.full_names[n]} [{describe(record_qos(TOPIC_QOS[n]))}]" for n in self.names))
 
     def add_channel(self, name: str) -> int:
         full = self.full_names[name]

@@ -1,0 +1,215 @@
+"""Recording the live graph, a recorder killed mid-run, and offline training back into the graph.
+
+One graph (``mpr_graph --record``: bridge, encoder, agent, recorder A) plus a second recorder B that is
+SIGKILLed while the graph plays; then phi is trained offline from bags/ and drives the graph against d = 0.5.
+Each run gets its own ROS_DOMAIN_ID and localhost discovery.
+"""
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+from std_msgs.msg import String
+
+from msg_bridge.bag import BagReader
+from msg_bridge.contract import TOPIC_TYPES
+from msg_bridge.qos import LATCHED_QOS
+from mpr_ros.fit import FitConfig
+from mpr_ros.nodes.trainer_node import fit_from_bags
+from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
+from mpr_ros.simulation import Simulation, evaluate_in_process
+
+REPO = Path(__file__).resolve().parents[1]
+DOMAIN = 1 + (os.getpid() * 7 + 13) % 60  # 1..60; test_graph uses 61..94
+EPISODES = 24
+SEED = 5
+KILL_AFTER_EPISODES = 4  # SIGKILL recorder B once its flushed chunks hold this many whole episodes
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def _env():
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(DOMAIN), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONPATH=os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]).rstrip(os.pathsep))
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    return env
+
+
+def _popen(args, log):
+    return subprocess.Popen([sys.executable, *args], cwd=REPO, env=_env(), stdout=log,
+                            stderr=subprocess.STDOUT,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+
+
+def _episode_ends(path):
+    """Episodes whose episode_end is in the flushed part of a bag being written (0 before the first)."""
+    try:
+        reader = BagReader(path)
+        return sum(m.topic == "/mpr/episode" and b"episode_end" in m.data for m in reader.messages())
+    except Exception:  # the file may not exist yet, or hold no whole record yet
+        return 0
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("recorder")
+    clean, killed = tmp / "clean", tmp / "killed"
+    log_b = open(tmp / "recorder_b.log", "w")
+    log_graph = open(tmp / "graph.log", "w")
+    rec_b = _popen(["-m", "mpr_ros.nodes.recorder", "--ros-args", "-r", "__ns:=/mpr",
+                    "-p", f"output:={killed}", "-p", "flush_interval:=0.2",
+                    "-p", "topics:=observation,joint_action,reward,episode"], log_b)
+    graph = _popen(["-m", "mpr_ros.launch", "--opponents", "train", "--episodes", str(EPISODES), "--seed",
+                    str(SEED), "--record", str(clean), "--min-subscribers", "4", "--no-monitor"], log_graph)
+    snapshot, deadline = None, time.monotonic() + 180
+    try:
+        while graph.poll() is None and time.monotonic() < deadline:
+            if _episode_ends(killed) >= KILL_AFTER_EPISODES:
+                reader = BagReader(killed)
+                snapshot = list(reader.messages())  # what B's flushed chunks hold now
+                snapshot_chunks = reader.recovery[0].chunks
+                os.kill(rec_b.pid, signal.SIGKILL)
+                break
+            time.sleep(0.2)
+        rc = graph.wait(timeout=max(1, deadline - time.monotonic()))
+    finally:
+        for p in (rec_b, graph):
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        log_b.close()
+        log_graph.close()
+    text = (tmp / "graph.log").read_text()
+    assert rc == 0, text[-3000:]
+    assert snapshot is not None, f"recorder B was not killed while the graph ran:\n{text[-2000:]}"
+    assert rec_b.returncode == -signal.SIGKILL
+    return clean, killed, snapshot, snapshot_chunks, text
+
+
+def test_recorded_bag_has_every_topic_and_rosbags_reads_the_right_values(recorded):
+    clean, _, _, _, log = recorded
+    assert (clean / "metadata.yaml").is_file() and (clean / "clean_0.mcap").is_file()
+    ours = BagReader(clean)
+    assert ours.topics and ours.complete, ours.describe()
+    with AnyReader([clean], default_typestore=TYPESTORE) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        returns, rewards = {}, Counter()
+        for conn, _, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.topic == "/mpr/reward":
+                rewards[int(msg.data[0])] += msg.data[2]
+            elif conn.topic == "/mpr/episode" and msg.name == "episode_end":
+                values = {kv.key: kv.value for kv in msg.values}
+                returns[int(values["episode"])] = float(values["return"])
+    expected = {("/clock" if t == "/clock" else f"/mpr/{t}"): ty for t, ty in TOPIC_TYPES.items()}
+    del expected["/mpr/checkpoint"]  # no trainer in this graph: nothing was published there
+    assert types == expected
+    steps = EPISODES * 25
+    assert counts["/mpr/observation"] == counts["/mpr/representation"] == EPISODES * 26
+    assert counts["/mpr/nearest_opponent"] == EPISODES * 26
+    assert counts["/mpr/action"] == counts["/mpr/joint_action"] == counts["/mpr/reward"] == steps
+    assert counts["/mpr/episode"] == 2 * EPISODES
+    assert counts["/clock"] >= steps and counts["/mpr/diagnostics"] >= 3
+    assert counts == {t: i.message_count for t, i in ours.topics.items()}
+    # the values: the bag's returns are exactly what the same checkpoint and seed give in process
+    learner, _ = load_learner(SHIPPED_CHECKPOINT)
+    reference = evaluate_in_process(learner, Simulation("push", "train", SEED), EPISODES)
+    assert [returns[e] for e in range(EPISODES)] == reference
+    for e in range(EPISODES):
+        assert rewards[e] == pytest.approx(returns[e], abs=1e-9)
+
+
+def test_killed_recorder_loses_no_flushed_chunk_and_its_bag_trains(recorded, tmp_path):
+    clean, killed, snapshot, snapshot_chunks, _ = recorded
+    assert not (killed / "metadata.yaml").exists()  # the writer died: no summary, no metadata
+    reader = BagReader(killed)
+    recovered = list(reader.messages())
+    (rec,) = reader.recovery
+    assert not rec.complete and rec.problem and rec.chunks >= snapshot_chunks >= 1
+    # every message of every chunk flushed before the kill is there, in order, bytes unchanged
+    assert recovered[:len(snapshot)] == snapshot
+    # and per topic the recovered messages are exactly the first ones the clean recorder got
+    full = {}
+    for m in BagReader(clean).messages(["/mpr/observation", "/mpr/joint_action", "/mpr/reward",
+                                        "/mpr/episode"]):
+        full.setdefault(m.topic, []).append(m.data)
+    got = {}
+    for m in recovered:
+        got.setdefault(m.topic, []).append(m.data)
+    assert set(got) == set(full)
+    for topic, data in got.items():
+        assert data == full[topic][:len(data)], topic
+        assert len(data) < len(full[topic])  # killed mid-run
+    out = tmp_path / "phi.safetensors"
+    report = fit_from_bags([killed], out, FitConfig(epochs=1), start=SHIPPED_CHECKPOINT, opponents="all",
+                           log=lambda line: None)
+    (bag,) = report["bags"]
+    assert bag["episodes"] >= KILL_AFTER_EPISODES
+    assert any("recovered" in w for w in bag["warnings"])
+    load_learner(out)
+
+
+def test_offline_training_from_sample_bags_drives_the_graph(tmp_path):
+    """bags/ -> trainer (offline) -> checkpoint -> encoder_node and agent_node -> graph against d = 0.5."""
+    out = tmp_path / "phi_offline.safetensors"
+    lines = []
+    report = fit_from_bags([REPO / "bags"], out, FitConfig(epochs=1, seed=0), start=SHIPPED_CHECKPOINT,
+                           log=lines.append)
+    assert report["opponents"] == ["d=0.1", "d=0.3", "d=0.75", "d=1"]
+    assert sum(report["held_out_nearest"]["d=0.5"].values()) == 10  # bags/push_test, held out
+    assert len(report["correlations"]) == 2 and sum(line.startswith("epoch ") for line in lines) == 1
+    episodes = 4
+    proc = subprocess.run([sys.executable, "-m", "mpr_ros.launch", "--checkpoint", str(out), "--opponents",
+                           "test", "--episodes", str(episodes), "--seed", "0"], cwd=REPO, env=_env(),
+                          capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stdout[-3000:]
+    assert f"checkpoint {out} (dqn+mpr-nors)" in proc.stdout  # encoder_node loaded it unchanged
+    readouts = re.findall(r"\[monitor\] episode (\d+) vs d=0.5: return (\S+), nearest known opponent (\S+)",
+                          proc.stdout)
+    assert [int(e) for e, _, _ in readouts] == list(range(episodes))
+    assert {r for _, _, r in readouts} <= {"d=0.1", "d=0.3", "d=0.75", "d=1", "unknown"}
+    # the graph acts exactly as the checkpoint does in process (the nearest opponent is measured, not fixed:
+    # README "Bags" reports it)
+    learner, _ = load_learner(out)
+    reference = evaluate_in_process(learner, Simulation("push", "test", 0), episodes)
+    assert [float(r) for _, r, _ in readouts] == pytest.approx(reference, abs=5e-4)
+
+
+def test_trainer_node_trains_from_bags_as_a_node_and_announces(recorded, tmp_path):
+    killed = recorded[1]  # a few episodes: a quick fit
+    out = tmp_path / "phi.safetensors"
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN)
+    try:
+        node = Node("test_checkpoint_listener", namespace="/mpr", context=ctx)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        announced = []
+        node.create_subscription(String, "checkpoint", lambda m: announced.append(m.data), LATCHED_QOS)
+        proc = _popen(["-m", "mpr_ros.nodes.trainer_node", "--ros-args", "-r", "__ns:=/mpr",
+                       "-p", f"bags:={killed}", "-p", f"output:={out}", "-p", "opponents:=all",
+                       "-p", "epochs:=1", "-p", f"checkpoint:={SHIPPED_CHECKPOINT}"], subprocess.PIPE)
+        deadline = time.monotonic() + 120
+        while proc.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        for _ in range(20):
+            executor.spin_once(timeout_sec=0.05)
+        log = proc.communicate(timeout=10)[0].decode()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    assert proc.returncode == 0, log[-2000:]
+    written = tmp_path / "phi_1.safetensors"
+    assert written.is_file() and (tmp_path / "phi_1.json").is_file()
+    assert announced == [str(written)], log[-2000:]
+    assert "epoch 1/1: loss" in log
