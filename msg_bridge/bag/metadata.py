@@ -14,6 +14,10 @@ import yaml
 
 from msg_bridge.errors import BagError
 
+# libyaml's C loader and dumper when PyYAML has them (the pure-Python ones took a quarter of a raw bag read)
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
 VERSION = 9
 ROS_DISTRO = "jazzy"
 METADATA_FILE = "metadata.yaml"
@@ -51,7 +55,7 @@ def qos_dict(profile) -> dict:
 def qos_yaml(profiles) -> str:
     """The ``offered_qos_profiles`` channel metadata: a YAML list of profiles ('' when none are known)."""
     dicts = [p if isinstance(p, dict) else qos_dict(p) for p in profiles]
-    return yaml.safe_dump(dicts, sort_keys=False).strip() if dicts else ""
+    return yaml.dump(dicts, Dumper=_DUMPER, sort_keys=False).strip() if dicts else ""
 
 
 def parse_qos_yaml(text: str) -> list[dict]:
@@ -61,7 +65,7 @@ def parse_qos_yaml(text: str) -> list[dict]:
     if not text:
         return []
     try:
-        out = yaml.safe_load(text)
+        out = yaml.load(text, Loader=_LOADER)
     except yaml.YAMLError as e:
         raise BagError(f"offered_qos_profiles is not YAML: {e}") from None
     return out if isinstance(out, list) else []
@@ -110,7 +114,7 @@ def metadata_dict(files: list[dict], topics: list[TopicRecord], start_ns: int, e
 
 
 def dump(metadata: dict) -> str:
-    return yaml.safe_dump(metadata, sort_keys=False, default_flow_style=False)
+    return yaml.dump(metadata, Dumper=_DUMPER, sort_keys=False, default_flow_style=False)
 
 
 def write_metadata(bag_dir: Path, metadata: dict) -> Path:
@@ -129,7 +133,7 @@ def read_metadata(bag_dir: Path) -> dict:
     """The rosbag2_bagfile_information dict of a bag directory's metadata.yaml; BagError naming the file."""
     path = Path(bag_dir) / METADATA_FILE
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = yaml.load(path.read_text(encoding="utf-8"), Loader=_LOADER)
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
         raise BagError(f"{path}: not a readable metadata.yaml ({e})") from None
     if not isinstance(data, dict) or not isinstance(data.get(TOP_KEY), dict):

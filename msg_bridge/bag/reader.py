@@ -25,7 +25,7 @@ import zlib
 from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import Iterable, Iterator, NamedTuple
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
@@ -37,13 +37,12 @@ from msg_bridge.bag.schema import check_definition, full_type, message_class
 from msg_bridge.errors import BagError
 
 _HEAD = struct.Struct("<BQ")
-_MESSAGE = struct.Struct("<HIQQ")
+_MESSAGE = struct.Struct("<QHIQQ")  # record length, channel id, sequence, log_time, publish_time
 _OPCODE_NAMES = {int(op): op.name.lower() for op in Opcode}
 _SPLIT = re.compile(r"_(\d+)\.mcap$")
 
 
-@dataclass(frozen=True)
-class RawMessage:
+class RawMessage(NamedTuple):
     """One message as stored: serialized CDR bytes and both time stamps (int ns)."""
 
     topic: str
@@ -235,29 +234,40 @@ class BagReader:
     def _chunk(self, data: bytes, schemas: dict, channels: dict, wanted) -> list[RawMessage]:
         out = []
         pos, end = 0, len(data)
-        topics = self._topic_table()
+        counts: dict[int, int] = {}
+        unpack_message = _MESSAGE.unpack_from
         while pos < end:
-            opcode, length = _HEAD.unpack_from(data, pos)
-            pos += 9
-            if pos + length > end:
-                raise BagError(f"a record inside a chunk runs past the chunk's end ({length} bytes at {pos})")
+            opcode = data[pos]
             if opcode == Opcode.MESSAGE:
-                cid, seq, log_time, publish_time = _MESSAGE.unpack_from(data, pos)
+                length, cid, seq, log_time, publish_time = unpack_message(data, pos + 1)
+                pos += 9
+                if pos + length > end or length < 22:
+                    raise BagError(f"a message record inside a chunk runs past its end ({length} bytes at "
+                                   f"{pos})")
                 try:
                     topic, type_name = channels[cid]
                 except KeyError:
                     raise BagError(f"message on channel {cid}, which was never defined") from None
-                topics[topic].message_count += 1
+                counts[cid] = counts.get(cid, 0) + 1
                 if wanted is None or topic in wanted:
                     out.append(RawMessage(topic, type_name, log_time, publish_time,
                                           data[pos + 22:pos + length], seq))
-            elif opcode == Opcode.SCHEMA:
+                pos += length
+                continue
+            opcode, length = _HEAD.unpack_from(data, pos)
+            pos += 9
+            if pos + length > end:
+                raise BagError(f"a record inside a chunk runs past the chunk's end ({length} bytes at {pos})")
+            if opcode == Opcode.SCHEMA:
                 s = Schema.read(ReadDataStream(BytesIO(data[pos:pos + length])))
                 schemas[s.id] = s
             elif opcode == Opcode.CHANNEL:
                 self._channel(Channel.read(ReadDataStream(BytesIO(data[pos:pos + length]))), schemas,
                               channels)
             pos += length
+        topics = self._topic_table()
+        for cid, n in counts.items():
+            topics[channels[cid][0]].message_count += n
         return out
 
     def _topic_table(self) -> dict[str, TopicInfo]:

@@ -33,8 +33,8 @@ from typing import Callable, Sequence
 
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, MessageIndex, Metadata,
-                          MetadataIndex, Schema, Statistics, SummaryOffset)
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex,
+                          Schema, Statistics, SummaryOffset)
 from mcap.writer import MCAP0_MAGIC, __version__ as MCAP_VERSION
 
 from msg_bridge.bag import metadata as meta
@@ -51,6 +51,14 @@ DEFAULT_FLUSH_INTERVAL = 1.0
 COMPRESSIONS = ("zstd", "lz4", "none")
 _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log_time, publish_time
 _MESSAGE_FIXED = 22  # channel id + sequence + log_time + publish_time
+
+
+def _message_index(channel_id: int, records: list[tuple[int, int]]) -> bytes:
+    """A Message Index record (opcode, length, channel id, (log_time, offset) pairs) in one struct call:
+    the mcap library's MessageIndex.write takes most of a flush otherwise. Same bytes (test_bag.py)."""
+    n = len(records)
+    return struct.pack(f"<BQHI{2 * n}Q", Opcode.MESSAGE_INDEX, 6 + 16 * n, channel_id, 16 * n,
+                       *[x for pair in records for x in pair])
 
 
 def _compressor(compression: str) -> tuple[str, Callable[[bytes], bytes]]:
@@ -224,7 +232,7 @@ class BagWriter:
         offsets = {}
         for cid, records in self._index.items():
             offsets[cid] = self._offset
-            self._emit_record(MessageIndex(channel_id=cid, records=records))
+            self._emit(_message_index(cid, records))
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=self._chunk_start, message_end_time=self._chunk_end,
             chunk_start_offset=chunk_start, chunk_length=chunk_length, message_index_offsets=offsets,
