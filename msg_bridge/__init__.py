@@ -1,20 +1,21 @@
 """msg_bridge: the one place that knows ROS message layouts and the bag format.
 
 numpy <-> ROS 2 messages (standard common_interfaces types only): the topic contract of the graph
-(``contract``), its QoS profiles (``qos``) and one base error class (``errors``). Nodes call it at their
-edges; the core (mpr_ros minus mpr_ros.nodes) never imports it. The bag format comes with the bag issue.
+(``contract``), its QoS profiles (``qos``), rosbag2-layout MCAP bags (``bag``: writer, reader with crash
+recovery, episodes for training) and one base error class (``errors``). Nodes call it at their edges; the
+core (mpr_ros minus mpr_ros.nodes) never imports it.
 """
 from msg_bridge.contract import (EPISODE_END, EPISODE_START, NEAREST_OPPONENT, UNKNOWN, NearestOpponent,
                                  StepData, checkpoint_announcement, counters_status, diagnostics_array,
                                  episode_event, nearest_opponent_status, pack_step,
                                  parse_checkpoint_announcement, parse_counters, parse_episode_event,
                                  parse_nearest_opponent, step_labels, unpack_step)
-from msg_bridge.errors import BridgeError, ContractError
+from msg_bridge.errors import BagError, BridgeError, ContractError
 
 __all__ = [
     "EPISODE_END", "EPISODE_START", "NEAREST_OPPONENT", "UNKNOWN", "NearestOpponent", "StepData",
     "checkpoint_announcement", "counters_status", "diagnostics_array", "episode_event",
     "nearest_opponent_status", "pack_step", "parse_checkpoint_announcement", "parse_counters",
     "parse_episode_event", "parse_nearest_opponent", "step_labels", "unpack_step",
-    "BridgeError", "ContractError",
+    "BagError", "BridgeError", "ContractError",
 ]
