@@ -1,6 +1,6 @@
 """Complete episodes from a stream of per-step records and episode events, ROS-free.
 
-The trainer node feeds it what arrives on observation, joint_action and episode; the bag reader can feed it
+The trainer node feeds it what arrives on observation, joint_action and episode; the bag reader feeds it
 what a bag holds. Records of one episode may arrive in any order across topics (an observation before its
 episode_start, the episode_end before the last observation): the assembler waits for them. An episode is
 complete when its start and end events are in and it holds every observation o_0..o_T and every joint action

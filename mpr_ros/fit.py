@@ -6,8 +6,8 @@
 
 Input: complete episodes, each an ``Episode``: the ego's observation history (T+1, obs_dim), the ego's
 actions (T,), the opponent's actions (T,) and the opponent's label ("d=0.3"). The trainer node assembles them
-from the observation / joint_action / episode topics; the bag reader (issue 4) from bags. Nothing here knows
-ROS.
+from the observation / joint_action / episode topics; msg_bridge.bag.load_episodes from bags. Nothing here
+knows ROS.
 
 Steps (paper, "Policy Distance Estimation" and Algorithm 1, lines 2-8 and the phi update):
 1. Group the episodes by opponent label (labels sorted, so the order is the same for the same set).
@@ -18,7 +18,7 @@ Steps (paper, "Policy Distance Estimation" and Algorithm 1, lines 2-8 and the ph
    when given, otherwise from ``episodes`` themselves. Online, those are the buffered episodes of the running
    graph: the ego is agent_node with the checkpoint's Q-network, which the trainer never changes, so the ego
    policy is fixed up to the representation it reads (phi changes at each refit, as the ego changes between
-   MPR-RS re-estimates). Offline, the bags' sampling episodes play that role (issue 4).
+   MPR-RS re-estimates). Offline (trainer_node --bags), the bags' episodes play that role.
 3. Fit phi (starting from the checkpoint's phi when given) with ``encoder.metric_loss`` for ``epochs``
    epochs. An epoch is ceil(N / batch_size) Adam steps; each step draws ``batch_size`` episodes uniformly
    with replacement and pairs episode k with episode k+1 of the batch (uniform pairs, as the study does); the

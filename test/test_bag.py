@@ -280,6 +280,7 @@ def test_bad_bags_fail_alone_with_the_file_and_the_problem(tmp_path, our_bag, ep
     folder.mkdir()
     shutil.copytree(our_bag, folder / "good")
     good = (our_bag / "run_0.mcap").read_bytes()
+    (folder / "bare.mcap").write_bytes(good)  # a good bag without its directory and metadata.yaml
     with open(our_bag / "run_0.mcap", "rb") as f:
         first_chunk = min(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
     (folder / "empty.mcap").write_bytes(b"")
@@ -309,8 +310,8 @@ def test_bad_bags_fail_alone_with_the_file_and_the_problem(tmp_path, our_bag, ep
     before = _digest(folder)
 
     found = load_episodes([folder], env="push", obs_labels=EGO_OBS_LABELS)
-    assert [b.path.name for b in found.bags] == ["good"]
-    assert len(found.bags[0].episodes) == len(episodes)
+    assert [b.path.name for b in found.bags] == ["bare.mcap", "good"]
+    assert [len(b.episodes) for b in found.bags] == [len(episodes)] * 2
     problems = {Path(p).name: m for p, m in found.failures}
     assert set(problems) == {"empty.mcap", "truncated.mcap", "corrupt.mcap", "text.mcap", "chatter",
                              "wrong_type", "wrong_schema", "unlabelled"}
