@@ -31,9 +31,10 @@ from mpr_ros.simulation import Simulation, evaluate_in_process
 
 REPO = Path(__file__).resolve().parents[1]
 DOMAIN = 1 + (os.getpid() * 7 + 13) % 60  # 1..60; test_graph uses 61..94
-EPISODES = 24
+EPISODES = 30
 SEED = 5
-KILL_AFTER_EPISODES = 4  # SIGKILL recorder B once its flushed chunks hold this many whole episodes
+KILL_AFTER_EPISODES = 3  # SIGKILL recorder B once its flushed chunks hold this many whole episodes
+# (seed 5 draws d=0.75, d=0.3, d=1 first: B's bag then holds two labels or more, enough to train)
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -67,7 +68,7 @@ def recorded(tmp_path_factory):
     log_b = open(tmp / "recorder_b.log", "w")
     log_graph = open(tmp / "graph.log", "w")
     rec_b = _popen(["-m", "mpr_ros.nodes.recorder", "--ros-args", "-r", "__ns:=/mpr",
-                    "-p", f"output:={killed}", "-p", "flush_interval:=0.2",
+                    "-p", f"output:={killed}", "-p", "flush_interval:=0.1",
                     "-p", "topics:=observation,joint_action,reward,episode"], log_b)
     graph = _popen(["-m", "mpr_ros.launch", "--opponents", "train", "--episodes", str(EPISODES), "--seed",
                     str(SEED), "--record", str(clean), "--min-subscribers", "4", "--no-monitor"], log_graph)
@@ -80,7 +81,7 @@ def recorded(tmp_path_factory):
                 snapshot_chunks = reader.recovery[0].chunks
                 os.kill(rec_b.pid, signal.SIGKILL)
                 break
-            time.sleep(0.2)
+            time.sleep(0.1)
         rc = graph.wait(timeout=max(1, deadline - time.monotonic()))
     finally:
         for p in (rec_b, graph):

@@ -72,11 +72,11 @@ class Recorder(CountedNode):
                                 compression=compression, on_flush=self.on_flush)
         self.channels: dict[str, int] = {}
         self.full_names: dict[str, str] = {}
-        self.subscriptions_ = []
+        self.raw_subscriptions = []
         for name in self.names:
             full = self.resolve_topic_name(name)
             self.full_names[name] = full
-            self.subscriptions_.append(self.create_subscription(
+            self.raw_subscriptions.append(self.create_subscription(
                 message_class(TOPIC_TYPES[name]), name, partial(self.on_message, name),
                 record_qos(TOPIC_QOS[name]), raw=True))
         self.flush_timer = self.create_timer(min(0.25, flush_interval / 2), self.writer.maybe_flush)
