@@ -37,6 +37,11 @@ from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 NODES = ("encoder_node", "agent_node", "trainer_node", "recorder", "simulator_bridge")
+PUBLISHES = {"encoder_node": ("representation", "nearest_opponent"), "agent_node": ("action",),
+             "trainer_node": ("checkpoint",)}
+"""Topics of the nodes started before the bridge, which the recorder must have matched before it starts."""
+RECORDER_READY = "recorder ready: publishers matched on"
+"""The line the recorder logs once it has matched those publishers (the bridge starts after it)."""
 CLEAN_EXIT = (0, -signal.SIGINT, 128 + signal.SIGINT)
 
 
@@ -72,7 +77,8 @@ class Child:
     stop_requested: bool = False
     killed: bool = False
     thread: threading.Thread | None = None
-    lines: list[str] = field(default_factory=list)
+    ready_marker: str = ""
+    ready: threading.Event = field(default_factory=threading.Event)
 
     @property
     def pid(self) -> int:
@@ -110,6 +116,16 @@ class Launcher:
     def _forward(self, child: Child) -> None:
         for line in child.proc.stdout:
             self.say(f"[{child.name}] {line.rstrip()}")
+            if child.ready_marker and child.ready_marker in line:
+                child.ready.set()
+
+    def wait_ready(self, child: Child, timeout: float, stop: threading.Event) -> bool:
+        """Until the child logs its ready_marker; False when it dies, time runs out or stop is set."""
+        deadline = time.monotonic() + timeout
+        while not child.ready.wait(0.1):
+            if not child.alive() or stop.is_set() or time.monotonic() > deadline:
+                return False
+        return True
 
     def _signal(self, child: Child, sig: int) -> None:
         try:
@@ -155,6 +171,13 @@ def recorder_counts(args) -> bool:
     return bool(args.record) and (not topics or {"observation", "episode"} <= topics)
 
 
+def recorder_waits_for(args) -> list[str]:
+    """The recorded topics that nodes started before the bridge publish."""
+    topics = {t.strip() for t in args.record_topics.split(",") if t.strip()}
+    nodes = ["encoder_node", "agent_node"] + (["trainer_node"] if args.train else [])
+    return [t for n in nodes for t in PUBLISHES[n] if not topics or t in topics]
+
+
 def node_params(args, name: str, checkpoint: str) -> list[str]:
     p = {"env": args.env}
     if name == "simulator_bridge":
@@ -168,7 +191,8 @@ def node_params(args, name: str, checkpoint: str) -> list[str]:
         p.update(checkpoint=checkpoint, output=str(Path(args.train_output).absolute()),
                  refit_every=args.refit_every, epochs=args.epochs, seed=args.seed)
     elif name == "recorder":
-        p.update(output=str(Path(args.record).absolute()), topics=args.record_topics)
+        p.update(output=str(Path(args.record).absolute()), topics=args.record_topics,
+                 wait_for=",".join(recorder_waits_for(args)))
     out = []
     for k, v in p.items():
         if v == "":
@@ -203,6 +227,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "must not exist yet)")
     p.add_argument("--record-topics", default="",
                    help="recorder: comma list of topics (default: all of them)")
+    p.add_argument("--record-timeout", type=float, default=120.0,
+                   help="seconds the recorder gets to match the other nodes' publishers (default 120)")
     p.add_argument("--min-subscribers", type=int, default=0,
                    help="observation subscribers the bridge waits for (default: 2, +1 with --train, +1 "
                         "with --record; add your own listeners)")
@@ -260,9 +286,19 @@ def main(argv: list[str] | None = None) -> int:
             cmd = [sys.executable, "-m", f"mpr_ros.nodes.{name}", "--ros-args",
                    "--params-file", str(params_file), "-r", f"__ns:={args.ns}",
                    *node_params(args, name, checkpoint)]
-            launcher.start(name, cmd, env)
+            child = launcher.start(name, cmd, env)
+            if name == "recorder":
+                # discovery between the recorder and each node takes its own time (under load, seconds):
+                # the bridge, which starts the episodes, waits until the recorder sees every publisher
+                child.ready_marker = RECORDER_READY
+                if not launcher.wait_ready(child, args.record_timeout, stop):
+                    reason["why"] = reason["why"] or (
+                        f"the recorder did not match the publishers of {recorder_waits_for(args)} within "
+                        f"{args.record_timeout:.0f} s")
+                    code = 1
+                    break
         bridge = launcher.children[-1]
-        while not stop.is_set():
+        while not stop.is_set() and code == 0:
             if not bridge.alive():
                 rc = bridge.proc.returncode
                 reason["why"] = "bridge done" if rc == 0 else f"simulator_bridge exited with code {rc}"

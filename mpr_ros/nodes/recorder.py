@@ -12,6 +12,10 @@ subscriptions: the reliability and durability the contract gives each topic (msg
 with a queue of at least ``RECORD_DEPTH`` (a recorder must not drop what a busy moment brings: with /clock's
 keep_last 10 it lost messages in a test).
 
+Discovery between the recorder and each other node takes its own time (under load a representation
+publisher matched 0.4 s after the first episode began), so with ``wait_for`` the recorder logs
+``RECORDER_READY`` once every listed topic has a matched publisher, and mpr_graph starts the bridge only then.
+
 The writer closes a chunk at ``chunk_size`` bytes or ``flush_interval`` seconds, so a killed recorder loses
 at most that; on shutdown (Ctrl-C, SIGINT from the launcher) it closes the bag: summary, footer,
 metadata.yaml. ``output`` must not exist yet (or be an empty directory): nothing is written over.
@@ -30,6 +34,7 @@ from msg_bridge.bag.schema import message_class
 from msg_bridge.bag.writer import COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL
 from msg_bridge.contract import TOPIC_TYPES
 from msg_bridge.qos import TOPIC_QOS, describe
+from mpr_ros.launch import RECORDER_READY
 from mpr_ros.nodes.common import CountedNode, declare, run
 
 NODE_NAME = "recorder"
@@ -65,25 +70,38 @@ class Recorder(CountedNode):
                                  "Seconds a chunk may stay open before it is written out (what a crash can "
                                  "lose at most).")
         compression = declare(self, "compression", "zstd", f"Chunk compression: {', '.join(COMPRESSIONS)}.")
+        wait_for = declare(self, "wait_for", "", "Comma list of recorded topics whose publishers must be "
+                                                 "matched before the recorder logs that it is ready (the "
+                                                 "launcher starts the bridge then).")
         if not output:
             raise ValueError("parameter 'output' (the bag directory to create) is required")
         self.names = parse_topics(topics)
+        self.wait_for = [t.strip() for t in wait_for.split(",") if t.strip()]
+        if set(self.wait_for) - set(self.names):
+            raise ValueError(f"wait_for names topics that are not recorded: "
+                             f"{sorted(set(self.wait_for) - set(self.names))}")
         self.writer = BagWriter(output, chunk_size=chunk_size, flush_interval=flush_interval,
                                 compression=compression, on_flush=self.on_flush)
         self.channels: dict[str, int] = {}
         self.full_names: dict[str, str] = {}
-        self.raw_subscriptions = []
+        self.raw_subscriptions = {}
         for name in self.names:
             full = self.resolve_topic_name(name)
             self.full_names[name] = full
-            self.raw_subscriptions.append(self.create_subscription(
+            self.raw_subscriptions[name] = self.create_subscription(
                 message_class(TOPIC_TYPES[name]), name, partial(self.on_message, name),
-                record_qos(TOPIC_QOS[name]), raw=True))
+                record_qos(TOPIC_QOS[name]), raw=True)
+        self.ready_timer = self.create_timer(0.1, self.check_ready)
         self.flush_timer = self.create_timer(min(0.25, flush_interval / 2), self.writer.maybe_flush)
         self.get_logger().info(
             f"recording {len(self.names)} topics to {self.writer.path} (chunks of {chunk_size} bytes or "
             f"{flush_interval} s, {compression}): "
             + ", ".join(f"{self.full_names[n]} [{describe(record_qos(TOPIC_QOS[n]))}]" for n in self.names))
+
+    def check_ready(self) -> None:
+        if all(self.raw_subscriptions[t].get_publisher_count() >= 1 for t in self.wait_for):
+            self.ready_timer.cancel()
+            self.get_logger().info(f"{RECORDER_READY} {', '.join(self.wait_for) or '(none asked)'}")
 
     def add_channel(self, name: str) -> int:
         full = self.full_names[name]
