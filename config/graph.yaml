@@ -30,3 +30,4 @@
     chunk_size: 786432       # bytes per MCAP chunk
     flush_interval: 1.0      # s; a chunk is written out at the latest after this
     compression: zstd        # zstd, lz4 or none
+    wait_for: ""             # topics whose publishers must match before "recorder ready" (mpr_graph sets it)
