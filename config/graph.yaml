@@ -28,3 +28,12 @@
     checkpoint: ""
     epsilon: 0.0
     seed: 0
+/**/recorder:
+  ros__parameters:
+    executor: events         # 'events' (rclpy's EventsExecutor) or 'single' (SingleThreadedExecutor)
+    output: ""               # bag directory to create (mpr_graph --record BAG sets it)
+    topics: ""               # comma list; empty = every topic of the graph
+    chunk_size: 786432       # bytes per MCAP chunk
+    flush_interval: 1.0      # s; a chunk is written out at the latest after this
+    compression: zstd        # zstd, lz4 or none
+    wait_for: ""             # topics whose publishers must match before "recorder ready" (mpr_graph sets it)

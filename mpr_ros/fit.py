@@ -6,8 +6,8 @@
 
 Input: complete episodes, each an ``Episode``: the ego's observation history (T+1, obs_dim), the ego's
 actions (T,), the opponent's actions (T,) and the opponent's label ("d=0.3"). The trainer node assembles them
-from the observation / joint_action / episode topics; the bag reader (issue 4) from bags. Nothing here knows
-ROS.
+from the observation / joint_action / episode topics; msg_bridge.bag.load_episodes from bags. Nothing here
+knows ROS.
 
 Steps (paper, "Policy Distance Estimation" and Algorithm 1, lines 2-8 and the phi update):
 1. Group the episodes by opponent label (labels sorted, so the order is the same for the same set).
@@ -18,7 +18,7 @@ Steps (paper, "Policy Distance Estimation" and Algorithm 1, lines 2-8 and the ph
    when given, otherwise from ``episodes`` themselves. Online, those are the buffered episodes of the running
    graph: the ego is agent_node with the checkpoint's Q-network, which the trainer never changes, so the ego
    policy is fixed up to the representation it reads (phi changes at each refit, as the ego changes between
-   MPR-RS re-estimates). Offline, the bags' sampling episodes play that role (issue 4).
+   MPR-RS re-estimates). Offline (trainer_node --bags), the bags' episodes play that role.
 3. Fit phi (starting from the checkpoint's phi when given) with ``encoder.metric_loss`` for ``epochs``
    epochs. An epoch is ceil(N / batch_size) Adam steps; each step draws ``batch_size`` episodes uniformly
    with replacement and pairs episode k with episode k+1 of the batch (uniform pairs, as the study does); the
@@ -67,6 +67,8 @@ class Episode:
     """The opponent's label, e.g. "d=0.3" (Defender.label)."""
     episode_id: int | None = None
     """Where the episode came from (episode id of a graph run or a bag), for messages only."""
+    ret: float | None = None
+    """The ego's return, when known (the episode_end event's); fitting does not use it."""
 
 
 @dataclass(frozen=True)
@@ -180,7 +182,7 @@ def check_episodes(episodes: Sequence[Episode], what: str = "episodes") -> list[
             raise ValueError(f"{name}: observations have shape {obs.shape}, but {what}[0] has {shape}; "
                              f"all episodes of one fit must have the same length and obs_dim")
         out.append(Episode(obs, actions.astype(np.int64), opp.astype(np.int64), ep.label.strip(),
-                           ep.episode_id))
+                           ep.episode_id, ep.ret))
     return out
 
 
@@ -371,6 +373,19 @@ def fit(episodes: Sequence[Episode], config: FitConfig = FitConfig(), start=None
                      episodes_per_label={lab: len(ix) for lab, ix in groups.items()}, config=config,
                      start_tensors=start_tensors, start_metadata=start_metadata,
                      wall_s=time.perf_counter() - t0)
+
+
+def nearest_labels(result: FitResult, episodes: Sequence[Episode]) -> list[str]:
+    """For each episode, the label whose reference representation is nearest to the episode's final-step
+    representations (averaged over ``reference_steps``, as the references are): the readout encoder_node
+    gives, computed offline (e.g. for episodes of an opponent the fit has not seen)."""
+    episodes = check_episodes(episodes)
+    if not episodes:
+        return []
+    obs = torch.as_tensor(np.stack([ep.obs for ep in episodes]))
+    z = final_representations(result.phi, obs, result.config.reference_steps)
+    dist = np.linalg.norm(z[:, None, :] - result.reference_representations[None], axis=-1)
+    return [result.labels[k] for k in dist.argmin(axis=1)]
 
 
 # --- the checkpoint -------------------------------------------------------------------------

@@ -2,10 +2,11 @@
 
     python -m mpr_ros.launch --opponents test --episodes 10            # shipped checkpoint, d = 0.5
     python -m mpr_ros.launch --opponents train --train --refit-every 10 --train-output /tmp/m/phi.safetensors
+    python -m mpr_ros.launch --opponents train --epsilon 1 --episodes 200 --record /tmp/m/sampling_bag
     mpr_graph --help
 
-Starts encoder_node, agent_node (and trainer_node with --train), then simulator_bridge, each as its own
-process in its own process group:
+Starts encoder_node, agent_node (and trainer_node with --train, the recorder with --record BAG), then
+simulator_bridge, each as its own process in its own process group:
 
     python -m mpr_ros.nodes.<name> --ros-args --params-file config/graph.yaml -r __ns:=<ns> -p ...
 
@@ -35,7 +36,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
-NODES = ("encoder_node", "agent_node", "trainer_node", "simulator_bridge")
+NODES = ("encoder_node", "agent_node", "trainer_node", "recorder", "simulator_bridge")
+PUBLISHES = {"encoder_node": ("representation", "nearest_opponent"), "agent_node": ("action",),
+             "trainer_node": ("checkpoint",)}
+"""Topics of the nodes started before the bridge, which the recorder must have matched before it starts."""
+RECORDER_READY = "recorder ready: publishers matched on"
+"""The line the recorder logs once it has matched those publishers (the bridge starts after it)."""
 CLEAN_EXIT = (0, -signal.SIGINT, 128 + signal.SIGINT)
 
 
@@ -71,7 +77,8 @@ class Child:
     stop_requested: bool = False
     killed: bool = False
     thread: threading.Thread | None = None
-    lines: list[str] = field(default_factory=list)
+    ready_marker: str = ""
+    ready: threading.Event = field(default_factory=threading.Event)
 
     @property
     def pid(self) -> int:
@@ -109,6 +116,16 @@ class Launcher:
     def _forward(self, child: Child) -> None:
         for line in child.proc.stdout:
             self.say(f"[{child.name}] {line.rstrip()}")
+            if child.ready_marker and child.ready_marker in line:
+                child.ready.set()
+
+    def wait_ready(self, child: Child, timeout: float, stop: threading.Event) -> bool:
+        """Until the child logs its ready_marker; False when it dies, time runs out or stop is set."""
+        deadline = time.monotonic() + timeout
+        while not child.ready.wait(0.1):
+            if not child.alive() or stop.is_set() or time.monotonic() > deadline:
+                return False
+        return True
 
     def _signal(self, child: Child, sig: int) -> None:
         try:
@@ -116,9 +133,23 @@ class Launcher:
         except ProcessLookupError:
             pass
 
-    def stop_all(self) -> None:
-        """SIGINT to every running node, then SIGTERM, then SIGKILL after the timeouts; reap all."""
-        running = [c for c in self.children if c.alive()]
+    def stop_all(self, last: tuple[str, ...] = ()) -> None:
+        """SIGINT to every running node, then SIGTERM, then SIGKILL after the timeouts; reap all.
+
+        Nodes named in ``last`` are stopped after the others (the recorder, so it takes what they sent).
+        """
+        first = [c for c in self.children if c.name not in last]
+        self._stop_group(first)
+        self._stop_group([c for c in self.children if c.name in last])
+        for c in self.children:
+            c.proc.wait()
+            # also whatever the node itself started in its group
+            self._signal(c, signal.SIGKILL)
+            if c.thread is not None:
+                c.thread.join(timeout=2.0)
+
+    def _stop_group(self, children: list[Child]) -> None:
+        running = [c for c in children if c.alive()]
         for c in running:
             c.stop_requested = True
             self._signal(c, signal.SIGINT)
@@ -132,19 +163,26 @@ class Launcher:
                              f"{signal.Signals(sig).name}")
                     c.killed = True
                     self._signal(c, sig)
-        for c in self.children:
-            c.proc.wait()
-            # also whatever the node itself started in its group
-            self._signal(c, signal.SIGKILL)
-            if c.thread is not None:
-                c.thread.join(timeout=2.0)
+
+
+def recorder_counts(args) -> bool:
+    """Whether the recorder subscribes to observation and episode (then the bridge waits for it too)."""
+    topics = {t.strip() for t in args.record_topics.split(",") if t.strip()}
+    return bool(args.record) and (not topics or {"observation", "episode"} <= topics)
+
+
+def recorder_waits_for(args) -> list[str]:
+    """The recorded topics that nodes started before the bridge publish."""
+    topics = {t.strip() for t in args.record_topics.split(",") if t.strip()}
+    nodes = ["encoder_node", "agent_node"] + (["trainer_node"] if args.train else [])
+    return [t for n in nodes for t in PUBLISHES[n] if not topics or t in topics]
 
 
 def node_params(args, name: str, checkpoint: str) -> list[str]:
     p = {"env": args.env, "executor": args.executor}
     if name == "simulator_bridge":
         p.update(opponents=args.opponents, seed=args.seed, episodes=args.episodes,
-                 min_subscribers=args.min_subscribers or (3 if args.train else 2))
+                 min_subscribers=args.min_subscribers or (2 + args.train + recorder_counts(args)))
     elif name == "encoder_node":
         p.update(checkpoint=checkpoint)
     elif name == "agent_node":
@@ -152,6 +190,9 @@ def node_params(args, name: str, checkpoint: str) -> list[str]:
     elif name == "trainer_node":
         p.update(checkpoint=checkpoint, output=str(Path(args.train_output).absolute()),
                  refit_every=args.refit_every, epochs=args.epochs, seed=args.seed)
+    elif name == "recorder":
+        p.update(output=str(Path(args.record).absolute()), topics=args.record_topics,
+                 wait_for=",".join(recorder_waits_for(args)))
     out = []
     for k, v in p.items():
         if v == "":
@@ -184,9 +225,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--refit-every", type=int, default=20,
                    help="trainer: episodes between refits (default 20)")
     p.add_argument("--epochs", type=int, default=20, help="trainer: epochs per refit (default 20)")
+    p.add_argument("--record", default="", metavar="BAG",
+                   help="also run the recorder, writing the graph's topics to the bag directory BAG (which "
+                        "must not exist yet)")
+    p.add_argument("--record-topics", default="",
+                   help="recorder: comma list of topics (default: all of them)")
+    p.add_argument("--record-timeout", type=float, default=120.0,
+                   help="seconds the recorder gets to match the other nodes' publishers (default 120)")
     p.add_argument("--min-subscribers", type=int, default=0,
-                   help="observation subscribers the bridge waits for (default: 2, 3 with --train; add "
-                        "your own listeners)")
+                   help="observation subscribers the bridge waits for (default: 2, +1 with --train, +1 "
+                        "with --record; add your own listeners)")
     p.add_argument("--stop-timeout", type=float, default=10.0,
                    help="seconds a node gets to stop on SIGINT before SIGTERM/SIGKILL (default 10)")
     p.add_argument("--no-monitor", action="store_true", help="do not print per-episode readouts")
@@ -211,6 +259,9 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"checkpoint {checkpoint} does not exist")
     elif args.train:
         checkpoint = str(PACKAGE_DIR / "data" / "push_mpr_nors.safetensors")
+    record = Path(args.record)
+    if args.record and record.exists() and (not record.is_dir() or any(record.iterdir())):
+        parser.error(f"--record {args.record} already exists and is not empty; a bag is never written over")
 
     env = dict(os.environ)
     env["PYTHONUNBUFFERED"] = "1"
@@ -231,16 +282,26 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
 
     monitor = _start_monitor(args, launcher) if not args.no_monitor else None
-    names = [n for n in NODES if n != "trainer_node" or args.train]
+    names = [n for n in NODES if (n != "trainer_node" or args.train) and (n != "recorder" or args.record)]
     code = 0
     try:
         for name in names:
             cmd = [sys.executable, "-m", f"mpr_ros.nodes.{name}", "--ros-args",
                    "--params-file", str(params_file), "-r", f"__ns:={args.ns}",
                    *node_params(args, name, checkpoint)]
-            launcher.start(name, cmd, env)
+            child = launcher.start(name, cmd, env)
+            if name == "recorder":
+                # discovery between the recorder and each node takes its own time (under load, seconds):
+                # the bridge, which starts the episodes, waits until the recorder sees every publisher
+                child.ready_marker = RECORDER_READY
+                if not launcher.wait_ready(child, args.record_timeout, stop):
+                    reason["why"] = reason["why"] or (
+                        f"the recorder did not match the publishers of {recorder_waits_for(args)} within "
+                        f"{args.record_timeout:.0f} s")
+                    code = 1
+                    break
         bridge = launcher.children[-1]
-        while not stop.is_set():
+        while not stop.is_set() and code == 0:
             if not bridge.alive():
                 rc = bridge.proc.returncode
                 reason["why"] = "bridge done" if rc == 0 else f"simulator_bridge exited with code {rc}"
@@ -258,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         running = sum(c.alive() for c in launcher.children)
         launcher.say(f"[launch] {reason['why'] or 'stopping'}: stopping {running} running node(s)")
-        launcher.stop_all()
+        launcher.stop_all(last=("recorder",))
         if monitor is not None:
             monitor.close()
     for c in launcher.children:
