@@ -30,7 +30,7 @@
     seed: 0
 /**/recorder:
   ros__parameters:
-    executor: events         # 'events' (rclpy's EventsExecutor) or 'single' (SingleThreadedExecutor)
+    executor: single         # only 'single': the EventsExecutor cannot deliver the message info it records
     output: ""               # bag directory to create (mpr_graph --record BAG sets it)
     topics: ""               # comma list; empty = every topic of the graph
     chunk_size: 786432       # bytes per MCAP chunk

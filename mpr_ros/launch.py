@@ -179,7 +179,9 @@ def recorder_waits_for(args) -> list[str]:
 
 
 def node_params(args, name: str, checkpoint: str) -> list[str]:
-    p = {"env": args.env, "executor": args.executor}
+    p = {"env": args.env}
+    if name != "recorder":  # the recorder always spins on the SingleThreadedExecutor (recorder.py)
+        p["executor"] = args.executor
     if name == "simulator_bridge":
         p.update(opponents=args.opponents, seed=args.seed, episodes=args.episodes,
                  min_subscribers=args.min_subscribers or (2 + args.train + recorder_counts(args)))

@@ -22,6 +22,7 @@ from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import String
 
 from msg_bridge.bag import BagReader
+from msg_bridge.bag.episodes import read_bag
 from msg_bridge.contract import TOPIC_TYPES
 from msg_bridge.qos import LATCHED_QOS
 from mpr_ros.fit import FitConfig
@@ -33,7 +34,7 @@ REPO = Path(__file__).resolve().parents[1]
 DOMAIN = 1 + (os.getpid() * 7 + 13) % 60  # 1..60; test_graph uses 61..94
 EPISODES = 30
 SEED = 5
-KILL_AFTER_EPISODES = 3  # SIGKILL recorder B once its flushed chunks hold this many whole episodes
+KILL_AFTER_EPISODES = 3  # SIGKILL recorder B once its flushed chunks hold this many complete episodes
 # (seed 5 draws d=0.75, d=0.3, d=1 first: B's bag then holds two labels or more, enough to train)
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
@@ -52,13 +53,17 @@ def _popen(args, log):
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
-def _episode_ends(path):
-    """Episodes whose episode_end is in the flushed part of a bag being written (0 before the first)."""
+def _whole_episodes(path) -> tuple[int, int]:
+    """(complete episodes, their distinct labels) in the flushed part of a bag being written.
+
+    Complete, not just ended: a recorder started before the graph can match the bridge's joint_action and
+    reward a moment after its first episode began, and that episode then lacks steps.
+    """
     try:
-        reader = BagReader(path)
-        return sum(m.topic == "/mpr/episode" and b"episode_end" in m.data for m in reader.messages())
+        episodes = read_bag(path).episodes
     except Exception:  # the file may not exist yet, or hold no whole record yet
-        return 0
+        return 0, 0
+    return len(episodes), len({e.label for e in episodes})
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +80,8 @@ def recorded(tmp_path_factory):
     snapshot, deadline = None, time.monotonic() + 180
     try:
         while graph.poll() is None and time.monotonic() < deadline:
-            if _episode_ends(killed) >= KILL_AFTER_EPISODES:
+            whole, labels = _whole_episodes(killed)
+            if whole >= KILL_AFTER_EPISODES and labels >= 2:  # enough for a fit (two labels at least)
                 reader = BagReader(killed)
                 snapshot = list(reader.messages())  # what B's flushed chunks hold now
                 snapshot_chunks = reader.recovery[0].chunks

@@ -36,13 +36,13 @@ class CountedNode(Node):
     caller drops the message and goes on.
     """
 
-    def __init__(self, name: str, **kwargs):
+    def __init__(self, name: str, executor: str = "events", **kwargs):
         super().__init__(name, **kwargs)
         self.counters: collections.Counter = collections.Counter(rejected=0)
         self.done = False
         self.exit_code = 0
         self.executor_kind = declare(
-            self, "executor", "events",
+            self, "executor", executor,
             "rclpy executor that spins this node: 'events' (rclpy.experimental.EventsExecutor, whose wait "
             "and dispatch run in C++; the lockstep's hops cost about half) or 'single' "
             "(SingleThreadedExecutor).")

@@ -60,7 +60,12 @@ class Recorder(CountedNode):
     """Raw subscriptions -> BagWriter; the bag is closed in destroy_node."""
 
     def __init__(self):
-        super().__init__(NODE_NAME)
+        # rclpy's EventsExecutor raises "SystemError: null argument to internal routine" when it calls a
+        # callback that takes message info, which the recorder needs for receive and source times
+        super().__init__(NODE_NAME, executor="single")
+        if self.executor_kind != "single":
+            raise ValueError(f"the recorder runs on the 'single' executor (its callbacks take message info, "
+                             f"which the EventsExecutor cannot deliver), got executor {self.executor_kind!r}")
         output = declare(self, "output", "", "Bag directory to create (must not exist, or be empty).")
         topics = declare(self, "topics", "", "Comma list of the graph's topics to record; empty = all of "
                                              f"them ({', '.join(TOPIC_TYPES)}).")
