@@ -13,7 +13,8 @@ import numpy as np
 
 @dataclass
 class EpisodeBatch:
-    """Episodes as arrays: obs (B, T+1, obs_dim), actions, opponent_actions, rewards (B, T), labels (B,)."""
+    """Episodes as arrays: obs (B, T+1, obs_dim), actions, opponent_actions (B, T) for discrete actions or
+    (B, T, action_dim) for continuous ones, rewards (B, T), labels (B,)."""
 
     obs: np.ndarray
     actions: np.ndarray
@@ -23,17 +24,23 @@ class EpisodeBatch:
 
 
 class EpisodeBuffer:
-    """Ring buffer of at most ``capacity`` episodes of ``episode_length`` steps."""
+    """Ring buffer of at most ``capacity`` episodes of ``episode_length`` steps.
+
+    Discrete actions are stored as int64 scalars per step (the defaults); continuous ones with
+    ``action_shape=(action_dim,)`` and a float dtype.
+    """
 
     def __init__(self, capacity: int, episode_length: int, obs_dim: int,
-                 action_dtype=np.int64, opponent_action_dtype=np.int64):
+                 action_dtype=np.int64, opponent_action_dtype=np.int64,
+                 action_shape: tuple[int, ...] = (), opponent_action_shape: tuple[int, ...] = ()):
         if capacity < 1 or episode_length < 1 or obs_dim < 1:
             raise ValueError(f"capacity, episode_length and obs_dim must be >= 1, got "
                              f"{capacity}, {episode_length}, {obs_dim}")
         self.capacity = capacity
         self.obs = np.zeros((capacity, episode_length + 1, obs_dim), np.float32)
-        self.actions = np.zeros((capacity, episode_length), action_dtype)
-        self.opponent_actions = np.zeros((capacity, episode_length), opponent_action_dtype)
+        self.actions = np.zeros((capacity, episode_length, *action_shape), action_dtype)
+        self.opponent_actions = np.zeros((capacity, episode_length, *opponent_action_shape),
+                                         opponent_action_dtype)
         self.rewards = np.zeros((capacity, episode_length), np.float32)
         self.labels = np.zeros(capacity, np.int64)
         self.size = 0

@@ -74,3 +74,91 @@ def kl_d2_matrix(tables: np.ndarray, pseudo_count: float = DEFAULT_PSEUDO_COUNT)
         for j in range(i + 1, k):
             d2[i, j] = d2[j, i] = symmetric_kl(tables[i], tables[j], pseudo_count)
     return d2
+
+
+# --- continuous actions: sliced Wasserstein ---------------------------------------------------
+#
+# For continuous actions f^i is replaced by the set y^i of (a, a_o) samples, and
+#
+#     d2(i, j) = SW(y^i, y^j) = 1/|Omega| sum_{sigma in Omega} W_1(sigma^T y^i, sigma^T y^j),
+#
+# the paper's average over a set Omega of random unit projections of 1-d Wasserstein distances. W_1 (p = 1)
+# makes the average exactly the paper's formula; POT's ot.sliced_wasserstein_distance(..., p=1) on the same
+# projections computes the same value (test/test_distance.py). Omega is drawn once and used for every pair
+# of an estimate, so every pair is measured along the same directions.
+#
+# Scaling: the sample dimensions are divided by ``scale`` before projecting. Keep passes each agent's action
+# bound (the keeper's max_force per axis, the puller's MAX_OPPONENT_FORCE), so every dimension lies in
+# [-1, 1] and a random direction weighs the two agents' forces alike, whatever units each uses.
+
+DEFAULT_NUM_PROJECTIONS = 100
+
+
+def random_projections(dim: int, num_projections: int = DEFAULT_NUM_PROJECTIONS,
+                       rng: np.random.Generator | None = None) -> np.ndarray:
+    """num_projections directions uniform on the unit sphere S^{dim-1}: shape (num_projections, dim)."""
+    if dim < 1 or num_projections < 1:
+        raise ValueError(f"dim and num_projections must be >= 1, got {dim} and {num_projections}")
+    rng = rng if rng is not None else np.random.default_rng()
+    v = rng.standard_normal((num_projections, dim))
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def _check_samples(samples: np.ndarray, dim: int | None, name: str) -> np.ndarray:
+    x = np.asarray(samples, dtype=np.float64)
+    if x.ndim != 2 or x.shape[0] == 0:
+        raise ValueError(f"{name} must be a non-empty (num_samples, dim) array, got shape {x.shape}")
+    if dim is not None and x.shape[1] != dim:
+        raise ValueError(f"{name} has {x.shape[1]} dimensions, the projections have {dim}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"{name} holds NaN or inf")
+    return x
+
+
+def _sorted_projections(samples: np.ndarray, projections: np.ndarray, scale) -> np.ndarray:
+    x = _check_samples(samples, projections.shape[1], "samples")
+    if scale is not None:
+        s = np.broadcast_to(np.asarray(scale, dtype=np.float64), (x.shape[1],))
+        if not np.all(np.isfinite(s) & (s > 0)):
+            raise ValueError(f"scale must be finite and > 0 per dimension, got {scale!r}")
+        x = x / s
+    return np.sort(x @ projections.T, axis=0)  # (num_samples, num_projections)
+
+
+def _wasserstein_1_sorted(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """W_1 between the uniform empirical measures of sorted columns: (n, P) and (m, P) -> (P,)."""
+    n, m = len(u), len(v)
+    if n == m:
+        return np.mean(np.abs(u - v), axis=0)
+    # Unequal counts: integrate |F_u^-1(q) - F_v^-1(q)| over the merged quantile levels.
+    levels = np.union1d(np.arange(1, n + 1) / n, np.arange(1, m + 1) / m)
+    widths = np.diff(levels, prepend=0.0)
+    iu = np.minimum(np.searchsorted(np.arange(1, n + 1) / n, levels, side="left"), n - 1)
+    iv = np.minimum(np.searchsorted(np.arange(1, m + 1) / m, levels, side="left"), m - 1)
+    return widths @ np.abs(u[iu] - v[iv])
+
+
+def sliced_wasserstein(x: np.ndarray, y: np.ndarray, projections: np.ndarray, scale=None) -> float:
+    """SW_1 between two sample sets (n, dim) and (m, dim) along the given unit projections (P, dim)."""
+    projections = np.asarray(projections, dtype=np.float64)
+    if projections.ndim != 2:
+        raise ValueError(f"projections must have shape (num_projections, dim), got {projections.shape}")
+    u, v = _sorted_projections(x, projections, scale), _sorted_projections(y, projections, scale)
+    return float(np.mean(_wasserstein_1_sorted(u, v)))
+
+
+def sw_d2_matrix(samples, projections: np.ndarray, scale=None) -> np.ndarray:
+    """The d2 matrix (K, K) of sliced Wasserstein between K sample sets of (a, a_o), each (n_k, dim).
+
+    Each set is projected and sorted once, then every pair is compared column by column.
+    """
+    projections = np.asarray(projections, dtype=np.float64)
+    if projections.ndim != 2:
+        raise ValueError(f"projections must have shape (num_projections, dim), got {projections.shape}")
+    sorted_sets = [_sorted_projections(s, projections, scale) for s in samples]
+    k = len(sorted_sets)
+    d2 = np.zeros((k, k))
+    for i in range(k):
+        for j in range(i + 1, k):
+            d2[i, j] = d2[j, i] = float(np.mean(_wasserstein_1_sorted(sorted_sets[i], sorted_sets[j])))
+    return d2

@@ -8,8 +8,12 @@ prefix of the history.
 Losses, one per method:
 - ``metric_loss`` (MPR): (||phi(h^i) - phi(h^j)||_2 - d2(i, j))^2 over pairs of episodes.
 - ``triplet_loss`` (Grover et al. 2018, the DQN+Triplet / PPO+Triplet baseline).
-- ``action_prediction_loss`` (DPIQN / ActPred): cross-entropy of the opponent's action predicted
-  from the representation.
+- ``action_prediction_loss`` (DPIQN): cross-entropy of the opponent's discrete action predicted
+  from the representation; ``action_regression_loss`` (PPO+ActPred): mean squared error of the
+  opponent's continuous action predicted from it.
+
+Two phi architectures, one per learner: ``Phi`` (2-layer LSTM, DQN on Push, Appendix B) and ``PhiGRU``
+(1-layer GRU and a tanh layer, PPO on Keep, Appendix C).
 
 Every loss is applied at every step of the episode, not only after the last observation, because
 the ego acts on the representation of the history so far from the first step on.
@@ -107,6 +111,48 @@ def in_batch_triplets(labels: np.ndarray, rng: np.random.Generator
 def action_prediction_loss(logits: torch.Tensor, opponent_actions: torch.Tensor) -> torch.Tensor:
     """Cross-entropy of predicted opponent actions: logits (B, T, A_o), actions (B, T) int."""
     return F.cross_entropy(logits.reshape(-1, logits.shape[-1]), opponent_actions.reshape(-1))
+
+
+class PhiGRU(nn.Module):
+    """1-layer GRU (32 hidden) and a fully connected layer of 32 with tanh (Appendix C, Keep).
+
+    Same interface as Phi; the recurrent state is the GRU's hidden state (1, B, hidden_size).
+    """
+
+    def __init__(self, obs_dim: int, hidden_size: int = 32, embedding_dim: int = 32,
+                 opponent_action_dim: int | None = None):
+        super().__init__()
+        self.obs_dim = obs_dim
+        self.embedding_dim = embedding_dim
+        self.gru = nn.GRU(obs_dim, hidden_size, num_layers=1, batch_first=True)
+        self.embed = nn.Linear(hidden_size, embedding_dim)
+        # PPO+ActPred regresses the opponent's continuous action from the representation.
+        self.action_head = nn.Linear(embedding_dim, opponent_action_dim) if opponent_action_dim else None
+
+    def forward(self, obs: torch.Tensor, state: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        """obs (B, T, obs_dim) -> representations (B, T, embedding_dim) and the GRU state."""
+        out, state = self.gru(obs, state)
+        return torch.tanh(self.embed(out)), state
+
+    def step(self, obs: torch.Tensor, state: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """One observation per episode (B, obs_dim) -> representation (B, embedding_dim), new state."""
+        z, state = self.forward(obs.unsqueeze(1), state)
+        return z.squeeze(1), state
+
+    def predict_opponent_action(self, z: torch.Tensor) -> torch.Tensor:
+        """The opponent's action (..., opponent_action_dim) predicted from representations (..., D)."""
+        if self.action_head is None:
+            raise RuntimeError("this phi was built without opponent_action_dim: it has no action head")
+        return self.action_head(z)
+
+
+def action_regression_loss(predicted: torch.Tensor, opponent_actions: torch.Tensor) -> torch.Tensor:
+    """Mean squared error of predicted continuous opponent actions: both (B, T, action_dim)."""
+    if predicted.shape != opponent_actions.shape:
+        raise ValueError(f"predicted and true opponent actions differ in shape: {tuple(predicted.shape)} vs "
+                         f"{tuple(opponent_actions.shape)}")
+    return F.mse_loss(predicted, opponent_actions)
 
 
 class PhiStepper:

@@ -13,7 +13,7 @@ class Method:
     learner: str
     """RL learner: 'dqn' or 'ppo'."""
     representation: str | None
-    """phi's loss: 'metric' (MPR), 'triplet', 'action' (action prediction), or None (no phi)."""
+    """phi's loss: 'metric' (MPR), 'triplet', 'action' (action prediction: DPIQN, PPO+ActPred), or None."""
     resample: bool = False
     """MPR-RS: re-estimate d2 with the current ego policy every resample period."""
     rl_into_phi: bool = False
@@ -26,6 +26,11 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("dqn+mpr-rs", "dqn", "metric", resample=True),
     Method("dpiqn", "dqn", "action", rl_into_phi=True),
     Method("dqn+triplet", "dqn", "triplet"),
+    Method("ppo", "ppo", None),
+    Method("ppo+mpr-nors", "ppo", "metric"),
+    Method("ppo+mpr-rs", "ppo", "metric", resample=True),
+    Method("ppo+actpred", "ppo", "action"),
+    Method("ppo+triplet", "ppo", "triplet"),
 )}
 
 

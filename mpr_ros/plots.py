@@ -44,11 +44,19 @@ def learning_curves(out: Path, cfg) -> None:
         ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
     ax.set_xlabel("training steps")
     ax.set_ylabel(f"test return (moving average of {cfg.moving_average} tests)")
-    ax.set_title(f"{cfg.env}: test opponent d={cfg.test_opponent:g}")
+    ax.set_title(f"{cfg.env}: {_test_label(cfg)}")
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "curves.png", dpi=120)
     plt.close(fig)
+
+
+def _test_label(cfg) -> str:
+    if cfg.env == "push":
+        return f"test opponent d={cfg.test_opponent:g}"
+    if cfg.test_opponent is None:
+        return "a new random test opponent per episode"
+    return "test opponent ({:g},{:g},{:g})".format(*cfg.test_opponent)
 
 
 def _first_analysis(out: Path, cfg, key: str, prefer: tuple[str, ...]):
@@ -115,3 +123,34 @@ def mds(out: Path, cfg) -> dict | None:
     test_centroid = z_test.reshape(-1, d).mean(0)
     return {f"d={d_k:g}": float(np.linalg.norm(z_train[labels == k].reshape(-1, d).mean(0) - test_centroid))
             for k, d_k in enumerate(cfg.train_opponents)}
+
+
+def mds_keep(out: Path, cfg) -> dict | None:
+    """MDS (2-d) of phi's episode-average representations against the training and unseen Keep opponents
+    (paper, Appendix "Visualization of Learned Representations in Keep"), preferring PPO+MPR-RS as the
+    paper does. Returns the distances between the opponents' centroids in representation space."""
+    found = _first_analysis(out, cfg, "z_mds", ("ppo+mpr-rs", "ppo+mpr-nors"))
+    if found is None:
+        return None
+    method, seed, a = found
+    z, opponents = a["z_mds"], a["mds_opponents"]
+    m, e, d = z.shape
+    xy = MDS(n_components=2, init="classical_mds", random_state=0,
+             normalized_stress="auto").fit_transform(z.reshape(-1, d))
+    labels = ["({:g},{:g},{:g})".format(*o) for o in opponents]
+    k = len(cfg.train_opponents)
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    for i in range(m):
+        pts = xy[i * e:(i + 1) * e]
+        ax.scatter(pts[:, 0], pts[:, 1], s=12 if i < k else 22, marker="o" if i < k else "x",
+                   label=f"{labels[i]} ({'train' if i < k else 'unseen'})")
+    ax.legend(fontsize=7)
+    ax.set_title(f"MDS of phi, episode averages ({method}, seed {seed})", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "mds.png", dpi=120)
+    plt.close(fig)
+    centroids = z.mean(axis=1)
+    between = np.linalg.norm(centroids[:, None] - centroids[None], axis=-1)
+    return {"method": method, "seed": seed, "opponents": labels,
+            "centroid_distances": between.round(4).tolist(),
+            "spread": np.linalg.norm(z - centroids[:, None], axis=-1).mean(axis=1).round(4).tolist()}

@@ -2,6 +2,11 @@
 
     python -m mpr_ros.study --preset paper --out results/push
     python -m mpr_ros.study --methods dqn,dqn+mpr-nors --seeds 0,1 --total-steps 20000 --out /tmp/r
+    python -m mpr_ros.study --env keep --preset paper --out results/keep
+
+Two envs: Push (discrete actions, DQN, symmetric-KL d2; this module) and Keep (continuous actions, PPO,
+sliced-Wasserstein d2; one run is mpr_ros/study_keep.py). Both share the command line, the results
+folder, resuming, the progress bar and the plots.
 
 One run = one method and one seed. The ego trains against opponents drawn uniformly per episode
 from the training set and is tested against the unseen test opponent every ``test_every`` env
@@ -18,7 +23,7 @@ and a folder holding the same study resumes where it stopped):
     config.json                          the study config
     runs/<method>/seed_<k>/metrics.csv   one row per test
     runs/<method>/seed_<k>/checkpoint.safetensors, analysis.npz, result.json (written last: done)
-    summary.csv, curves.png, mds.png, heatmaps.png
+    summary.csv, curves.png, mds.png, mds_distances.json, heatmaps.png (Push)
 """
 from __future__ import annotations
 
@@ -41,16 +46,22 @@ from mpr_ros import plots
 from mpr_ros.buffer import EpisodeBatch, EpisodeBuffer
 from mpr_ros.checkpoint import atomic_write, save_checkpoint
 from mpr_ros.distance import joint_action_table, kl_d2_matrix
-from mpr_ros.envs import push
+from mpr_ros.envs import keep, push
 from mpr_ros.learners.dqn import DQN, DQNConfig, linear_schedule
+from mpr_ros.learners.ppo import PPOConfig
 from mpr_ros.methods import METHODS, get_method
 
-ENVS = ("push",)
+ENVS = ("push", "keep")
+LEARNERS = {"push": "dqn", "keep": "ppo"}
+EPISODE_LENGTHS = {"push": push.PushConfig().episode_length, "keep": keep.KeepConfig().episode_length}
 
 
 @dataclass(frozen=True)
 class StudyConfig:
-    """Everything that decides a study's results (the number of workers does not)."""
+    """Everything that decides a study's results (the number of workers does not).
+
+    The defaults are Push's; ``StudyConfig.for_env("keep")`` starts from Keep's (KEEP_DEFAULTS).
+    """
 
     env: str = "push"
     """Environment: one of ENVS."""
@@ -58,14 +69,17 @@ class StudyConfig:
     """Methods to run, by their paper names."""
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     """One run per method and seed (paper: 5 seeds)."""
-    train_opponents: tuple[float, ...] = push.TRAIN_THRESHOLDS
-    """Training set: defender thresholds d (paper)."""
-    test_opponent: float = push.TEST_THRESHOLD
-    """The unseen test opponent's d (paper)."""
+    train_opponents: tuple = push.TRAIN_THRESHOLDS
+    """Training set (paper): defender thresholds d (Push), puller triples (angle, distance, force) (Keep)."""
+    test_opponent: float | tuple[float, float, float] | None = push.TEST_THRESHOLD
+    """The unseen test opponent (paper): its d (Push); on Keep None, a new random opponent per test episode
+    from the paper's ranges, or one fixed triple."""
+    unseen_opponents: tuple = ()
+    """Keep: the unseen opponents of the representation picture besides the training ones (paper)."""
     total_steps: int = 50_000
     """Env steps of training per run (ego transitions)."""
     num_envs: int = 8
-    """Episodes collected per iteration, one per env."""
+    """Episodes collected per iteration, one per env (Keep: PPO's collection, 64 in the paper)."""
     test_every: int = 1000
     """Env steps between tests (paper)."""
     test_episodes: int = 10
@@ -80,8 +94,20 @@ class StudyConfig:
     """Episodes per opponent whose last 10 representations go into the MDS picture."""
     normalize_d2: bool = False
     """Divide d2 by its largest entry before fitting phi (not in the paper; README, "Push results")."""
+    num_projections: int = 100
+    """Keep: random projections of the sliced Wasserstein estimate of d2."""
     dqn: DQNConfig = field(default_factory=DQNConfig)
-    """DQN and phi hyperparameters."""
+    """DQN and phi hyperparameters (Push)."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO and phi hyperparameters (Keep)."""
+
+    @classmethod
+    def for_env(cls, env: str, **settings) -> StudyConfig:
+        """A config with the defaults of ``env``, then ``settings``."""
+        if env not in ENVS:
+            raise ValueError(f"unknown env {env!r}; expected one of {', '.join(ENVS)}")
+        base = KEEP_DEFAULTS if env == "keep" else {}
+        return cls(**{**base, "env": env, **settings})
 
     def validate(self) -> None:
         if self.env not in ENVS:
@@ -89,20 +115,27 @@ class StudyConfig:
         if not self.methods:
             raise ValueError("no methods given")
         for m in self.methods:
-            if get_method(m).learner != "dqn":
-                raise ValueError(f"method {m!r} does not run on {self.env}")
+            if get_method(m).learner != LEARNERS[self.env]:
+                raise ValueError(f"method {m!r} does not run on {self.env} (it takes "
+                                 f"{LEARNERS[self.env]} methods)")
         if len(set(self.methods)) != len(self.methods) or len(set(self.seeds)) != len(self.seeds):
             raise ValueError("methods and seeds must not repeat")
         if not self.seeds or any(s < 0 for s in self.seeds):
             raise ValueError(f"seeds must be non-negative integers, got {self.seeds}")
         if len(self.train_opponents) < 2:
             raise ValueError("the training set needs at least 2 opponents for d2 to mean anything")
-        for d in (*self.train_opponents, self.test_opponent):
-            push.Defender(d)
+        if self.env == "push":
+            for d in (*self.train_opponents, self.test_opponent):
+                push.Defender(d)
+        else:
+            for t in (*self.train_opponents, *self.unseen_opponents):
+                keep.Puller.of(t)
+            if self.test_opponent is not None:
+                keep.Puller.of(self.test_opponent)
         positive = {"num_envs": self.num_envs, "test_every": self.test_every,
                     "test_episodes": self.test_episodes, "moving_average": self.moving_average,
                     "num_sample": self.num_sample, "resample_every": self.resample_every,
-                    "mds_episodes": self.mds_episodes}
+                    "mds_episodes": self.mds_episodes, "num_projections": self.num_projections}
         for name, value in positive.items():
             if value < 1:
                 raise ValueError(f"{name} must be >= 1, got {value}")
@@ -117,16 +150,33 @@ class StudyConfig:
     def from_dict(cls, d: dict) -> StudyConfig:
         d = dict(d)
         d["dqn"] = DQNConfig(**d.get("dqn", {}))
-        for key in ("methods", "seeds", "train_opponents"):
+        d["ppo"] = PPOConfig(**d.get("ppo", {}))
+        for key in ("methods", "seeds"):
             if key in d:
                 d[key] = tuple(d[key])
+        for key in ("train_opponents", "unseen_opponents"):
+            if key in d:  # JSON lists back to tuples; Keep's triples too
+                d[key] = tuple(tuple(x) if isinstance(x, list) else x for x in d[key])
+        if isinstance(d.get("test_opponent"), list):
+            d["test_opponent"] = tuple(d["test_opponent"])
         return cls(**d)
 
+
+# Keep's study (README, "Results: Keep" says how the budget was chosen).
+KEEP_DEFAULTS: dict = dict(
+    methods=("ppo", "ppo+mpr-nors", "ppo+mpr-rs", "ppo+actpred", "ppo+triplet"),
+    train_opponents=keep.TRAIN_OPPONENTS, test_opponent=None, unseen_opponents=keep.UNSEEN_OPPONENTS,
+    total_steps=640_000, num_envs=64, test_every=6400, test_episodes=100, moving_average=5,
+    num_sample=50, resample_every=64_000, mds_episodes=20)
 
 PRESETS: dict[str, dict] = {
     # The README's main job: MPR against plain DQN, one seed, a few minutes on 2 cores.
     "demo": dict(methods=("dqn", "dqn+mpr-nors"), seeds=(0,), total_steps=20_000),
     # The paper's Push study at the default budget.
+    "paper": dict(),
+}
+KEEP_PRESETS: dict[str, dict] = {
+    "demo": dict(methods=("ppo", "ppo+mpr-nors"), seeds=(0,), total_steps=192_000),
     "paper": dict(),
 }
 
@@ -204,6 +254,9 @@ def run_dir(out: Path, method: str, seed: int) -> Path:
 
 def train_run(cfg: StudyConfig, method_name: str, seed: int, out: Path, progress=None) -> dict:
     """Algorithm 1 for one method and seed; writes the run's folder and returns its result."""
+    if cfg.env == "keep":
+        from mpr_ros import study_keep  # it imports this module's helpers
+        return study_keep.train_run(cfg, method_name, seed, out, progress)
     torch.set_num_threads(1)
     torch.manual_seed(seed)
     method = get_method(method_name)
@@ -362,7 +415,7 @@ def run_study(cfg: StudyConfig, out: Path, workers: int = 2, quiet: bool = False
     if todo:
         ctx = mp.get_context("spawn")
         queue = ctx.Manager().Queue()
-        per_iteration = cfg.num_envs * push.PushConfig().episode_length
+        per_iteration = cfg.num_envs * EPISODE_LENGTHS[cfg.env]
         total = len(todo) * math.ceil(cfg.total_steps / per_iteration) * per_iteration
         with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool, \
                 tqdm(total=total, unit="step", unit_scale=True, disable=quiet,
@@ -419,8 +472,11 @@ def summarize(out: Path, cfg: StudyConfig) -> list[dict]:
              "final_test_return_std": float(np.std(v))} for m, v in done.items()]
     write_csv(out / "summary.csv", rows)
     plots.learning_curves(out, cfg)
-    plots.heatmaps(out, cfg)
-    distances = plots.mds(out, cfg)
+    if cfg.env == "keep":
+        distances = plots.mds_keep(out, cfg)
+    else:
+        plots.heatmaps(out, cfg)
+        distances = plots.mds(out, cfg)
     if distances is not None:
         atomic_write(out / "mds_distances.json",
                      lambda tmp: Path(tmp).write_text(json.dumps(distances, indent=2)))
@@ -429,12 +485,12 @@ def summarize(out: Path, cfg: StudyConfig) -> list[dict]:
 
 # --- command line ---------------------------------------------------------------------------
 
-def _csv_of(kind, what):
+def _csv_of(kind, what, error=argparse.ArgumentTypeError):
     def parse(text: str):
         try:
             return tuple(kind(x) for x in text.split(",") if x.strip())
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a comma-separated list of {what}, got {text!r}")
+            raise error(f"expected a comma-separated list of {what}, got {text!r}") from None
     return parse
 
 
@@ -448,9 +504,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--methods", type=_csv_of(str, "method names"),
                    help=f"comma-separated methods: {', '.join(METHODS)}")
     p.add_argument("--seeds", type=_csv_of(int, "integer seeds"), help="comma-separated seeds, e.g. 0,1,2")
-    p.add_argument("--train-opponents", type=_csv_of(float, "defender thresholds d"),
-                   help="comma-separated training defender thresholds d")
-    p.add_argument("--test-opponent", type=float, help="test defender threshold d")
+    p.add_argument("--train-opponents",
+                   help="training opponents: Push, comma-separated defender thresholds d (0.1,0.3); Keep, "
+                        "puller triples '(angle,distance,force),...' or 'angle,distance,force;...'")
+    p.add_argument("--test-opponent",
+                   help="test opponent: Push, a defender threshold d; Keep, 'random' (a new one per "
+                        "episode, the paper's ranges) or one triple")
     p.add_argument("--total-steps", type=int, help="env steps of training per run")
     p.add_argument("--num-envs", type=int, help="episodes collected per iteration")
     p.add_argument("--test-every", type=int, help="env steps between tests")
@@ -462,14 +521,42 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _opponents_from_args(env: str, train: str | None, test: str | None) -> dict:
+    """--train-opponents and --test-opponent, parsed for the env. ValueError names what is malformed."""
+    settings = {}
+    if env == "keep":
+        if train is not None:
+            settings["train_opponents"] = keep.parse_opponent_spec(train)
+        if test is not None:
+            if test.strip() == "random":
+                settings["test_opponent"] = None
+            else:
+                triples = keep.parse_opponent_spec(test)
+                if len(triples) != 1:
+                    raise ValueError(f"--test-opponent takes 'random' or one triple, got {len(triples)}")
+                settings["test_opponent"] = triples[0]
+        return settings
+    if train is not None:
+        settings["train_opponents"] = _csv_of(float, "defender thresholds d", ValueError)(train)
+    if test is not None:
+        try:
+            settings["test_opponent"] = float(test)
+        except ValueError:
+            raise ValueError(f"--test-opponent: expected a defender threshold d, got {test!r}") from None
+    return settings
+
+
 def config_from_args(args: argparse.Namespace) -> StudyConfig:
-    settings = dict(PRESETS[args.preset])
-    for key in ("env", "methods", "seeds", "train_opponents", "test_opponent", "total_steps",
-                "num_envs", "test_every", "normalize_d2"):
+    env = args.env or "push"
+    if env not in ENVS:
+        raise ValueError(f"unknown env {env!r}; expected one of {', '.join(ENVS)}")
+    settings = dict((KEEP_PRESETS if env == "keep" else PRESETS)[args.preset])
+    for key in ("methods", "seeds", "total_steps", "num_envs", "test_every", "normalize_d2"):
         value = getattr(args, key)
         if value is not None:
             settings[key] = value
-    cfg = StudyConfig(**settings)
+    settings.update(_opponents_from_args(env, args.train_opponents, args.test_opponent))
+    cfg = StudyConfig.for_env(env, **settings)
     cfg.validate()
     return cfg
 

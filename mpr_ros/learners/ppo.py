@@ -1,0 +1,270 @@
+"""PPO with a Gaussian policy for continuous actions, conditioned on phi(h) (paper, Keep; Appendix C).
+
+Read top to bottom: hyperparameters, the policy and value networks, then the learner (acting, one PPO
+update after each collection, and phi's updates). The study (mpr_ros/study_keep.py) runs the loop of
+Algorithm 1 around it.
+
+A collection is the episodes played between updates (the study's ``num_envs``, 64 in the paper). PPO is
+on-policy, so there are two buffers (paper): the episodes of the latest collection train the
+policy and value networks and are then dropped; an episode buffer B keeps recent episodes for phi. The
+policy and value losses never reach phi: the representation each step acted on is stored with the
+collection and fed back unchanged.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from mpr_ros.buffer import EpisodeBatch, EpisodeBuffer
+from mpr_ros.encoder import PhiGRU, action_regression_loss, in_batch_triplets, metric_loss, triplet_loss
+from mpr_ros.methods import Method
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO and phi hyperparameters; paper values where the paper gives them (Appendix C)."""
+
+    learning_rate: float = 3e-4
+    """Adam step size of the policy and value networks (paper)."""
+    encoder_learning_rate: float = 3e-4
+    """Adam step size of phi (paper)."""
+    update_iterations: int = 80
+    """PPO minibatch updates after each collection (paper)."""
+    minibatch_size: int = 1024
+    """Transitions per PPO update, drawn from the collection (paper)."""
+    encoder_updates: int = 15
+    """phi updates after each collection (paper)."""
+    encoder_batch_size: int = 20
+    """Episodes per phi update, drawn from the episode buffer (paper)."""
+    gamma: float = 0.99
+    """Discount factor (paper)."""
+    gae_lambda: float = 0.95
+    """GAE lambda (paper)."""
+    hidden_sizes: tuple[int, int, int] = (32, 64, 32)
+    """Units of the 3 tanh layers of the policy and value networks (paper)."""
+    encoder_hidden_size: int = 32
+    """Units of phi's GRU (paper)."""
+    embedding_dim: int = 32
+    """Size of the policy representation (paper)."""
+    clip_coef: float = 0.2
+    """PPO's clipping of the probability ratio (Schulman et al.; CleanRL)."""
+    target_kl: float | None = 0.015
+    """Stop the policy's updates of a collection once the approximate KL to the collecting policy exceeds
+    this (Spinning Up's PPO, whose 80 updates per collection the paper's match); the value network still
+    makes all of them. None: never stop."""
+    max_grad_norm: float = 0.5
+    """Gradient norm clip of each network (CleanRL)."""
+    initial_log_std: float = 0.0
+    """Initial log standard deviation of the Gaussian policy, state-independent (CleanRL)."""
+    buffer_episodes: int = 1280
+    """Capacity of phi's episode buffer B (not in the paper): the last 20 collections."""
+    triplet_margin: float = 1.0
+    """Margin of the triplet loss (PPO+Triplet)."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "hidden_sizes", tuple(self.hidden_sizes))
+
+
+def _layer(n_in: int, n_out: int, std: float = np.sqrt(2)) -> nn.Linear:
+    # CleanRL's orthogonal initialisation: small last layers start the policy near its mean.
+    layer = nn.Linear(n_in, n_out)
+    nn.init.orthogonal_(layer.weight, std)
+    nn.init.constant_(layer.bias, 0.0)
+    return layer
+
+
+class Network(nn.Module):
+    """3 fully connected tanh layers (32, 64, 32) and an output layer; the representation joins the first
+    layer's output (Appendix C). The policy and value networks are two of these."""
+
+    def __init__(self, obs_dim: int, out_dim: int, hidden_sizes: tuple[int, int, int], embedding_dim: int,
+                 out_std: float):
+        super().__init__()
+        h1, h2, h3 = hidden_sizes
+        self.embedding_dim = embedding_dim
+        self.fc1 = _layer(obs_dim, h1)
+        self.body = nn.Sequential(_layer(h1 + embedding_dim, h2), nn.Tanh(), _layer(h2, h3), nn.Tanh(),
+                                  _layer(h3, out_dim, out_std))
+
+    def forward(self, obs: torch.Tensor, z: torch.Tensor | None) -> torch.Tensor:
+        x = torch.tanh(self.fc1(obs))
+        if self.embedding_dim:
+            x = torch.cat([x, z], dim=-1)
+        return self.body(x)
+
+
+@dataclass
+class Collection:
+    """One collection of episodes as PPO needs it: (B, T+1, ...) observations and representations, (B, T)
+    rewards, log-probabilities and values, (B, T, action_dim) unclipped Gaussian samples."""
+
+    obs: np.ndarray
+    z: np.ndarray | None
+    raw_actions: np.ndarray
+    logprobs: np.ndarray
+    values: np.ndarray
+    """(B, T+1): the last is V of the final observation, the bootstrap of a time-limit end."""
+    rewards: np.ndarray
+
+
+class PPO:
+    """The ego learner: Gaussian policy, value network, and phi when the method has one."""
+
+    def __init__(self, obs_dim: int, action_dim: int, opponent_action_dim: int, action_bound: float,
+                 method: Method, config: PPOConfig = PPOConfig()):
+        if method.learner != "ppo":
+            raise ValueError(f"method {method.name!r} is for the {method.learner} learner, not ppo")
+        self.method = method
+        self.config = config
+        self.action_bound = float(action_bound)
+        embedding_dim = config.embedding_dim if method.representation else 0
+        self.policy = Network(obs_dim, action_dim, config.hidden_sizes, embedding_dim, 0.01)
+        self.log_std = nn.Parameter(torch.full((action_dim,), config.initial_log_std))
+        self.value = Network(obs_dim, 1, config.hidden_sizes, embedding_dim, 1.0)
+        self.policy_optimizer = torch.optim.Adam([*self.policy.parameters(), self.log_std],
+                                                 lr=config.learning_rate)
+        self.value_optimizer = torch.optim.Adam(self.value.parameters(), lr=config.learning_rate)
+        self.phi: PhiGRU | None = None
+        if method.representation:
+            self.phi = PhiGRU(obs_dim, config.encoder_hidden_size, config.embedding_dim,
+                              opponent_action_dim if method.representation == "action" else None)
+            self.phi_optimizer = torch.optim.Adam(self.phi.parameters(), lr=config.encoder_learning_rate)
+
+    @torch.no_grad()
+    def encode_step(self, obs: np.ndarray, state):
+        """One step of phi on a batch of observations (N, obs_dim); (None, None) without phi."""
+        if self.phi is None:
+            return None, None
+        return self.phi.step(torch.as_tensor(obs, dtype=torch.float32), state)
+
+    def _distribution(self, obs: torch.Tensor, z: torch.Tensor | None) -> torch.distributions.Normal:
+        return torch.distributions.Normal(self.policy(obs, z), self.log_std.exp())
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, z: torch.Tensor | None, deterministic: bool = False
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(force clipped to the action box, unclipped sample, its log-probability, V) for (N, obs_dim).
+
+        Deterministic acting (tests) takes the policy's mean. The env gets the clipped force; PPO's ratio
+        uses the unclipped sample's log-probability (CleanRL).
+        """
+        obs_t = torch.as_tensor(obs, dtype=torch.float32)
+        dist = self._distribution(obs_t, z)
+        raw = dist.mean if deterministic else dist.sample()
+        logprob = dist.log_prob(raw).sum(-1)
+        value = self.value(obs_t, z).squeeze(-1)
+        force = raw.clamp(-self.action_bound, self.action_bound)
+        return force.numpy(), raw.numpy(), logprob.numpy(), value.numpy()
+
+    @torch.no_grad()
+    def bootstrap_value(self, obs: np.ndarray, z: torch.Tensor | None) -> np.ndarray:
+        return self.value(torch.as_tensor(obs, dtype=torch.float32), z).squeeze(-1).numpy()
+
+    def advantages(self, c: Collection) -> tuple[np.ndarray, np.ndarray]:
+        """GAE(gamma, lambda) advantages and value targets (B, T). Episodes end by time limit only, so the
+        last step bootstraps from V of the final observation."""
+        cfg = self.config
+        horizon = c.rewards.shape[1]
+        adv = np.zeros_like(c.rewards)
+        running = np.zeros(c.rewards.shape[0], np.float32)
+        for t in reversed(range(horizon)):
+            delta = c.rewards[:, t] + cfg.gamma * c.values[:, t + 1] - c.values[:, t]
+            running = delta + cfg.gamma * cfg.gae_lambda * running
+            adv[:, t] = running
+        return adv, adv + c.values[:, :-1]
+
+    def update(self, c: Collection, rng: np.random.Generator) -> dict:
+        """update_iterations PPO minibatch updates on one collection. Returns named scalars."""
+        cfg = self.config
+        adv, returns = self.advantages(c)
+        n, horizon = c.rewards.shape
+        flat = lambda a: torch.as_tensor(a.reshape(n * horizon, *a.shape[2:]))  # noqa: E731
+        obs, raw, old_logprob = flat(c.obs[:, :-1]), flat(c.raw_actions), flat(c.logprobs)
+        adv_t, ret_t = flat(adv), flat(returns)
+        z = flat(c.z[:, :-1]) if c.z is not None else None
+        size = min(cfg.minibatch_size, n * horizon)
+        policy_updates, kl = 0, 0.0
+        stop_policy = False
+        for _ in range(cfg.update_iterations):
+            mb = torch.as_tensor(rng.choice(n * horizon, size, replace=False))
+            z_mb = z[mb] if z is not None else None
+            if not stop_policy:
+                dist = self._distribution(obs[mb], z_mb)
+                log_ratio = dist.log_prob(raw[mb]).sum(-1) - old_logprob[mb]
+                ratio = log_ratio.exp()
+                kl = float(((ratio - 1) - log_ratio).mean().detach())  # the low-variance estimator (CleanRL)
+                if cfg.target_kl is not None and kl > cfg.target_kl:
+                    stop_policy = True
+                else:
+                    a = adv_t[mb]
+                    a = (a - a.mean()) / (a.std() + 1e-8)
+                    pg_loss = torch.max(-a * ratio,
+                                        -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
+                    self.policy_optimizer.zero_grad()
+                    pg_loss.backward()
+                    nn.utils.clip_grad_norm_([*self.policy.parameters(), self.log_std], cfg.max_grad_norm)
+                    self.policy_optimizer.step()
+                    policy_updates += 1
+            v_loss = 0.5 * ((self.value(obs[mb], z_mb).squeeze(-1) - ret_t[mb]) ** 2).mean()
+            self.value_optimizer.zero_grad()
+            v_loss.backward()
+            nn.utils.clip_grad_norm_(self.value.parameters(), cfg.max_grad_norm)
+            self.value_optimizer.step()
+        return {"losses/value": float(v_loss), "losses/approx_kl": kl,
+                "charts/policy_updates": policy_updates,
+                "charts/action_std": float(self.log_std.exp().mean())}
+
+    def update_encoder(self, buffer: EpisodeBuffer, d2: np.ndarray | None, rng: np.random.Generator) -> dict:
+        """encoder_updates steps of phi on batches of encoder_batch_size buffered episodes."""
+        if self.phi is None:
+            return {}
+        total = 0.0
+        for _ in range(self.config.encoder_updates):
+            batch = buffer.get(buffer.sample_indices(self.config.encoder_batch_size, rng))
+            z, _ = self.phi(torch.as_tensor(batch.obs))
+            loss = self._representation_loss(z, batch, d2, rng)
+            self.phi_optimizer.zero_grad()
+            loss.backward()
+            self.phi_optimizer.step()
+            total += loss.item()
+        return {f"losses/{self.method.representation}": total / self.config.encoder_updates}
+
+    def _representation_loss(self, z: torch.Tensor, batch: EpisodeBatch, d2, rng) -> torch.Tensor:
+        kind = self.method.representation
+        if kind == "metric":
+            if d2 is None:
+                raise ValueError("the MPR metric loss needs the d2 matrix")
+            # pairing episode k with k+1 of an i.i.d. uniform batch gives uniform pairs
+            partner = np.roll(np.arange(len(batch.labels)), 1)
+            target = torch.as_tensor(d2[batch.labels, batch.labels[partner]], dtype=torch.float32)
+            return metric_loss(z, z[partner], target)
+        if kind == "triplet":
+            anchor, positive, negative = in_batch_triplets(batch.labels, rng)
+            if anchor.size == 0:
+                return torch.zeros((), requires_grad=True)
+            return triplet_loss(z[anchor], z[positive], z[negative], self.config.triplet_margin)
+        if kind == "action":
+            # z after o_t predicts a_o at t: the puller's force depends on o_t and on who it is
+            predicted = self.phi.predict_opponent_action(z[:, :-1])
+            return action_regression_loss(predicted, torch.as_tensor(batch.opponent_actions))
+        raise ValueError(f"unknown representation loss {kind!r}")
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """All weights, flat, under 'policy.', 'value.', 'log_std' and 'phi.' (safetensors-ready)."""
+        tensors = {f"policy.{k}": v for k, v in self.policy.state_dict().items()}
+        tensors.update({f"value.{k}": v for k, v in self.value.state_dict().items()})
+        tensors["log_std"] = self.log_std.detach()
+        if self.phi is not None:
+            tensors.update({f"phi.{k}": v for k, v in self.phi.state_dict().items()})
+        return tensors
+
+    def load_state_dict(self, tensors: dict[str, torch.Tensor]) -> None:
+        self.policy.load_state_dict({k[7:]: v for k, v in tensors.items() if k.startswith("policy.")})
+        self.value.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("value.")})
+        with torch.no_grad():
+            self.log_std.copy_(tensors["log_std"])
+        if self.phi is not None:
+            self.phi.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("phi.")})
