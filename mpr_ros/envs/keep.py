@@ -80,7 +80,7 @@ class KeepConfig:
     """Integration time step (MPE)."""
     damping: float = 0.25
     """Fraction of the ball's velocity lost each step (MPE)."""
-    mass: float = 1.0
+    mass: float = 0.1
     """Ball mass."""
     max_force: float = 2.0
     """Bound of each component of the keeper's force (Box action space)."""

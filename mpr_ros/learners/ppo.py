@@ -213,9 +213,9 @@ class PPO:
             v_loss.backward()
             nn.utils.clip_grad_norm_(self.value.parameters(), cfg.max_grad_norm)
             self.value_optimizer.step()
-        return {"losses/value": float(v_loss), "losses/approx_kl": kl,
+        return {"losses/value": v_loss.item(), "losses/approx_kl": kl,
                 "charts/policy_updates": policy_updates,
-                "charts/action_std": float(self.log_std.exp().mean())}
+                "charts/action_std": self.log_std.exp().mean().item()}
 
     def update_encoder(self, buffer: EpisodeBuffer, d2: np.ndarray | None, rng: np.random.Generator) -> dict:
         """encoder_updates steps of phi on batches of encoder_batch_size buffered episodes."""
