@@ -201,3 +201,40 @@ class PhiStepper:
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 0.5 * (np.tanh(0.5 * x) + 1.0)  # overflow-free form of 1 / (1 + exp(-x))
+
+
+class PhiGRUStepper:
+    """PhiGRU for one observation at a time, in float32 numpy (Keep's phi, as PhiStepper is Push's).
+
+    test/test_simulation.py holds it to PhiGRU.forward.
+    """
+
+    def __init__(self, phi: PhiGRU):
+        w = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in phi.state_dict().items()}
+        self.hidden_size = phi.gru.hidden_size
+        self.embedding_dim = phi.embedding_dim
+        # torch's gate order: reset, update, new. The hidden part of the new gate is scaled by the reset
+        # gate before it is added, so the input and hidden products stay apart.
+        self._w_ih, self._b_ih = w["gru.weight_ih_l0"].T.copy(), w["gru.bias_ih_l0"]
+        self._w_hh, self._b_hh = w["gru.weight_hh_l0"].T.copy(), w["gru.bias_hh_l0"]
+        self._w_embed, self._b_embed = w["embed.weight"].T.copy(), w["embed.bias"]
+
+    def initial_state(self) -> np.ndarray:
+        return np.zeros(self.hidden_size, np.float32)
+
+    def step(self, obs: np.ndarray, state: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """One observation (obs_dim,) -> representation (embedding_dim,) and the next state."""
+        h = state if state is not None else self.initial_state()
+        n = self.hidden_size
+        gi = np.asarray(obs, np.float32) @ self._w_ih + self._b_ih
+        gh = h @ self._w_hh + self._b_hh
+        r = _sigmoid(gi[:n] + gh[:n])
+        u = _sigmoid(gi[n:2 * n] + gh[n:2 * n])
+        new = np.tanh(gi[2 * n:] + r * gh[2 * n:])
+        h_next = (1 - u) * new + u * h
+        return np.tanh(h_next @ self._w_embed + self._b_embed), h_next
+
+
+def make_stepper(phi: Phi | PhiGRU) -> PhiStepper | PhiGRUStepper:
+    """The numpy one-step encoder for either phi."""
+    return PhiGRUStepper(phi) if isinstance(phi, PhiGRU) else PhiStepper(phi)

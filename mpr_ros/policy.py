@@ -1,4 +1,5 @@
-"""A checkpoint as a running policy, ROS-free: load it into a DQN, step phi, act, name the nearest opponent.
+"""A checkpoint as a running policy, ROS-free: load it into a DQN (Push) or a PPO (Keep), step phi, act, name
+the nearest opponent.
 
 The encoder and agent nodes are thin wrappers around these functions.
 """
@@ -11,33 +12,44 @@ import numpy as np
 import torch
 
 from mpr_ros.checkpoint import CheckpointError, load_checkpoint
-from mpr_ros.encoder import PhiStepper
+from mpr_ros.encoder import make_stepper
 from mpr_ros.learners.dqn import DQN, DQNConfig
+from mpr_ros.learners.ppo import PPO, PPOConfig
 from mpr_ros.methods import get_method
 from mpr_ros.simulation import env_spec
 
 SHIPPED_CHECKPOINT = Path(__file__).resolve().parent / "data" / "push_mpr_nors.safetensors"
 """The small checkpoint the package ships (mpr_ros/data/README.md says how it was made)."""
-REQUIRED_METADATA = ("env", "method", "dqn", "obs_labels", "opponents")
+REQUIRED_METADATA = ("env", "method", "obs_labels", "opponents")
+LEARNER_METADATA = {"push": ("dqn",), "keep": ("ppo", "action_bound")}
 
 
-def load_learner(path: str | Path, env: str = "push") -> tuple[DQN, dict]:
-    """(DQN with the checkpoint's weights, its metadata). CheckpointError for a damaged file, a checkpoint
-    of another env or with other observation labels, or weights that do not fit the method's networks."""
+def load_learner(path: str | Path, env: str = "push") -> tuple[DQN | PPO, dict]:
+    """(DQN (Push) or PPO (Keep) with the checkpoint's weights, its metadata). CheckpointError for a damaged
+    file, a checkpoint of another env or with other observation labels, or weights that do not fit the
+    method's networks."""
     tensors, metadata = load_checkpoint(Path(path))
+    spec = env_spec(env)
     missing = [k for k in REQUIRED_METADATA if k not in metadata]
     if missing:
         raise CheckpointError(f"checkpoint {path} lacks metadata {missing}")
-    spec = env_spec(env)
     if metadata["env"] != env:
         raise CheckpointError(f"checkpoint {path} is for env {metadata['env']!r}, expected {env!r}")
+    missing = [k for k in LEARNER_METADATA[env] if k not in metadata]
+    if missing:
+        raise CheckpointError(f"checkpoint {path} lacks metadata {missing}")
     if tuple(metadata["obs_labels"]) != spec.obs_labels:
         raise CheckpointError(f"checkpoint {path} has observation labels {metadata['obs_labels']}, "
                               f"expected {list(spec.obs_labels)}")
     try:
         method = get_method(metadata["method"])
-        config = DQNConfig(**metadata["dqn"])
-        learner = DQN(len(spec.obs_labels), spec.num_actions, spec.num_actions, method, config)
+        if env == "keep":
+            config = PPOConfig(**metadata["ppo"])
+            dim = len(spec.action_labels)
+            learner = PPO(len(spec.obs_labels), dim, dim, float(metadata["action_bound"]), method, config)
+        else:
+            config = DQNConfig(**metadata["dqn"])
+            learner = DQN(len(spec.obs_labels), spec.num_actions, spec.num_actions, method, config)
         learner.load_state_dict(tensors)
     except (ValueError, TypeError, RuntimeError, KeyError) as e:
         raise CheckpointError(f"checkpoint {path} does not fit method {metadata['method']!r}: {e}") from e
@@ -48,7 +60,8 @@ def load_learner(path: str | Path, env: str = "push") -> tuple[DQN, dict]:
             raise CheckpointError(f"checkpoint {path}: reference_representations of shape {arr.shape}, "
                                   f"expected "
                                   f"({len(metadata['opponents'])}, {config.embedding_dim}) finite values")
-    learner.q.eval()
+    for net in (learner.q,) if env == "push" else (learner.policy, learner.value):
+        net.eval()
     if learner.phi is not None:
         learner.phi.eval()
     return learner, metadata
@@ -85,11 +98,11 @@ class Reading:
 class EpisodeEncoder:
     """phi, one step per observation, with the recurrent state of the current episode."""
 
-    def __init__(self, learner: DQN, metadata: dict, novelty_threshold: float | None = None):
+    def __init__(self, learner: DQN | PPO, metadata: dict, novelty_threshold: float | None = None):
         if learner.phi is None:
             raise CheckpointError(f"method {metadata.get('method')!r} has no phi: nothing to encode")
         self.learner = learner
-        self.stepper = PhiStepper(learner.phi)
+        self.stepper = make_stepper(learner.phi)
         self.metadata = metadata
         refs = metadata.get("reference_representations")
         self.references = None if refs is None else np.asarray(refs, dtype=np.float64)
@@ -117,8 +130,13 @@ class EpisodeEncoder:
         return Reading(label, dist, dist > self.novelty_threshold)
 
 
-def act(learner: DQN, obs: np.ndarray, z: np.ndarray | None, epsilon: float, rng: np.random.Generator) -> int:
-    """One epsilon-greedy action for one observation and its representation (float32, as phi gave it)."""
+def act(learner: DQN | PPO, obs: np.ndarray, z: np.ndarray | None, epsilon: float,
+        rng: np.random.Generator) -> int | np.ndarray:
+    """One action for one observation and its representation (float32, as phi gave it): DQN, an
+    epsilon-greedy int; PPO, the policy's mean force (action_dim,) clipped to the action bound (epsilon and
+    rng unused: the graph acts as the study tests)."""
     obs32 = np.asarray(obs, dtype=np.float32).reshape(1, -1)
     zt = None if z is None else torch.as_tensor(np.asarray(z, dtype=np.float32).reshape(1, -1))
+    if isinstance(learner, PPO):
+        return learner.act(obs32, zt, deterministic=True)[0][0].astype(np.float64)
     return int(learner.act(obs32, zt, epsilon, rng)[0])

@@ -166,7 +166,7 @@ class StudyConfig:
 KEEP_DEFAULTS: dict = dict(
     methods=("ppo", "ppo+mpr-nors", "ppo+mpr-rs", "ppo+actpred", "ppo+triplet"),
     train_opponents=keep.TRAIN_OPPONENTS, test_opponent=None, unseen_opponents=keep.UNSEEN_OPPONENTS,
-    total_steps=512_000, num_envs=64, test_every=6400, test_episodes=100, moving_average=5,
+    total_steps=320_000, num_envs=64, test_every=6400, test_episodes=100, moving_average=5,
     num_sample=200, resample_every=64_000, mds_episodes=20)
 
 PRESETS: dict[str, dict] = {
