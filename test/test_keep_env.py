@@ -73,13 +73,20 @@ def test_puller_pulls_toward_its_target_with_its_force():
     assert np.all(p.act(np.concatenate([p.target(), [0, 0]])[None]) == 0)
 
 
-def test_without_a_keeper_the_ball_settles_at_the_pullers_target():
+def test_without_a_keeper_the_ball_circles_the_pullers_target():
+    """A constant pull toward a point and damping: the light ball overshoots and ends on a circle about the
+    target (radius = terminal speed per step, 0.4 at force 1), centred on it."""
     env = KeepBatch(1, KeepConfig(episode_length=400), seed=0)
     obs = env.reset()
     p = Puller(170.0, 2.0, 1.0)
-    for _ in range(400):
+    late = []
+    for t in range(400):
         obs, _, _ = env.step(np.zeros((1, 2)), p.act(obs))
-    np.testing.assert_allclose(obs[0, :2], p.target(), atol=0.02)
+        if t >= 200:
+            late.append(obs[0, :2])
+    late = np.array(late)
+    np.testing.assert_allclose(late.mean(axis=0), p.target(), atol=0.02)
+    np.testing.assert_allclose(np.linalg.norm(late - p.target(), axis=1), 0.4, atol=0.01)
 
 
 def test_a_keeper_that_cancels_the_pull_holds_the_ball():

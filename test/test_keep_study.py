@@ -52,9 +52,9 @@ def test_ppo_mpr_beats_a_zero_force_keeper_against_random_test_opponents(tmp_pat
     train_run(cfg, "ppo+mpr-nors", 0, tmp_path)
     learner, meta = load(tmp_path / "runs" / "ppo+mpr-nors" / "seed_0" / "checkpoint.safetensors")
     learned, zero = evaluate(learner), evaluate(None)
-    # doing nothing lets the ball settle at the puller's target: about -18 per episode; the README's
-    # reactive PD keeper scores about -7, and cancelling the pull exactly about -0.6
-    assert learned > zero + 9.0, (learned, zero)
+    # doing nothing leaves the ball circling the puller's target: about -28 per episode; the README's best
+    # memoryless feedback law scores -4.7, cancelling the pull exactly -0.1
+    assert learned > zero + 15.0, (learned, zero)
     d2 = np.asarray(meta["d2"])
     assert d2.shape == (4, 4) and np.all(d2[~np.eye(4, dtype=bool)] > 0)
     assert len(meta["reference_representations"]) == 4

@@ -21,25 +21,31 @@ Episodes
 Physics (MPE's integrator, as in Push)
     position += velocity * dt, then velocity *= 1 - damping, then velocity += (keeper force + puller
     force) / mass * dt. No speed clamp: the damping bounds the speed (terminal speed = force * dt /
-    (mass * damping) = 0.4 per unit of force).
+    (mass * damping) = 4 per unit of force, 0.4 per step).
 The puller (paper: "pulls the ball towards the target with a force of *force*")
     target = distance * (cos angle, sin angle), angle in degrees; force vector =
     force * (target - ball) / max(||target - ball||, PULLER_REACH). Within PULLER_REACH of its target the
-    pull fades linearly to zero, so the puller holds the ball at its target instead of flipping its full
-    force back and forth across it.
+    pull fades linearly to zero, so the pull is defined (and zero) at the target. Without a keeper the
+    light ball overshoots and ends circling the target (radius 0.4 at force 1), centred on it.
 
 Choices (the paper gives no numbers), and why
-    dt 0.1, damping 0.25, mass 1: MPE's values, shared with Push.
-    episode_length 50: with no keeper, a puller of force 0.5 moves the ball 0.02 per step and so brings
-    it to a target at distance 1 in about 50 steps; the keeper thus faces the full drift of every
-    opponent of the test range within one episode, and has steps enough after the first few (while
-    phi's history is short) to act on what it has seen.
+    dt 0.1, damping 0.25: MPE's values, shared with Push.
+    mass 0.1, a light ball: with MPE's mass 1 the task is trivial for a memoryless keeper. A stiff
+    feedback law (force = -k x - c v, clipped) holds the ball within a hundredth of the origin whoever
+    pulls (best such law -0.70 per episode against random test opponents, cancelling the pull exactly
+    -0.18; plain PPO learned -0.5), so there is nothing for an opponent model to add. With mass 0.1 a
+    stiff law overshoots in discrete time: the best feedback law scores -4.7, a keeper that knows the
+    pull and cancels it -0.1, doing nothing -27.8 (README, "Choices where the paper is silent"). The
+    gap between the first two is what modelling the opponent can win.
+    episode_length 50: without a keeper any puller of the test range brings the ball to its target within
+    a few steps, so each episode shows the opponent early; 50 steps leave most of the episode to act on
+    what phi has read.
     max_force 2.0 per axis: stronger than the strongest test opponent (force < 1.7), so the ball can always
     be held at the origin (the task is never hopeless), but only by a keeper that pushes against the
-    pull; doing nothing lets the ball settle at the puller's target (return about -distance * 50).
+    pull; doing nothing leaves the ball circling the puller's target (return about -distance * 50).
     spawn_range 0.1: "around the origin", small against the targets (0 to 2 away).
-    PULLER_REACH 0.05: small against the targets' distances, large against one step's travel (0.04 at full
-    test force), so the pull fades smoothly instead of dithering.
+    PULLER_REACH 0.05: small against the targets' distances, so the pull is the paper's constant force
+    almost everywhere.
 """
 from __future__ import annotations
 
@@ -81,7 +87,7 @@ class KeepConfig:
     damping: float = 0.25
     """Fraction of the ball's velocity lost each step (MPE)."""
     mass: float = 0.1
-    """Ball mass."""
+    """Ball mass (light, so that a memoryless feedback keeper cannot hold the ball; see the card)."""
     max_force: float = 2.0
     """Bound of each component of the keeper's force (Box action space)."""
     spawn_range: float = 0.1
