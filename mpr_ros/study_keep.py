@@ -104,6 +104,13 @@ def estimate_samples(env: keep.KeepBatch, learner: PPO | None, train: np.ndarray
     return pairs.reshape(len(train), -1, SAMPLE_DIM)
 
 
+def policy_distance(samples: np.ndarray, projections: np.ndarray, scale: np.ndarray, normalize: bool
+                    ) -> np.ndarray:
+    """d2 by sliced Wasserstein; scaled so that its largest entry is 1 when normalize is set (ablation)."""
+    d2 = sw_d2_matrix(samples, projections, scale)
+    return d2 / d2.max() if normalize and d2.max() > 0 else d2
+
+
 def draw_test_opponents(cfg, n: int, rng: np.random.Generator) -> np.ndarray:
     if cfg.test_opponent is None:
         return keep.sample_test_opponents(n, rng)
@@ -137,7 +144,7 @@ def train_run(cfg, method_name: str, seed: int, out: Path, progress=None) -> dic
 
     # Lines 2-8: the initial samples with a uniformly random ego (every method logs d2; MPR uses it).
     samples = estimate_samples(sample_env, None, train, cfg.num_sample, sample_rng)
-    d2 = sw_d2_matrix(samples, projections, scale)
+    d2 = policy_distance(samples, projections, scale, cfg.normalize_d2)
     d2_history = [(0, d2)]
 
     steps_per_iteration = n_collect * horizon
@@ -154,7 +161,7 @@ def train_run(cfg, method_name: str, seed: int, out: Path, progress=None) -> dic
                 **learner.update_encoder(buffer, d2, rng)}
         if method.resample and step >= next_resample:
             samples = estimate_samples(sample_env, learner, train, cfg.num_sample, sample_rng)
-            d2 = sw_d2_matrix(samples, projections, scale)
+            d2 = policy_distance(samples, projections, scale, cfg.normalize_d2)
             d2_history.append((step, d2))
             next_resample += cfg.resample_every
         while step >= next_test:

@@ -78,6 +78,14 @@ def test_every_method_runs_and_repeats_exactly(tmp_path, method):
             assert analysis["z_mds"].shape == (7, 2, 32)  # 4 training + 3 unseen opponents
 
 
+def test_normalized_d2_has_largest_entry_one(tmp_path):
+    cfg = StudyConfig.for_env("keep", methods=("ppo+mpr-nors",), seeds=(0,), normalize_d2=True, **TINY)
+    train_run(cfg, "ppo+mpr-nors", 0, tmp_path)
+    _, meta = load(tmp_path / "runs" / "ppo+mpr-nors" / "seed_0" / "checkpoint.safetensors")
+    d2 = np.asarray(meta["d2"])
+    assert d2.max() == pytest.approx(1.0) and np.all(np.diag(d2) == 0)
+
+
 def test_checkpoint_restores_the_same_policy(tmp_path):
     cfg = StudyConfig.for_env("keep", methods=("ppo+mpr-nors",), seeds=(0,), **TINY)
     train_run(cfg, "ppo+mpr-nors", 0, tmp_path)
