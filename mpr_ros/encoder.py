@@ -8,8 +8,12 @@ prefix of the history.
 Losses, one per method:
 - ``metric_loss`` (MPR): (||phi(h^i) - phi(h^j)||_2 - d2(i, j))^2 over pairs of episodes.
 - ``triplet_loss`` (Grover et al. 2018, the DQN+Triplet / PPO+Triplet baseline).
-- ``action_prediction_loss`` (DPIQN / ActPred): cross-entropy of the opponent's action predicted
-  from the representation.
+- ``action_prediction_loss`` (DPIQN): cross-entropy of the opponent's discrete action predicted
+  from the representation; ``action_regression_loss`` (PPO+ActPred): mean squared error of the
+  opponent's continuous action predicted from it.
+
+Two phi architectures, one per learner: ``Phi`` (2-layer LSTM, DQN on Push, Appendix B) and ``PhiGRU``
+(1-layer GRU and a tanh layer, PPO on Keep, Appendix C).
 
 Every loss is applied at every step of the episode, not only after the last observation, because
 the ego acts on the representation of the history so far from the first step on.
@@ -109,6 +113,48 @@ def action_prediction_loss(logits: torch.Tensor, opponent_actions: torch.Tensor)
     return F.cross_entropy(logits.reshape(-1, logits.shape[-1]), opponent_actions.reshape(-1))
 
 
+class PhiGRU(nn.Module):
+    """1-layer GRU (32 hidden) and a fully connected layer of 32 with tanh (Appendix C, Keep).
+
+    Same interface as Phi; the recurrent state is the GRU's hidden state (1, B, hidden_size).
+    """
+
+    def __init__(self, obs_dim: int, hidden_size: int = 32, embedding_dim: int = 32,
+                 opponent_action_dim: int | None = None):
+        super().__init__()
+        self.obs_dim = obs_dim
+        self.embedding_dim = embedding_dim
+        self.gru = nn.GRU(obs_dim, hidden_size, num_layers=1, batch_first=True)
+        self.embed = nn.Linear(hidden_size, embedding_dim)
+        # PPO+ActPred regresses the opponent's continuous action from the representation.
+        self.action_head = nn.Linear(embedding_dim, opponent_action_dim) if opponent_action_dim else None
+
+    def forward(self, obs: torch.Tensor, state: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        """obs (B, T, obs_dim) -> representations (B, T, embedding_dim) and the GRU state."""
+        out, state = self.gru(obs, state)
+        return torch.tanh(self.embed(out)), state
+
+    def step(self, obs: torch.Tensor, state: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """One observation per episode (B, obs_dim) -> representation (B, embedding_dim), new state."""
+        z, state = self.forward(obs.unsqueeze(1), state)
+        return z.squeeze(1), state
+
+    def predict_opponent_action(self, z: torch.Tensor) -> torch.Tensor:
+        """The opponent's action (..., opponent_action_dim) predicted from representations (..., D)."""
+        if self.action_head is None:
+            raise RuntimeError("this phi was built without opponent_action_dim: it has no action head")
+        return self.action_head(z)
+
+
+def action_regression_loss(predicted: torch.Tensor, opponent_actions: torch.Tensor) -> torch.Tensor:
+    """Mean squared error of predicted continuous opponent actions: both (B, T, action_dim)."""
+    if predicted.shape != opponent_actions.shape:
+        raise ValueError(f"predicted and true opponent actions differ in shape: {tuple(predicted.shape)} vs "
+                         f"{tuple(opponent_actions.shape)}")
+    return F.mse_loss(predicted, opponent_actions)
+
+
 class PhiStepper:
     """phi for one observation at a time, in float32 numpy, with the weights of a trained Phi.
 
@@ -155,3 +201,40 @@ class PhiStepper:
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 0.5 * (np.tanh(0.5 * x) + 1.0)  # overflow-free form of 1 / (1 + exp(-x))
+
+
+class PhiGRUStepper:
+    """PhiGRU for one observation at a time, in float32 numpy (Keep's phi, as PhiStepper is Push's).
+
+    test/test_simulation.py holds it to PhiGRU.forward.
+    """
+
+    def __init__(self, phi: PhiGRU):
+        w = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in phi.state_dict().items()}
+        self.hidden_size = phi.gru.hidden_size
+        self.embedding_dim = phi.embedding_dim
+        # torch's gate order: reset, update, new. The hidden part of the new gate is scaled by the reset
+        # gate before it is added, so the input and hidden products stay apart.
+        self._w_ih, self._b_ih = w["gru.weight_ih_l0"].T.copy(), w["gru.bias_ih_l0"]
+        self._w_hh, self._b_hh = w["gru.weight_hh_l0"].T.copy(), w["gru.bias_hh_l0"]
+        self._w_embed, self._b_embed = w["embed.weight"].T.copy(), w["embed.bias"]
+
+    def initial_state(self) -> np.ndarray:
+        return np.zeros(self.hidden_size, np.float32)
+
+    def step(self, obs: np.ndarray, state: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """One observation (obs_dim,) -> representation (embedding_dim,) and the next state."""
+        h = state if state is not None else self.initial_state()
+        n = self.hidden_size
+        gi = np.asarray(obs, np.float32) @ self._w_ih + self._b_ih
+        gh = h @ self._w_hh + self._b_hh
+        r = _sigmoid(gi[:n] + gh[:n])
+        u = _sigmoid(gi[n:2 * n] + gh[n:2 * n])
+        new = np.tanh(gi[2 * n:] + r * gh[2 * n:])
+        h_next = (1 - u) * new + u * h
+        return np.tanh(h_next @ self._w_embed + self._b_embed), h_next
+
+
+def make_stepper(phi: Phi | PhiGRU) -> PhiStepper | PhiGRUStepper:
+    """The numpy one-step encoder for either phi."""
+    return PhiGRUStepper(phi) if isinstance(phi, PhiGRU) else PhiStepper(phi)
