@@ -207,7 +207,8 @@ def node_params(args, name: str, checkpoint: str) -> list[str]:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mpr_graph", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--env", default="push", help="environment (default push)")
+    p.add_argument("--env", default="push", choices=("push", "keep"),
+                   help="push (DQN, discrete actions) or keep (PPO, continuous forces; needs --checkpoint)")
     p.add_argument("--opponents", default="test",
                    help="'train', 'test' (d = 0.5) or a comma list of d such as 0.1,0.3 (default test)")
     p.add_argument("--checkpoint", default="",
@@ -246,6 +247,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.train and args.env != "push":
+        parser.error(f"--train fits phi to d2 from discrete joint-action tables (Push); env {args.env!r} has "
+                     f"continuous actions, for which the trainer has no d2 yet")
     if args.episodes < 0 or args.refit_every < 1 or args.epochs < 1 or not args.ns.startswith("/"):
         parser.error("--episodes >= 0, --refit-every >= 1, --epochs >= 1 and an absolute --ns are required")
     try:

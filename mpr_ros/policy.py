@@ -9,14 +9,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from mpr_ros.checkpoint import CheckpointError, load_checkpoint
 from mpr_ros.encoder import make_stepper
 from mpr_ros.learners.dqn import DQN, DQNConfig
 from mpr_ros.learners.ppo import PPO, PPOConfig
 from mpr_ros.methods import get_method
-from mpr_ros.simulation import env_spec
+from mpr_ros.simulation import env_spec, make_actor
 
 SHIPPED_CHECKPOINT = Path(__file__).resolve().parent / "data" / "push_mpr_nors.safetensors"
 """The small checkpoint the package ships (mpr_ros/data/README.md says how it was made)."""
@@ -133,10 +132,5 @@ class EpisodeEncoder:
 def act(learner: DQN | PPO, obs: np.ndarray, z: np.ndarray | None, epsilon: float,
         rng: np.random.Generator) -> int | np.ndarray:
     """One action for one observation and its representation (float32, as phi gave it): DQN, an
-    epsilon-greedy int; PPO, the policy's mean force (action_dim,) clipped to the action bound (epsilon and
-    rng unused: the graph acts as the study tests)."""
-    obs32 = np.asarray(obs, dtype=np.float32).reshape(1, -1)
-    zt = None if z is None else torch.as_tensor(np.asarray(z, dtype=np.float32).reshape(1, -1))
-    if isinstance(learner, PPO):
-        return learner.act(obs32, zt, deterministic=True)[0][0].astype(np.float64)
-    return int(learner.act(obs32, zt, epsilon, rng)[0])
+    epsilon-greedy int; PPO, the policy's mean force (action_dim,) clipped to the action bound."""
+    return make_actor(learner).act(obs, z, epsilon, rng)

@@ -12,11 +12,10 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-import torch
 
 from mpr_ros.encoder import make_stepper
 from mpr_ros.envs import keep, push
-from mpr_ros.learners.dqn import Actor
+from mpr_ros.learners import dqn, ppo
 
 
 @dataclass(frozen=True)
@@ -186,6 +185,11 @@ class Simulation:
         return obs[0].copy(), (*a.tolist(), *b[0].tolist()), float(reward[0]), self._done
 
 
+def make_actor(learner: dqn.DQN | ppo.PPO) -> dqn.Actor | ppo.Actor:
+    """The learner's chooser of one action for one observation and its representation."""
+    return ppo.Actor(learner) if isinstance(learner, ppo.PPO) else dqn.Actor(learner)
+
+
 def evaluate_in_process(learner, sim: Simulation, episodes: int, epsilon: float = 0.0,
                         rng: np.random.Generator | None = None) -> list[float]:
     """Returns of ``episodes`` episodes of ``learner`` (a DQN on Push, a PPO on Keep) in ``sim``, one phi
@@ -197,7 +201,7 @@ def evaluate_in_process(learner, sim: Simulation, episodes: int, epsilon: float 
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     stepper = make_stepper(learner.phi) if learner.phi is not None else None
-    actor = Actor(learner) if sim.env != "keep" else None
+    actor = make_actor(learner)
     returns = []
     for _ in range(episodes):
         _, _, obs = sim.start_episode()
@@ -209,11 +213,7 @@ def evaluate_in_process(learner, sim: Simulation, episodes: int, epsilon: float 
                 z, state = stepper.step(obs32, state)
             if t == sim.episode_length:
                 break
-            if actor is not None:
-                action = actor.act(obs32, z, epsilon, rng)
-            else:
-                zt = None if z is None else torch.as_tensor(z[None])
-                action = learner.act(obs32[None], zt, deterministic=True)[0][0]
+            action = actor.act(obs32, z, epsilon, rng)
             obs, _, reward, _ = sim.step(action)
             total += reward
         returns.append(total)

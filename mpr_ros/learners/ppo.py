@@ -268,3 +268,19 @@ class PPO:
             self.log_std.copy_(tensors["log_std"])
         if self.phi is not None:
             self.phi.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("phi.")})
+
+
+class Actor:
+    """The PPO ego for one observation at a time, as agent_node and its in-process reference act: the
+    policy's mean force, clipped to the action bound (what the study's tests play)."""
+
+    def __init__(self, learner: PPO):
+        self.learner = learner
+
+    def act(self, obs: np.ndarray, z: np.ndarray | None, epsilon: float, rng: np.random.Generator
+            ) -> np.ndarray:
+        """Force (action_dim,) float64. epsilon and rng are unused: a deterministic policy (dqn.Actor's
+        signature, so the nodes call either alike)."""
+        zt = None if z is None else torch.as_tensor(np.asarray(z, np.float32).reshape(1, -1))
+        force = self.learner.act(np.asarray(obs, np.float32).reshape(1, -1), zt, deterministic=True)[0]
+        return force[0].astype(np.float64)

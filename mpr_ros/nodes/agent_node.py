@@ -18,9 +18,8 @@ from msg_bridge.errors import ContractError
 from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
 from mpr_ros.checkpoint import CheckpointError
 from mpr_ros.nodes.common import EpisodeNode, declare, run
-from mpr_ros.learners.dqn import Actor
 from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
-from mpr_ros.simulation import env_spec
+from mpr_ros.simulation import env_spec, make_actor
 
 MAX_WAITING = 2000
 
@@ -41,7 +40,7 @@ class AgentNode(EpisodeNode):
         self.rng = np.random.default_rng(seed)
         self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
         self.learner, _ = load_learner(self.checkpoint_path, self.env)
-        self.actor = Actor(self.learner)
+        self.actor = make_actor(self.learner)
 
         self.action_pub = self.create_publisher(Float64MultiArray, "action", EVENT_QOS)
         self.create_subscription(Float64MultiArray, "observation", self.on_observation, STEP_QOS)
@@ -73,7 +72,7 @@ class AgentNode(EpisodeNode):
         return learner
 
     def use_checkpoint(self, learner) -> None:
-        self.learner, self.actor = learner, Actor(learner)
+        self.learner, self.actor = learner, make_actor(learner)
         self.get_logger().info(f"now acting with {self.checkpoint_path}")
 
     def on_episode(self, msg: DiagnosticStatus) -> None:

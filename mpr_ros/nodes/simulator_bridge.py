@@ -36,11 +36,13 @@ class SimulatorBridge(CountedNode):
 
     def __init__(self):
         super().__init__("simulator_bridge")
-        env = declare(self, "env", "push", "Environment of the core to simulate (push).")
+        env = declare(self, "env", "push", "Environment of the core to simulate: push (discrete actions) or "
+                                           "keep (continuous forces).")
         opponents = declare(self, "opponents", "test",
-                            "Opponent set, one drawn uniformly per episode: 'train', 'test', or a comma list "
-                            "of "
-                            "thresholds d such as '0.5' or '0.1,0.3'.", dynamic_typing=True)
+                            "Opponent set, one drawn uniformly per episode: 'train', 'test', or a list. "
+                            "Push: thresholds d such as '0.5' or '0.1,0.3'; Keep: (angle, distance, force) "
+                            "triples such as '(45,1,0.5)'; Keep's 'test': a new random opponent per episode.",
+                            dynamic_typing=True)
         seed = declare(self, "seed", 0, "Seed of the env and of the opponent draw (same seed, same "
                                         "episodes).")
         self.episodes = declare(self, "episodes", 0, "Episodes to play before exiting; 0 = run forever.")
@@ -143,14 +145,12 @@ class SimulatorBridge(CountedNode):
                         else "no action (between steps)")
             self.reject("action_wrong_step", f"expected {expected}, got {step.key}")
             return
-        value = step.values[0]
-        if value != int(value) or not 0 <= value < self.sim.spec.num_actions:
-            self.reject("action_out_of_range",
-                        f"expected an integer action in 0..{self.sim.spec.num_actions - 1}, got {value}")
+        action = self.valid_action(step.values)
+        if action is None:
             return
         self.counters["actions_accepted"] += 1
         e, t = self.current
-        obs, joint, reward, done = self.sim.step(int(value))
+        obs, joint, reward, done = self.sim.step(action)
         self.ret += reward
         self.global_step += 1
         self.retries = 0
@@ -161,6 +161,23 @@ class SimulatorBridge(CountedNode):
         self.publish_time()
         if done:
             self.end_episode("complete")
+
+    def valid_action(self, values):
+        """The env's action from an action message's values (labels already checked), or None (rejected)."""
+        spec = self.sim.spec
+        if spec.num_actions:  # discrete
+            value = values[0]
+            if value != int(value) or not 0 <= value < spec.num_actions:
+                self.reject("action_out_of_range",
+                            f"expected an integer action in 0..{spec.num_actions - 1}, got {value}")
+                return None
+            return int(value)
+        if abs(values).max() > spec.action_bound:
+            self.reject("action_out_of_range", f"expected each of {list(spec.action_labels)} within "
+                                               f"[-{spec.action_bound:g}, {spec.action_bound:g}], got "
+                                               f"{values.tolist()}")
+            return None
+        return values.copy()
 
     def end_episode(self, status: str) -> None:
         e, t = self.current
