@@ -1,8 +1,13 @@
 """The graph runs Keep: continuous forces through the same topic contract, and the same returns as the
-in-process evaluation of the same PPO checkpoint and seed (lockstep: exact)."""
+in-process evaluation of the same PPO checkpoint and seed (lockstep: exact); bad forces are dropped and
+counted while the graph goes on."""
 import numpy as np
 import torch
 
+from std_msgs.msg import Float64MultiArray
+
+from msg_bridge.contract import pack_step
+from msg_bridge.qos import EVENT_QOS
 from mpr_ros.envs import keep
 from mpr_ros.learners.ppo import PPOConfig
 from mpr_ros.policy import load_learner
@@ -21,9 +26,17 @@ def test_graph_runs_keep_and_agrees_with_in_process_evaluation(tmp_path):
     train_run(cfg, "ppo+mpr-nors", 0, tmp_path / "study")
     ckpt = tmp_path / "study" / "runs" / "ppo+mpr-nors" / "seed_0" / "checkpoint.safetensors"
     keep_args = ["-p", "env:=keep", "-p", f"checkpoint:={ckpt}"]
+
+    def bad_actions(listener):
+        """A force beyond the bound and one with three components, for the first step: dropped, counted
+        (as out of range, wrong labels, or for a step that is no longer current), and the graph goes on."""
+        pub = listener.node.create_publisher(Float64MultiArray, "action", EVENT_QOS)
+        listener.spin_until(lambda: pub.get_subscription_count() >= 1, 10, "the bridge's action subscription")
+        pub.publish(pack_step(0, 0, keep.ACTION_LABELS, [5.0, 0.0]))
+        pub.publish(pack_step(0, 0, ("force_x", "force_y", "force_z"), [0.0, 0.0, 0.0]))
     listener, diag, _ = run_graph(tmp_path, 2, ns="/keep", episodes=EPISODES,
                                   bridge=["-p", "env:=keep", "-p", "opponents:=test", "-p", "seed:=4"],
-                                  encoder=keep_args, agent=keep_args)
+                                  encoder=keep_args, agent=keep_args, during=bad_actions)
     ends = sorted(listener.ends, key=lambda e: e["episode"])
     assert [e["status"] for e in ends] == ["complete"] * EPISODES
     torch.set_num_threads(1)
@@ -37,3 +50,5 @@ def test_graph_runs_keep_and_agrees_with_in_process_evaluation(tmp_path):
     assert diag["agent_node"]["actions_published"] == EPISODES * length
     assert diag["agent_node"]["rejected"] == 0 and diag["encoder_node"]["rejected"] == 0
     assert np.isfinite([e["return"] for e in ends]).all()
+    bridge = listener.diag["/keep/simulator_bridge"][1]
+    assert bridge["rejected"] == 2 and bridge["actions_accepted"] == EPISODES * length
