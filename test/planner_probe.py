@@ -23,11 +23,20 @@ class PlannerProbe(Node):
         super().__init__("planner_probe")
         self.episodes = episodes
         self.reps, self.nearest, self.ends = [], [], []
-        self.create_subscription(Float64MultiArray, "representation", self.on_rep, STEP_QOS)
-        self.create_subscription(DiagnosticStatus, "nearest_opponent", self.on_near, EVENT_QOS)
-        self.create_subscription(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
-        # counted by the bridge before it starts (min_subscribers), so no episode begins unseen
+        self.inputs = [
+            self.create_subscription(Float64MultiArray, "representation", self.on_rep, STEP_QOS),
+            self.create_subscription(DiagnosticStatus, "nearest_opponent", self.on_near, EVENT_QOS)]
         self.observations = 0
+        self.listening = False
+
+    def listen_when_matched(self) -> None:
+        """Subscribe to episode and observation, which the bridge counts before it starts (min_subscribers),
+        only once the encoder's representation and nearest_opponent publishers are matched: a subscription
+        that matches late misses the first messages of a reliable, volatile topic."""
+        if self.listening or any(sub.get_publisher_count() < 1 for sub in self.inputs):
+            return
+        self.listening = True
+        self.create_subscription(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
         self.create_subscription(Float64MultiArray, "observation", self.on_observation, STEP_QOS)
 
     def on_observation(self, msg):
@@ -54,6 +63,7 @@ def main():
     node = PlannerProbe(episodes)
     try:
         while rclpy.ok() and len(node.ends) < episodes:
+            node.listen_when_matched()
             rclpy.spin_once(node, timeout_sec=0.1)
         for _ in range(10):  # the last step's messages may trail the episode_end on other topics
             rclpy.spin_once(node, timeout_sec=0.05)

@@ -63,8 +63,12 @@ class Probe:
                 self.ended_at_first_checkpoint = len(self.ended)
         self.node.create_subscription(DiagnosticStatus, "episode", on_episode, EVENT_QOS)
         self.node.create_subscription(String, "checkpoint", on_checkpoint, LATCHED_QOS)
-        self.node.create_subscription(Float64MultiArray, "observation", on_obs, STEP_QOS)
-        self.node.create_subscription(Float64MultiArray, "representation", on_rep, STEP_QOS)
+        self.rep_sub = self.node.create_subscription(Float64MultiArray, "representation", on_rep, STEP_QOS)
+        # observations only once the encoder's representation publisher is matched, so every episode the
+        # probe sees whole has its representations seen whole too (a late match misses the first ones)
+        self.subscribe_obs = lambda: self.node.create_subscription(Float64MultiArray, "observation", on_obs,
+                                                                   STEP_QOS)
+        self.obs_sub = None
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.running = True
@@ -73,6 +77,8 @@ class Probe:
 
     def spin(self):
         while self.running:
+            if self.obs_sub is None and self.rep_sub.get_publisher_count() >= 1:
+                self.obs_sub = self.subscribe_obs()
             self.executor.spin_once(timeout_sec=0.1)
 
     def close(self):
