@@ -3,7 +3,6 @@
 Marked ``football`` (select with ``-m football``). Without the football extra they skip, unless
 MPR_FOOTBALL_REQUIRED=1, where a missing gfootball fails them (CI sets it after scripts/football-install).
 """
-import importlib.util
 import os
 import subprocess
 import sys
@@ -19,7 +18,11 @@ from mpr_ros.envs.football import (GOALKEEPER_ACTION_LABELS, GOALKEEPER_ACTIONS,
 
 REPO = Path(__file__).resolve().parents[1]
 REQUIRED = os.environ.get("MPR_FOOTBALL_REQUIRED", "") not in ("", "0")
-HAVE_GFOOTBALL = importlib.util.find_spec("gfootball") is not None
+try:
+    import gfootball.env  # noqa: F401
+    HAVE_GFOOTBALL = True
+except ImportError:
+    HAVE_GFOOTBALL = False
 pytestmark = pytest.mark.football
 needs_gfootball = pytest.mark.skipif(
     not HAVE_GFOOTBALL and not REQUIRED,
@@ -135,6 +138,22 @@ def test_scripted_shooter_scores_against_idle_goalkeeper(match):
     outcomes = _shoot_rounds(match, seed=3, run_steps=4, rounds=6)
     assert "goal" in outcomes, outcomes
     assert set(outcomes) <= {"goal", "caught", "out", "time"}
+
+
+@needs_gfootball
+def test_shot_wide_ends_the_round_out_with_plus_one(match):
+    """Turning to the sideline and shooting sends the ball out of play: the round ends, a save (+1)."""
+    top = SHOOTER_ACTION_LABELS.index("top")
+    match.reset(seed=0)
+    t_round, ends = 0, []
+    while match.t < match.config.episode_steps:
+        _, _, reward, outcome, _ = match.step(top if t_round < 3 else SHOOT, IDLE)
+        t_round += 1
+        if outcome is not None:
+            ends.append((outcome, reward, t_round))
+            t_round = 0
+    assert ends and all(e == ("out", 1.0) for e in [(o, r) for o, r, _ in ends]), ends
+    assert all(length < match.config.round_steps for _, _, length in ends)
 
 
 @needs_gfootball
