@@ -1,4 +1,4 @@
-"""A checkpoint as a running policy, ROS-free: load it into a DQN (Push) or a PPO (Keep), step phi, act, name
+"""A checkpoint as a running policy, ROS-free: load it into a DQN (Push) or a PPO (Keep), step phi, name
 the nearest opponent.
 
 The encoder and agent nodes are thin wrappers around these functions.
@@ -15,7 +15,7 @@ from mpr_ros.encoder import make_stepper
 from mpr_ros.learners.dqn import DQN, DQNConfig
 from mpr_ros.learners.ppo import PPO, PPOConfig
 from mpr_ros.methods import get_method
-from mpr_ros.simulation import env_spec, make_actor
+from mpr_ros.simulation import env_spec
 
 SHIPPED_CHECKPOINT = Path(__file__).resolve().parent / "data" / "push_mpr_nors.safetensors"
 """The small checkpoint the package ships (mpr_ros/data/README.md says how it was made)."""
@@ -127,10 +127,3 @@ class EpisodeEncoder:
             return None
         label, dist = nearest_opponent(z, self.references, self.labels, np.inf)
         return Reading(label, dist, dist > self.novelty_threshold)
-
-
-def act(learner: DQN | PPO, obs: np.ndarray, z: np.ndarray | None, epsilon: float,
-        rng: np.random.Generator) -> int | np.ndarray:
-    """One action for one observation and its representation (float32, as phi gave it): DQN, an
-    epsilon-greedy int; PPO, the policy's mean force (action_dim,) clipped to the action bound."""
-    return make_actor(learner).act(obs, z, epsilon, rng)

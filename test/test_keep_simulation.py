@@ -1,4 +1,4 @@
-"""Keep's pieces of the graph's ROS-free core: Simulation, the numpy GRU stepper, load_learner, act."""
+"""Keep's pieces of the graph's ROS-free core: Simulation, the numpy GRU stepper, load_learner, make_actor."""
 import numpy as np
 import pytest
 import torch
@@ -7,8 +7,8 @@ from mpr_ros.checkpoint import CheckpointError
 from mpr_ros.encoder import PhiGRU, PhiGRUStepper
 from mpr_ros.envs import keep
 from mpr_ros.learners.ppo import PPOConfig
-from mpr_ros.policy import EpisodeEncoder, act, load_learner
-from mpr_ros.simulation import Simulation, evaluate_in_process, parse_opponents
+from mpr_ros.policy import EpisodeEncoder, load_learner
+from mpr_ros.simulation import Simulation, evaluate_in_process, make_actor, parse_opponents
 from mpr_ros.study import StudyConfig, train_run
 
 
@@ -80,7 +80,7 @@ def test_keep_checkpoint_drives_the_in_process_graph_reference(checkpoint):
     encoder = EpisodeEncoder(learner, meta)
     z = encoder.step(np.zeros(keep.OBS_DIM))
     assert z.shape == (32,) and encoder.nearest(z).opponent in meta["opponents"]
-    force = act(learner, np.zeros(keep.OBS_DIM), z, 0.0, np.random.default_rng(0))
+    force = make_actor(learner).act(np.zeros(keep.OBS_DIM), z, 0.0, np.random.default_rng(0))
     assert force.shape == (2,) and np.all(np.abs(force) <= keep.KeepConfig().max_force)
     with pytest.raises(CheckpointError, match="is for env 'keep'"):
         load_learner(checkpoint, "push")
