@@ -21,12 +21,13 @@ msgs/s = messages / seconds; MB/s = the messages' serialized bytes / seconds (1 
 Usage: python bench/bag_throughput.py [--messages 60000] [--repeats 3] [--out results/bench_bag.csv]
 """
 import argparse
-import csv
 import shutil
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from results_csv import append_rows  # bench/, this script's folder
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -236,13 +237,7 @@ def main(argv=None) -> int:
         print(f"{what:16s} {ours:18s} {row['ours_msgs_s']:>9,} msg/s {row['ours_MB_s']:>7.2f} MB/s  vs "
               f"{peer:22s} {row['peer_msgs_s']:>9,} msg/s {row['peer_MB_s']:>7.2f} MB/s: {row['ratio']:.2f}x")
     if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        new = not args.out.exists()
-        with open(args.out, "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            if new:
-                w.writeheader()
-            w.writerows(rows)
+        append_rows(args.out, rows)
     return 0
 
 

@@ -4,7 +4,6 @@ re-encoding the whole history with torch, at history length T (default 150). Goa
 Usage: python bench/encoder_latency.py [--T 150] [--repeats 300] [--out encoder_latency.csv]
 """
 import argparse
-import csv
 import platform
 import sys
 import time
@@ -12,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
+from results_csv import append_rows  # bench/, this script's folder
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from mpr_ros.encoder import Phi, PhiStepper  # noqa: E402
@@ -76,12 +77,7 @@ def main(argv=None) -> int:
           f"p99 {r['full_p99_us']:8.1f} us")
     print(f"  speedup at p50: {r['speedup_p50']:.1f}x (goal >= 10x)")
     if args.out:
-        new = not args.out.exists()
-        with open(args.out, "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(r))
-            if new:
-                w.writeheader()
-            w.writerow(r)
+        append_rows(args.out, [r])
     return 0
 
 

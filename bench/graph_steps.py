@@ -15,7 +15,6 @@ medians over rounds, each ratio taken within one round. Goal: graph (events) >= 
 Usage: python bench/graph_steps.py [--rounds 3] [--episodes 60] [--round-trips 3000] [--out graph_steps.csv]
 """
 import argparse
-import csv
 import os
 import statistics
 import subprocess
@@ -23,6 +22,8 @@ import sys
 import threading
 import time
 from pathlib import Path
+
+from results_csv import append_rows  # bench/, this script's folder
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -204,12 +205,7 @@ def main(argv=None) -> int:
     print(f"  graph (events) / ping-pong (events): {med('ratio_events_vs_events'):.2f}x")
     print(f"  graph (single) / ping-pong (single): {med('ratio_single_vs_single'):.2f}x")
     if args.out:
-        new = not args.out.exists()
-        with open(args.out, "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            if new:
-                w.writeheader()
-            w.writerows(rows)
+        append_rows(args.out, rows)
     return 0
 
 
