@@ -13,6 +13,7 @@
     action_timeout: 5.0      # s; then re-publish the step's observation, up to max_retries times
     max_retries: 3           # then the episode ends with status=aborted
     min_subscribers: 2       # encoder_node + agent_node (3 with trainer_node)
+    min_episode_subscribers: 0   # 0: as min_subscribers; the launcher adds its monitor
     startup_timeout: 120.0
     publish_clock: true
 /**/encoder_node:

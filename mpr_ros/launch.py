@@ -183,8 +183,9 @@ def node_params(args, name: str, checkpoint: str) -> list[str]:
     if name != "recorder":  # the recorder always spins on the SingleThreadedExecutor (recorder.py)
         p["executor"] = args.executor
     if name == "simulator_bridge":
-        p.update(opponents=args.opponents, seed=args.seed, episodes=args.episodes,
-                 min_subscribers=args.min_subscribers or (2 + args.train + recorder_counts(args)))
+        observers = args.min_subscribers or (2 + args.train + recorder_counts(args))
+        p.update(opponents=args.opponents, seed=args.seed, episodes=args.episodes, min_subscribers=observers,
+                 min_episode_subscribers=observers + (not args.no_monitor))
     elif name == "encoder_node":
         p.update(checkpoint=checkpoint)
     elif name == "agent_node":
@@ -234,7 +235,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--record-topics", default="",
                    help="recorder: comma list of topics (default: all of them)")
     p.add_argument("--record-timeout", type=float, default=120.0,
-                   help="seconds the recorder gets to match the other nodes' publishers (default 120)")
+                   help="seconds the recorder (and the monitor) get to match the other nodes' publishers "
+                        "(default 120)")
     p.add_argument("--min-subscribers", type=int, default=0,
                    help="observation subscribers the bridge waits for (default: 2, +1 with --train, +1 "
                         "with --record; add your own listeners)")
@@ -292,6 +294,11 @@ def main(argv: list[str] | None = None) -> int:
     code = 0
     try:
         for name in names:
+            if name == "simulator_bridge" and monitor is not None and not monitor.wait_matched(
+                    args.record_timeout, stop):
+                # a short episode is over before a late match: its readouts would be lost, not late
+                launcher.say(f"[launch] the monitor did not match encoder_node's nearest_opponent within "
+                             f"{args.record_timeout:.0f} s; readouts may be missing")
             cmd = [sys.executable, "-m", f"mpr_ros.nodes.{name}", "--ros-args",
                    "--params-file", str(params_file), "-r", f"__ns:={args.ns}",
                    *node_params(args, name, checkpoint)]
@@ -368,6 +375,14 @@ class _Monitor:
                 self.executor.spin_once(timeout_sec=0.1)
             except Exception:  # context shut down under us
                 break
+
+    def wait_matched(self, timeout: float, stop: threading.Event) -> bool:
+        """Until the encoder's nearest_opponent publisher is matched; False when time runs out or stop is set."""
+        deadline = time.monotonic() + timeout
+        while self.node.nearest_sub.get_publisher_count() < 1:
+            if stop.wait(0.05) or time.monotonic() > deadline:
+                return False
+        return True
 
     def drain(self, timeout: float) -> None:
         deadline = time.monotonic() + timeout

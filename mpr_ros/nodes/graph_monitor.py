@@ -72,7 +72,8 @@ class GraphMonitor(CountedNode):
         self.ended: dict[int, tuple[float, EpisodeSummary]] = {}
         self.summaries: list[EpisodeSummary] = []
         self.create_subscription(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
-        self.create_subscription(DiagnosticStatus, "nearest_opponent", self.on_nearest, EVENT_QOS)
+        self.nearest_sub = self.create_subscription(DiagnosticStatus, "nearest_opponent", self.on_nearest,
+                                                    EVENT_QOS)
         self.create_timer(0.1, self.flush)
 
     def on_episode(self, msg: DiagnosticStatus) -> None:

@@ -4,8 +4,9 @@ Per step: observation(e, t) out, wait for action(e, t), step, joint_action(e, t)
 observation(e, t+1). ``episode`` carries episode_start before the first observation and episode_end (return,
 steps, status) after the final one (t = episode_length). ``/clock`` carries sim time = global step * dt.
 
-Startup: no episode starts before ``min_subscribers`` subscriptions match observation and episode and an
-action publisher matches (so nothing of the first episode is lost); ``startup_timeout`` s at most.
+Startup: no episode starts before ``min_subscribers`` subscriptions match observation, as many (or
+``min_episode_subscribers``, for listeners of episode events only) match episode, and an action publisher
+matches (so nothing of the first episode is lost); ``startup_timeout`` s at most.
 
 Timeout (README, "Lockstep timeout"): when no action for the current step arrives within ``action_timeout`` s,
 the bridge logs, counts ``action_timeouts`` and re-publishes the same observation (and episode_start at
@@ -57,6 +58,10 @@ class SimulatorBridge(CountedNode):
                                        "Subscriptions to observation and episode to wait for before the "
                                        "first "
                                        "episode (encoder_node + agent_node).")
+        self.min_episode_subscribers = declare(
+            self, "min_episode_subscribers", 0,
+            "Subscriptions to episode to wait for, when more listen to episode than to observation (the "
+            "launcher's monitor); 0: min_subscribers.") or self.min_subscribers
         self.startup_timeout = declare(self, "startup_timeout", 120.0,
                                        "Seconds to wait for subscribers before giving up (exit code 1).")
         self.publish_clock = declare(self, "publish_clock", True, "Publish /clock (sim time = global step * "
@@ -96,7 +101,7 @@ class SimulatorBridge(CountedNode):
     def check_ready(self) -> None:
         now = time.monotonic()
         matched = (self.obs_pub.get_subscription_count() >= self.min_subscribers
-                   and self.episode_pub.get_subscription_count() >= self.min_subscribers
+                   and self.episode_pub.get_subscription_count() >= self.min_episode_subscribers
                    and self.action_sub.get_publisher_count() >= 1)
         if matched and self.ready_at is None:
             self.ready_at = now
@@ -111,8 +116,9 @@ class SimulatorBridge(CountedNode):
             self.get_logger().error(
                 f"no graph after {self.startup_timeout} s: {self.obs_pub.get_subscription_count()} "
                 f"observation "
-                f"subscribers (need {self.min_subscribers}), {self.action_sub.get_publisher_count()} action "
-                "publishers (need 1)")
+                f"subscribers (need {self.min_subscribers}), {self.episode_pub.get_subscription_count()} "
+                f"episode subscribers (need {self.min_episode_subscribers}), "
+                f"{self.action_sub.get_publisher_count()} action publishers (need 1)")
             self.exit_code = 1
             self.done = True
 
