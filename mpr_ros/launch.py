@@ -377,7 +377,7 @@ class _Monitor:
                 break
 
     def wait_matched(self, timeout: float, stop: threading.Event) -> bool:
-        """Until the encoder's nearest_opponent publisher is matched; False when time runs out or stop is set."""
+        """Until the encoder's nearest_opponent publisher matches; False when time runs out or stop is set."""
         deadline = time.monotonic() + timeout
         while self.node.nearest_sub.get_publisher_count() < 1:
             if stop.wait(0.05) or time.monotonic() > deadline:
