@@ -126,7 +126,8 @@ class PhiGRU(nn.Module):
         self.embedding_dim = embedding_dim
         self.gru = nn.GRU(obs_dim, hidden_size, num_layers=1, batch_first=True)
         self.embed = nn.Linear(hidden_size, embedding_dim)
-        # PPO+ActPred regresses the opponent's continuous action from the representation.
+        # PPO+ActPred predicts the opponent's action from the representation: regresses a continuous one
+        # (Keep) or gives the logits of a discrete one (Football).
         self.action_head = nn.Linear(embedding_dim, opponent_action_dim) if opponent_action_dim else None
 
     def forward(self, obs: torch.Tensor, state: torch.Tensor | None = None

@@ -1,4 +1,5 @@
-"""PPO with a Gaussian policy for continuous actions, conditioned on phi(h) (paper, Keep; Appendix C).
+"""PPO conditioned on phi(h): a Gaussian policy for continuous actions (paper, Keep; Appendix C) or a
+categorical one for discrete actions (1v1 Football; Appendix D).
 
 Read top to bottom: hyperparameters, the policy and value networks, then the learner (acting, one PPO
 update after each collection, and phi's updates). The study (mpr_ros/study_keep.py) runs the loop of
@@ -19,7 +20,8 @@ import torch
 from torch import nn
 
 from mpr_ros.buffer import EpisodeBatch, EpisodeBuffer
-from mpr_ros.encoder import PhiGRU, action_regression_loss, in_batch_triplets, metric_loss, triplet_loss
+from mpr_ros.encoder import (PhiGRU, action_prediction_loss, action_regression_loss, in_batch_triplets,
+                             metric_loss, triplet_loss)
 from mpr_ros.methods import Method
 
 
@@ -59,6 +61,9 @@ class PPOConfig:
     """Gradient norm clip of each network (CleanRL)."""
     initial_log_std: float = 0.0
     """Initial log standard deviation of the Gaussian policy, state-independent (CleanRL)."""
+    entropy_coef: float = 0.0
+    """Weight of the policy's entropy bonus (not in the paper; CleanRL uses 0 for continuous control and
+    0.01 for discrete actions)."""
     buffer_episodes: int = 1280
     """Capacity of phi's episode buffer B (not in the paper): the last 20 collections."""
     triplet_margin: float = 1.0
@@ -99,7 +104,8 @@ class Network(nn.Module):
 @dataclass
 class Collection:
     """One collection of episodes as PPO needs it: (B, T+1, ...) observations and representations, (B, T)
-    rewards, log-probabilities and values, (B, T, action_dim) unclipped Gaussian samples."""
+    rewards, log-probabilities and values; the actions as sampled: (B, T, action_dim) unclipped Gaussian
+    samples, or (B, T) action indices."""
 
     obs: np.ndarray
     z: np.ndarray | None
@@ -111,21 +117,29 @@ class Collection:
 
 
 class PPO:
-    """The ego learner: Gaussian policy, value network, and phi when the method has one."""
+    """The ego learner: policy and value networks, and phi when the method has one.
 
-    def __init__(self, obs_dim: int, action_dim: int, opponent_action_dim: int, action_bound: float,
+    ``action_bound`` set: continuous actions, ``action_dim`` forces in [-bound, bound] (Gaussian policy).
+    ``action_bound`` None: discrete actions, ``action_dim`` of them (categorical policy). PPO+ActPred's
+    head likewise regresses continuous opponent actions or classifies ``opponent_action_dim`` discrete
+    ones, as the buffer's opponent actions are float or int.
+    """
+
+    def __init__(self, obs_dim: int, action_dim: int, opponent_action_dim: int, action_bound: float | None,
                  method: Method, config: PPOConfig = PPOConfig()):
         if method.learner != "ppo":
             raise ValueError(f"method {method.name!r} is for the {method.learner} learner, not ppo")
         self.method = method
         self.config = config
-        self.action_bound = float(action_bound)
+        self.discrete = action_bound is None
+        self.action_bound = None if self.discrete else float(action_bound)
         embedding_dim = config.embedding_dim if method.representation else 0
         self.policy = Network(obs_dim, action_dim, config.hidden_sizes, embedding_dim, 0.01)
-        self.log_std = nn.Parameter(torch.full((action_dim,), config.initial_log_std))
+        self.log_std = None if self.discrete else nn.Parameter(torch.full((action_dim,),
+                                                                          config.initial_log_std))
         self.value = Network(obs_dim, 1, config.hidden_sizes, embedding_dim, 1.0)
-        self.policy_optimizer = torch.optim.Adam([*self.policy.parameters(), self.log_std],
-                                                 lr=config.learning_rate)
+        self.policy_params = [*self.policy.parameters(), *([] if self.discrete else [self.log_std])]
+        self.policy_optimizer = torch.optim.Adam(self.policy_params, lr=config.learning_rate)
         self.value_optimizer = torch.optim.Adam(self.value.parameters(), lr=config.learning_rate)
         self.phi: PhiGRU | None = None
         if method.representation:
@@ -140,24 +154,34 @@ class PPO:
             return None, None
         return self.phi.step(torch.as_tensor(obs, dtype=torch.float32), state)
 
-    def _distribution(self, obs: torch.Tensor, z: torch.Tensor | None) -> torch.distributions.Normal:
+    def _distribution(self, obs: torch.Tensor, z: torch.Tensor | None) -> torch.distributions.Distribution:
+        if self.discrete:
+            return torch.distributions.Categorical(logits=self.policy(obs, z))
         return torch.distributions.Normal(self.policy(obs, z), self.log_std.exp())
+
+    def _log_prob(self, dist: torch.distributions.Distribution, raw: torch.Tensor) -> torch.Tensor:
+        logprob = dist.log_prob(raw)
+        return logprob if self.discrete else logprob.sum(-1)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, z: torch.Tensor | None, deterministic: bool = False
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(force clipped to the action box, unclipped sample, its log-probability, V) for (N, obs_dim).
+        """(action for the env, action as sampled, its log-probability, V) for (N, obs_dim).
 
-        Deterministic acting (tests) takes the policy's mean. The env gets the clipped force; PPO's ratio
-        uses the unclipped sample's log-probability (CleanRL).
+        Continuous: the env gets the force clipped to the action box; PPO's ratio uses the unclipped
+        sample's log-probability (CleanRL); deterministic acting (tests) takes the policy's mean.
+        Discrete: the action index twice; deterministic acting takes the most probable action.
         """
         obs_t = torch.as_tensor(obs, dtype=torch.float32)
         dist = self._distribution(obs_t, z)
-        raw = dist.mean if deterministic else dist.sample()
-        logprob = dist.log_prob(raw).sum(-1)
+        if self.discrete:
+            raw = dist.probs.argmax(-1) if deterministic else dist.sample()
+        else:
+            raw = dist.mean if deterministic else dist.sample()
+        logprob = self._log_prob(dist, raw)
         value = self.value(obs_t, z).squeeze(-1)
-        force = raw.clamp(-self.action_bound, self.action_bound)
-        return force.numpy(), raw.numpy(), logprob.numpy(), value.numpy()
+        action = raw if self.discrete else raw.clamp(-self.action_bound, self.action_bound)
+        return action.numpy(), raw.numpy(), logprob.numpy(), value.numpy()
 
     @torch.no_grad()
     def bootstrap_value(self, obs: np.ndarray, z: torch.Tensor | None) -> np.ndarray:
@@ -193,7 +217,7 @@ class PPO:
             z_mb = z[mb] if z is not None else None
             if not stop_policy:
                 dist = self._distribution(obs[mb], z_mb)
-                log_ratio = dist.log_prob(raw[mb]).sum(-1) - old_logprob[mb]
+                log_ratio = self._log_prob(dist, raw[mb]) - old_logprob[mb]
                 ratio = log_ratio.exp()
                 kl = float(((ratio - 1) - log_ratio).mean().detach())  # the low-variance estimator (CleanRL)
                 if cfg.target_kl is not None and kl > cfg.target_kl:
@@ -203,9 +227,11 @@ class PPO:
                     a = (a - a.mean()) / (a.std() + 1e-8)
                     pg_loss = torch.max(-a * ratio,
                                         -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
+                    if cfg.entropy_coef:
+                        pg_loss = pg_loss - cfg.entropy_coef * dist.entropy().mean()
                     self.policy_optimizer.zero_grad()
                     pg_loss.backward()
-                    nn.utils.clip_grad_norm_([*self.policy.parameters(), self.log_std], cfg.max_grad_norm)
+                    nn.utils.clip_grad_norm_(self.policy_params, cfg.max_grad_norm)
                     self.policy_optimizer.step()
                     policy_updates += 1
             v_loss = 0.5 * ((self.value(obs[mb], z_mb).squeeze(-1) - ret_t[mb]) ** 2).mean()
@@ -213,9 +239,13 @@ class PPO:
             v_loss.backward()
             nn.utils.clip_grad_norm_(self.value.parameters(), cfg.max_grad_norm)
             self.value_optimizer.step()
-        return {"losses/value": v_loss.item(), "losses/approx_kl": kl,
-                "charts/policy_updates": policy_updates,
-                "charts/action_std": self.log_std.exp().mean().item()}
+        logs = {"losses/value": v_loss.item(), "losses/approx_kl": kl, "charts/policy_updates": policy_updates}
+        if self.discrete:
+            with torch.no_grad():
+                logs["charts/entropy"] = self._distribution(obs[mb], z_mb).entropy().mean().item()
+        else:
+            logs["charts/action_std"] = self.log_std.exp().mean().item()
+        return logs
 
     def update_encoder(self, buffer: EpisodeBuffer, d2: np.ndarray | None, rng: np.random.Generator) -> dict:
         """encoder_updates steps of phi on batches of encoder_batch_size buffered episodes."""
@@ -247,16 +277,20 @@ class PPO:
                 return torch.zeros((), requires_grad=True)
             return triplet_loss(z[anchor], z[positive], z[negative], self.config.triplet_margin)
         if kind == "action":
-            # z after o_t predicts a_o at t: the puller's force depends on o_t and on who it is
+            # z after o_t predicts a_o at t: the opponent's action depends on o_t and on who it is
             predicted = self.phi.predict_opponent_action(z[:, :-1])
+            if np.issubdtype(batch.opponent_actions.dtype, np.integer):
+                return action_prediction_loss(predicted, torch.as_tensor(batch.opponent_actions))
             return action_regression_loss(predicted, torch.as_tensor(batch.opponent_actions))
         raise ValueError(f"unknown representation loss {kind!r}")
 
     def state_dict(self) -> dict[str, torch.Tensor]:
-        """All weights, flat, under 'policy.', 'value.', 'log_std' and 'phi.' (safetensors-ready)."""
+        """All weights, flat, under 'policy.', 'value.', 'log_std' (continuous) and 'phi.'
+        (safetensors-ready)."""
         tensors = {f"policy.{k}": v for k, v in self.policy.state_dict().items()}
         tensors.update({f"value.{k}": v for k, v in self.value.state_dict().items()})
-        tensors["log_std"] = self.log_std.detach()
+        if not self.discrete:
+            tensors["log_std"] = self.log_std.detach()
         if self.phi is not None:
             tensors.update({f"phi.{k}": v for k, v in self.phi.state_dict().items()})
         return tensors
@@ -264,23 +298,25 @@ class PPO:
     def load_state_dict(self, tensors: dict[str, torch.Tensor]) -> None:
         self.policy.load_state_dict({k[7:]: v for k, v in tensors.items() if k.startswith("policy.")})
         self.value.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("value.")})
-        with torch.no_grad():
-            self.log_std.copy_(tensors["log_std"])
+        if not self.discrete:
+            with torch.no_grad():
+                self.log_std.copy_(tensors["log_std"])
         if self.phi is not None:
             self.phi.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("phi.")})
 
 
 class Actor:
     """The PPO ego for one observation at a time, as agent_node and its in-process reference act: the
-    policy's mean force, clipped to the action bound (what the study's tests play)."""
+    policy's mean force clipped to the action bound, or its most probable action (what the studies'
+    tests play)."""
 
     def __init__(self, learner: PPO):
         self.learner = learner
 
     def act(self, obs: np.ndarray, z: np.ndarray | None, epsilon: float, rng: np.random.Generator
-            ) -> np.ndarray:
-        """Force (action_dim,) float64. epsilon and rng are unused: a deterministic policy (dqn.Actor's
-        signature, so the nodes call either alike)."""
+            ) -> np.ndarray | int:
+        """Force (action_dim,) float64, or an action index. epsilon and rng are unused: a deterministic
+        policy (dqn.Actor's signature, so the nodes call either alike)."""
         zt = None if z is None else torch.as_tensor(np.asarray(z, np.float32).reshape(1, -1))
-        force = self.learner.act(np.asarray(obs, np.float32).reshape(1, -1), zt, deterministic=True)[0]
-        return force[0].astype(np.float64)
+        action = self.learner.act(np.asarray(obs, np.float32).reshape(1, -1), zt, deterministic=True)[0]
+        return int(action[0]) if self.learner.discrete else action[0].astype(np.float64)
