@@ -169,7 +169,8 @@ def parse_shooter_ids(text: str, name: str = "shooters") -> tuple[int, ...]:
     try:
         ids = tuple(int(x) for x in str(text).split(",") if x.strip())
     except ValueError:
-        raise ValueError(f"{name} must be a comma list of shooter ids such as '0,0,1,2', got {text!r}") from None
+        raise ValueError(f"{name} must be a comma list of shooter ids such as '0,0,1,2', "
+                         f"got {text!r}") from None
     if not ids or any(i < 0 or i >= POOL_SIZE for i in ids):
         raise ValueError(f"{name} must be shooter ids in 0..{POOL_SIZE - 1}, got {text!r}")
     return ids
@@ -242,7 +243,8 @@ def update_shooter(net: ShooterNet, optimizer, batch, rewards: np.ndarray, cfg: 
             a = adv_t[mb]
             a = (a - a.mean()) / (a.std() + 1e-8)
             pg = torch.max(-a * ratio, -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
-            loss = pg + cfg.value_coef * ((v - returns[mb]) ** 2).mean() - cfg.entropy_coef * dist.entropy().mean()
+            v_loss = ((v - returns[mb]) ** 2).mean()
+            loss = pg + cfg.value_coef * v_loss - cfg.entropy_coef * dist.entropy().mean()
             optimizer.zero_grad()
             loss.backward()
             nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)

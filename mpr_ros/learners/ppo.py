@@ -239,7 +239,8 @@ class PPO:
             v_loss.backward()
             nn.utils.clip_grad_norm_(self.value.parameters(), cfg.max_grad_norm)
             self.value_optimizer.step()
-        logs = {"losses/value": v_loss.item(), "losses/approx_kl": kl, "charts/policy_updates": policy_updates}
+        logs = {"losses/value": v_loss.item(), "losses/approx_kl": kl,
+                "charts/policy_updates": policy_updates}
         if self.discrete:
             with torch.no_grad():
                 logs["charts/entropy"] = self._distribution(obs[mb], z_mb).entropy().mean().item()
