@@ -3,7 +3,8 @@
 The default configuration is what gfootball.env.create_environment gives for our scenario with both players
 controlled: representation 'extracted' behind its gym wrappers, a round reset by its reset(). Each other row
 changes one thing, measured in the same process. FootballMatch (mpr_ros.envs.football) is the one chosen:
-the engine's FootballEnv without wrappers, raw observations cut down to the 14-number vectors.
+the engine core stepped directly (not gfootball's FootballEnv, which deep-copies the observation for
+each agent), raw observations cut down to the 14-number vectors and mirrored for the goalkeeper by us.
 
 Steps/s include the round resets, as training sees them: random actions of the two action sets, a round
 ends on the engine's done or after 30 steps (FootballMatch: by its rules).
@@ -159,10 +160,15 @@ def run(args) -> list[dict]:
         measured.append((f"create_environment, representation '{rep}'", steps_gym(env, args.steps, args.seed),
                          False, ""))
         env.close()
-    match = FootballMatch(seed=args.seed)
-    measured.append(("FootballMatch: FootballEnv, raw, no wrappers, 14-vectors",
-                     steps_match(match, args.steps, args.seed), True,
+    wrapped = FootballMatch(seed=args.seed, wrapper=True)
+    measured.append(("FootballMatch through gfootball's FootballEnv, raw, 14-vectors",
+                     steps_match(wrapped, args.steps, args.seed), False,
                      "its rounds also end when the goalkeeper holds the ball first: more resets per step"))
+    wrapped.close()
+    match = FootballMatch(seed=args.seed)
+    measured.append(("FootballMatch: the engine core, 14-vectors mirrored by us",
+                     steps_match(match, args.steps, args.seed), True,
+                     "no per-agent deep copies of the observation; same observations (test_football)"))
     fast = FootballMatch(FootballConfig(physics_steps_per_frame=5), seed=args.seed)
     measured.append(("FootballMatch, physics_steps_per_frame 5 (not 10)",
                      steps_match(fast, args.steps, args.seed), False,

@@ -51,7 +51,20 @@ def learning_curves(out: Path, cfg) -> None:
     plt.close(fig)
 
 
+def _opponent_label(cfg, o) -> str:
+    """How the pictures name an opponent of cfg's env."""
+    if cfg.env == "push":
+        return f"d={o:g}"
+    if cfg.env == "football":
+        return f"pi_{int(o)}"
+    return "({:g},{:g},{:g})".format(*o)
+
+
 def _test_label(cfg) -> str:
+    if cfg.env == "football":
+        if cfg.test_opponent is not None:
+            return f"test shooter pi_{cfg.test_opponent}"
+        return "test shooters " + ", ".join(f"pi_{i}" for i in cfg.unseen_opponents)
     if cfg.env == "push":
         return f"test opponent d={cfg.test_opponent:g}"
     if cfg.test_opponent is None:
@@ -81,9 +94,10 @@ def heatmaps(out: Path, cfg) -> None:
     for ax, table, d in zip(np.atleast_1d(axes), tables, cfg.train_opponents):
         freq = table / table.sum()
         ax.imshow(freq, cmap="viridis")
-        for (i, j), v in np.ndenumerate(freq):
-            ax.text(j, i, f"{v:.3f}", ha="center", va="center", fontsize=6, color="w")
-        ax.set_title(f"d={d:g}")
+        if freq.size <= 36:  # numbers fit in Push's 6 x 6 cells, not in Football's 12 x 11
+            for (i, j), v in np.ndenumerate(freq):
+                ax.text(j, i, f"{v:.3f}", ha="center", va="center", fontsize=6, color="w")
+        ax.set_title(_opponent_label(cfg, d))
         ax.set_xlabel("opponent action")
         ax.set_ylabel("ego action (uniformly random)")
     fig.suptitle(f"initial joint-action frequencies ({method}, seed {seed})")
@@ -126,9 +140,10 @@ def mds(out: Path, cfg) -> dict | None:
 
 
 def mds_keep(out: Path, cfg) -> dict | None:
-    """MDS (2-d) of phi's episode-average representations against the training and unseen Keep opponents
-    (paper, Appendix "Visualization of Learned Representations in Keep"), preferring PPO+MPR-RS as the
-    paper does. Returns the distances between the opponents' centroids in representation space."""
+    """MDS (2-d) of phi's episode-average representations against the training and unseen opponents of
+    Keep (paper, Appendix "Visualization of Learned Representations in Keep") or Football, preferring
+    PPO+MPR-RS as the paper does. Returns the distances between the opponents' centroids in
+    representation space."""
     found = _first_analysis(out, cfg, "z_mds", ("ppo+mpr-rs", "ppo+mpr-nors"))
     if found is None:
         return None
@@ -137,8 +152,8 @@ def mds_keep(out: Path, cfg) -> dict | None:
     m, e, d = z.shape
     xy = MDS(n_components=2, init="classical_mds", random_state=0,
              normalized_stress="auto").fit_transform(z.reshape(-1, d))
-    labels = ["({:g},{:g},{:g})".format(*o) for o in opponents]
-    k = len(cfg.train_opponents)
+    labels = [_opponent_label(cfg, o) for o in opponents]
+    k = len(dict.fromkeys(cfg.train_opponents))  # Football's pi_0 appears once in the picture
     fig, ax = plt.subplots(figsize=(5.5, 4.5))
     for i in range(m):
         pts = xy[i * e:(i + 1) * e]

@@ -3,10 +3,12 @@
     python -m mpr_ros.study --preset paper --out results/push
     python -m mpr_ros.study --methods dqn,dqn+mpr-nors --seeds 0,1 --total-steps 20000 --out /tmp/r
     python -m mpr_ros.study --env keep --preset paper --out results/keep
+    python -m mpr_ros.study --env football --preset paper --out results/football   # the football extra
 
-Two envs: Push (discrete actions, DQN, symmetric-KL d2; this module) and Keep (continuous actions, PPO,
-sliced-Wasserstein d2; one run is mpr_ros/study_keep.py). Both share the command line, the results
-folder, resuming, the progress bar and the plots.
+Three envs: Push (discrete actions, DQN, symmetric-KL d2; this module), Keep (continuous actions, PPO,
+sliced-Wasserstein d2; one run is mpr_ros/study_keep.py) and 1v1 Football (discrete actions, PPO,
+symmetric-KL d2 against the shooter pool; mpr_ros/study_football.py). All share the command line, the
+results folder, resuming, the progress bar and the plots.
 
 One run = one method and one seed. The ego trains against opponents drawn uniformly per episode
 from the training set and is tested against the unseen test opponent every ``test_every`` env
@@ -46,14 +48,16 @@ from mpr_ros import plots
 from mpr_ros.buffer import EpisodeBatch, EpisodeBuffer
 from mpr_ros.checkpoint import atomic_write, save_checkpoint
 from mpr_ros.distance import joint_action_table, kl_d2_matrix
-from mpr_ros.envs import keep, push
+from mpr_ros import football_pool
+from mpr_ros.envs import football, keep, push
 from mpr_ros.learners.dqn import DQN, DQNConfig, linear_schedule
 from mpr_ros.learners.ppo import PPOConfig
 from mpr_ros.methods import METHODS, get_method
 
-ENVS = ("push", "keep")
-LEARNERS = {"push": "dqn", "keep": "ppo"}
-EPISODE_LENGTHS = {"push": push.PushConfig().episode_length, "keep": keep.KeepConfig().episode_length}
+ENVS = ("push", "keep", "football")
+LEARNERS = {"push": "dqn", "keep": "ppo", "football": "ppo"}
+EPISODE_LENGTHS = {"push": push.PushConfig().episode_length, "keep": keep.KeepConfig().episode_length,
+                   "football": football.FootballConfig().episode_steps}
 
 
 @dataclass(frozen=True)
@@ -70,12 +74,14 @@ class StudyConfig:
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     """One run per method and seed (paper: 5 seeds)."""
     train_opponents: tuple = push.TRAIN_THRESHOLDS
-    """Training set (paper): defender thresholds d (Push), puller triples (angle, distance, force) (Keep)."""
-    test_opponent: float | tuple[float, float, float] | None = push.TEST_THRESHOLD
+    """Training set (paper): defender thresholds d (Push), puller triples (angle, distance, force) (Keep),
+    pool shooter ids (Football)."""
+    test_opponent: float | tuple[float, float, float] | int | None = push.TEST_THRESHOLD
     """The unseen test opponent (paper): its d (Push); on Keep None, a new random opponent per test episode
-    from the paper's ranges, or one fixed triple."""
+    from the paper's ranges, or one fixed triple; on Football None, the test shooters in turn, or one id."""
     unseen_opponents: tuple = ()
-    """Keep: the unseen opponents of the representation picture besides the training ones (paper)."""
+    """Keep: the unseen opponents of the representation picture besides the training ones (paper).
+    Football: the test shooters."""
     total_steps: int = 50_000
     """Env steps of training per run (ego transitions)."""
     num_envs: int = 8
@@ -96,6 +102,8 @@ class StudyConfig:
     """Divide d2 by its largest entry before fitting phi (not in the paper; README, "Push results")."""
     num_projections: int = 100
     """Keep: random projections of the sliced Wasserstein estimate of d2."""
+    pool: str = ""
+    """Football: the shooter pool folder ('' = the pool shipped in the package)."""
     dqn: DQNConfig = field(default_factory=DQNConfig)
     """DQN and phi hyperparameters (Push)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -106,7 +114,7 @@ class StudyConfig:
         """A config with the defaults of ``env``, then ``settings``."""
         if env not in ENVS:
             raise ValueError(f"unknown env {env!r}; expected one of {', '.join(ENVS)}")
-        base = KEEP_DEFAULTS if env == "keep" else {}
+        base = {"keep": KEEP_DEFAULTS, "football": FOOTBALL_DEFAULTS}.get(env, {})
         return cls(**{**base, "env": env, **settings})
 
     def validate(self) -> None:
@@ -127,6 +135,12 @@ class StudyConfig:
         if self.env == "push":
             for d in (*self.train_opponents, self.test_opponent):
                 push.Defender(d)
+        elif self.env == "football":
+            ids = (*self.train_opponents, *self.unseen_opponents,
+                   *(() if self.test_opponent is None else (self.test_opponent,)))
+            football_pool.parse_shooter_ids(",".join(map(str, ids)), "football shooters")
+            if self.test_opponent is None and not self.unseen_opponents:
+                raise ValueError("football: no test shooters (unseen_opponents) and no test_opponent")
         else:
             for t in (*self.train_opponents, *self.unseen_opponents):
                 keep.Puller.of(t)
@@ -150,7 +164,8 @@ class StudyConfig:
     def from_dict(cls, d: dict) -> StudyConfig:
         d = dict(d)
         d["dqn"] = DQNConfig(**d.get("dqn", {}))
-        d["ppo"] = PPOConfig(**d.get("ppo", {}))
+        d["ppo"] = PPOConfig(**d.get("ppo", {})) if "ppo" in d or d.get("env") != "football" \
+            else football_pool.football_ppo_config()
         for key in ("methods", "seeds"):
             if key in d:
                 d[key] = tuple(d[key])
@@ -173,6 +188,17 @@ PRESETS: dict[str, dict] = {
     # The README's main job: MPR against plain DQN, one seed, a few minutes on 2 cores.
     "demo": dict(methods=("dqn", "dqn+mpr-nors"), seeds=(0,), total_steps=20_000),
     # The paper's Push study at the default budget.
+    "paper": dict(),
+}
+# 1v1 Football's study (README, "Results: Football" says how the budget was measured and chosen).
+FOOTBALL_DEFAULTS: dict = dict(
+    methods=("ppo", "ppo+mpr-nors", "ppo+mpr-rs", "ppo+actpred", "ppo+triplet"),
+    train_opponents=football_pool.TRAIN_SHOOTERS, test_opponent=None,
+    unseen_opponents=football_pool.TEST_SHOOTERS, total_steps=144_000, num_envs=16, test_every=7200,
+    test_episodes=7, moving_average=5, num_sample=10, resample_every=48_000, mds_episodes=5,
+    ppo=football_pool.football_ppo_config())
+FOOTBALL_PRESETS: dict[str, dict] = {
+    "demo": dict(methods=("ppo", "ppo+mpr-nors"), seeds=(0,), total_steps=28_800),
     "paper": dict(),
 }
 KEEP_PRESETS: dict[str, dict] = {
@@ -257,6 +283,9 @@ def train_run(cfg: StudyConfig, method_name: str, seed: int, out: Path, progress
     if cfg.env == "keep":
         from mpr_ros import study_keep  # it imports this module's helpers
         return study_keep.train_run(cfg, method_name, seed, out, progress)
+    if cfg.env == "football":
+        from mpr_ros import study_football
+        return study_football.train_run(cfg, method_name, seed, out, progress)
     torch.set_num_threads(1)
     torch.manual_seed(seed)
     method = get_method(method_name)
@@ -472,7 +501,9 @@ def summarize(out: Path, cfg: StudyConfig) -> list[dict]:
              "final_test_return_std": float(np.std(v))} for m, v in done.items()]
     write_csv(out / "summary.csv", rows)
     plots.learning_curves(out, cfg)
-    if cfg.env == "keep":
+    if cfg.env in ("keep", "football"):
+        if cfg.env == "football":
+            plots.heatmaps(out, cfg)
         distances = plots.mds_keep(out, cfg)
     else:
         plots.heatmaps(out, cfg)
@@ -506,10 +537,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=_csv_of(int, "integer seeds"), help="comma-separated seeds, e.g. 0,1,2")
     p.add_argument("--train-opponents",
                    help="training opponents: Push, comma-separated defender thresholds d (0.1,0.3); Keep, "
-                        "puller triples '(angle,distance,force),...' or 'angle,distance,force;...'")
+                        "puller triples '(angle,distance,force),...' or 'angle,distance,force;...'; "
+                        "Football, shooter ids (0,0,1,2)")
     p.add_argument("--test-opponent",
                    help="test opponent: Push, a defender threshold d; Keep, 'random' (a new one per "
-                        "episode, the paper's ranges) or one triple")
+                        "episode, the paper's ranges) or one triple; Football, 'test' (pi_3..pi_9 in turn) "
+                        "or one shooter id")
+    p.add_argument("--pool", help="Football: the shooter pool folder (default: the shipped pool)")
     p.add_argument("--total-steps", type=int, help="env steps of training per run")
     p.add_argument("--num-envs", type=int, help="episodes collected per iteration")
     p.add_argument("--test-every", type=int, help="env steps between tests")
@@ -524,6 +558,18 @@ def build_parser() -> argparse.ArgumentParser:
 def _opponents_from_args(env: str, train: str | None, test: str | None) -> dict:
     """--train-opponents and --test-opponent, parsed for the env. ValueError names what is malformed."""
     settings = {}
+    if env == "football":
+        if train is not None:
+            settings["train_opponents"] = football_pool.parse_shooter_ids(train, "--train-opponents")
+        if test is not None:
+            if test.strip() == "test":
+                settings["test_opponent"] = None
+            else:
+                ids = football_pool.parse_shooter_ids(test, "--test-opponent")
+                if len(ids) != 1:
+                    raise ValueError(f"--test-opponent takes 'test' or one shooter id, got {test!r}")
+                settings["test_opponent"] = ids[0]
+        return settings
     if env == "keep":
         if train is not None:
             settings["train_opponents"] = keep.parse_opponent_spec(train)
@@ -550,12 +596,16 @@ def config_from_args(args: argparse.Namespace) -> StudyConfig:
     env = args.env or "push"
     if env not in ENVS:
         raise ValueError(f"unknown env {env!r}; expected one of {', '.join(ENVS)}")
-    settings = dict((KEEP_PRESETS if env == "keep" else PRESETS)[args.preset])
+    settings = dict({"keep": KEEP_PRESETS, "football": FOOTBALL_PRESETS}.get(env, PRESETS)[args.preset])
     for key in ("methods", "seeds", "total_steps", "num_envs", "test_every", "normalize_d2"):
         value = getattr(args, key)
         if value is not None:
             settings[key] = value
     settings.update(_opponents_from_args(env, args.train_opponents, args.test_opponent))
+    if args.pool is not None:
+        if env != "football":
+            raise ValueError("--pool is for --env football")
+        settings["pool"] = str(Path(args.pool).absolute())
     cfg = StudyConfig.for_env(env, **settings)
     cfg.validate()
     return cfg

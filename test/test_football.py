@@ -171,6 +171,29 @@ def test_same_seed_same_episode(match):
 
 
 @needs_gfootball
+def test_engine_core_path_equals_gfootball_wrapper():
+    """Stepping the engine core directly gives the wrapper's observations, rewards and outcomes exactly."""
+    core, wrapped = FootballMatch(seed=3), FootballMatch(seed=3, wrapper=True)
+    rng = np.random.default_rng(0)
+    outcomes = set()
+    try:
+        for episode in range(2):
+            for x, y in zip(core.reset(seed=episode), wrapped.reset(seed=episode)):
+                np.testing.assert_array_equal(x, y)
+            for _ in range(150):
+                s, k = int(rng.integers(11)), int(rng.integers(12))
+                a, b = core.step(s, k), wrapped.step(s, k)
+                np.testing.assert_array_equal(a[0], b[0])
+                np.testing.assert_array_equal(a[1], b[1])
+                assert a[2:] == b[2:]
+                outcomes.add(a[3])
+    finally:
+        core.close()
+        wrapped.close()
+    assert {"goal", "caught"} <= outcomes  # the mirrored goalkeeper view was exercised where it matters
+
+
+@needs_gfootball
 def test_parallel_env_rewards_zero_sum_per_round():
     env = FootballParallelEnv()
     env.reset(seed=4)

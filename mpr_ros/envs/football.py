@@ -33,7 +33,11 @@ Episodes
 Engine
     One gfootball engine per env, reused for every round and episode (gfootball's own reset puts the
     players back; it does not rebuild the engine). Headless (render=False), raw observations straight
-    from the engine; no gym wrappers. ``bench/football_steps.py`` measures what each choice saves.
+    from the engine; no gym wrappers. Steps go to the engine core (FootballEnvCore) directly: gfootball's
+    FootballEnv wrapper deep-copies every observation for each agent and mirrors the whole dictionary for
+    the right-hand agent; we read the 14 numbers we need and mirror those (``wrapper=True`` steps through
+    the wrapper instead; the tests hold the two to the same observations, rewards and outcomes).
+    ``bench/football_steps.py`` measures what each choice saves.
     Each round gets its own engine seed drawn from the env's generator, so ``reset(seed)`` reproduces
     an episode given the same actions.
 
@@ -161,6 +165,18 @@ def _agent_obs(raw: dict, own: int, opp: int) -> np.ndarray:
                           ).astype(np.float32)
 
 
+_MIRROR = np.array([-1, -1, -1, -1, -1, -1, -1, -1, -1, -1, 1, -1, -1, 1], np.float32)
+"""gfootball's 180-degree rotation of the goalkeeper's view: positions and directions negated in x and y,
+the ball's height and vertical speed kept (observation_rotation.rotate_points, rotate_3d_point)."""
+
+
+def _core_obs(raw: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(shooter_obs, goalkeeper_obs) from the engine core's observation (the left team's view)."""
+    shooter = _agent_obs(raw, SHOOTER_INDEX, 0)
+    keeper = np.concatenate([shooter[4:8], shooter[0:4], shooter[8:]]) * _MIRROR
+    return shooter, keeper
+
+
 class FootballMatch:
     """One gfootball engine playing 1v1 rounds: the stepping core under FootballParallelEnv and the benches.
 
@@ -169,10 +185,12 @@ class FootballMatch:
     round's start). ``rounds`` counts the rounds that ended in this episode.
     """
 
-    def __init__(self, config: FootballConfig = FootballConfig(), seed: int | None = None) -> None:
+    def __init__(self, config: FootballConfig = FootballConfig(), seed: int | None = None,
+                 wrapper: bool = False) -> None:
         if not isinstance(config, FootballConfig):
             raise ValueError(f"config must be a FootballConfig, got {type(config).__name__}")
         _, gf_config, football_env = _require_gfootball()
+        from gfootball.env import football_action_set, observation_rotation
         _register_scenario()
         self.config = config
         self.np_random = np.random.default_rng(seed)
@@ -189,6 +207,12 @@ class FootballMatch:
             "game_engine_random_seed": self._draw_engine_seed(),
         })
         self._env = football_env.FootballEnv(self._gf_config)
+        self._core = None if wrapper else self._env._env
+        action_set = football_action_set.get_action_set(self._gf_config)
+        self._shooter_actions = [action_set[i] for i in SHOOTER_ACTIONS]
+        # the wrapper turns the right-hand agent's actions round the same way it mirrors its view
+        self._keeper_actions = [observation_rotation.flip_single_action(action_set[i], self._gf_config)
+                                for i in GOALKEEPER_ACTIONS]
         self.t = 0
         self.round_t = 0
         self.rounds = 0
@@ -205,7 +229,11 @@ class FootballMatch:
     def _new_round(self) -> tuple[np.ndarray, np.ndarray]:
         self._gf_config["game_engine_random_seed"] = self._draw_engine_seed()
         self.round_t = 0
-        self._obs = self._observe(self._env.reset())
+        if self._core is None:
+            self._obs = self._observe(self._env.reset())
+        else:
+            self._core.reset()
+            self._obs = _core_obs(self._core._observation)  # observation() would deep-copy it
         return self._obs
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -223,12 +251,15 @@ class FootballMatch:
             raise RuntimeError("call reset() before step()")
         if self.t >= self.config.episode_steps:
             raise RuntimeError(f"episode ended after {self.config.episode_steps} steps; call reset()")
-        a = SHOOTER_ACTIONS[_check_action(shooter_action, len(SHOOTER_ACTIONS), "shooter")]
-        b = GOALKEEPER_ACTIONS[_check_action(goalkeeper_action, len(GOALKEEPER_ACTIONS), "goalkeeper")]
-        raw, _, engine_done, _ = self._env.step([a, b])
+        a = _check_action(shooter_action, len(SHOOTER_ACTIONS), "shooter")
+        b = _check_action(goalkeeper_action, len(GOALKEEPER_ACTIONS), "goalkeeper")
+        if self._core is None:
+            raw, _, engine_done, _ = self._env.step([SHOOTER_ACTIONS[a], GOALKEEPER_ACTIONS[b]])
+            left = raw[0]
+        else:
+            left, _, engine_done, _ = self._core.step([self._shooter_actions[a], self._keeper_actions[b]])
         self.t += 1
         self.round_t += 1
-        left = raw[0]
         if left["score"][0] > 0:
             outcome = "goal"
         elif left["ball_owned_team"] == 1:
@@ -246,7 +277,7 @@ class FootballMatch:
             reward = -1.0 if outcome == "goal" else 1.0
             if not truncated:
                 return (*self._new_round(), reward, outcome, truncated)
-        self._obs = self._observe(raw)
+        self._obs = self._observe(raw) if self._core is None else _core_obs(left)
         return (*self._obs, reward, outcome, truncated)
 
     def close(self) -> None:
