@@ -6,8 +6,10 @@
 /**/simulator_bridge:
   ros__parameters:
     executor: events         # 'events' (rclpy's EventsExecutor) or 'single' (SingleThreadedExecutor)
-    env: push
-    opponents: test          # 'train', 'test' (d = 0.5) or a comma list of d such as '0.1,0.3'
+    env: push                # push, keep or football (football needs the extra: scripts/football-install)
+    opponents: test          # 'train', 'test' (d = 0.5) or a comma list of d such as '0.1,0.3';
+                             # football: shooter ids such as '3,4' ('train' 0,0,1,2; 'test' 3..9)
+    pool: ""                 # football: shooter pool folder; empty = the shipped mpr_ros/data/football_pool
     seed: 0
     episodes: 10             # 0 = run forever
     action_timeout: 5.0      # s; then re-publish the step's observation, up to max_retries times
@@ -19,13 +21,13 @@
 /**/encoder_node:
   ros__parameters:
     executor: events         # 'events' (rclpy's EventsExecutor) or 'single' (SingleThreadedExecutor)
-    env: push
+    env: push                # push, keep or football: as the bridge's
     checkpoint: ""           # empty = the shipped mpr_ros/data/push_mpr_nors.safetensors
     novelty_threshold: 0.0   # 0 = the checkpoint's largest d2 between training opponents
 /**/agent_node:
   ros__parameters:
     executor: events         # 'events' (rclpy's EventsExecutor) or 'single' (SingleThreadedExecutor)
-    env: push
+    env: push                # push, keep or football: as the bridge's
     checkpoint: ""
     epsilon: 0.0
     seed: 0

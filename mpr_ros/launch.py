@@ -3,6 +3,7 @@
     python -m mpr_ros.launch --opponents test --episodes 10            # shipped checkpoint, d = 0.5
     python -m mpr_ros.launch --opponents train --train --refit-every 10 --train-output /tmp/m/phi.safetensors
     python -m mpr_ros.launch --opponents train --epsilon 1 --episodes 200 --record /tmp/m/sampling_bag
+    mpr_graph --env football --checkpoint CKPT --opponents test --episodes 5    # pool shooters, pi_3..pi_9
     mpr_graph --help
 
 Starts encoder_node, agent_node (and trainer_node with --train, the recorder with --record BAG), then
@@ -186,6 +187,8 @@ def node_params(args, name: str, checkpoint: str) -> list[str]:
         observers = args.min_subscribers or (2 + args.train + recorder_counts(args))
         p.update(opponents=args.opponents, seed=args.seed, episodes=args.episodes, min_subscribers=observers,
                  min_episode_subscribers=observers + (not args.no_monitor))
+        if args.pool:
+            p.update(pool=str(Path(args.pool).absolute()))
     elif name == "encoder_node":
         p.update(checkpoint=checkpoint)
     elif name == "agent_node":
@@ -208,10 +211,16 @@ def node_params(args, name: str, checkpoint: str) -> list[str]:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mpr_graph", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--env", default="push", choices=("push", "keep"),
-                   help="push (DQN, discrete actions) or keep (PPO, continuous forces; needs --checkpoint)")
+    p.add_argument("--env", default="push", choices=("push", "keep", "football"),
+                   help="push (DQN, discrete actions), keep (PPO, continuous forces; needs --checkpoint) or "
+                        "football (PPO goalkeeper against pool shooters; needs --checkpoint and the football "
+                        "extra)")
     p.add_argument("--opponents", default="test",
-                   help="'train', 'test' (d = 0.5) or a comma list of d such as 0.1,0.3 (default test)")
+                   help="'train', 'test' (Push: d = 0.5; Football: shooters 3..9) or a list: Push d such as "
+                        "0.1,0.3, Football shooter ids such as 3,4 (default test)")
+    p.add_argument("--pool", default="", metavar="DIR",
+                   help="football: folder of the shooter pool (default: the shipped "
+                        "mpr_ros/data/football_pool)")
     p.add_argument("--checkpoint", default="",
                    help="checkpoint for encoder_node, agent_node and the trainer's start (default: shipped)")
     p.add_argument("--seed", type=int, default=0, help="seed of the env, opponent draw and agent (default 0)")
@@ -249,9 +258,26 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.train and args.env != "push":
+    if args.train and args.env == "keep":
         parser.error(f"--train fits phi to d2 from discrete joint-action tables (Push); env {args.env!r} has "
                      f"continuous actions, for which the trainer has no d2 yet")
+    if args.train and args.env == "football":
+        parser.error("--train is for Push only: the trainer fits a Push DQN checkpoint's LSTM phi on 5 x 5 "
+                     "joint-action tables; Football's PPO goalkeeper (GRU phi, 12 x 11 tables) is trained by "
+                     "the football study, not in the graph yet")
+    if args.env != "push" and not args.checkpoint:
+        parser.error(f"--env {args.env} needs --checkpoint: a PPO checkpoint of the {args.env} study (the "
+                     f"shipped checkpoint is Push's)")
+    if args.pool and args.env != "football":
+        parser.error(f"--pool is the football shooter pool; env {args.env!r} has no pool")
+    if args.pool and not Path(args.pool).is_dir():
+        parser.error(f"--pool {args.pool} is not a folder")
+    if args.env == "football":
+        from mpr_ros.envs import football  # no gfootball at import; _require_gfootball imports it
+        try:
+            football._require_gfootball()
+        except football.FootballNotInstalledError as e:
+            parser.error(str(e))
     if args.episodes < 0 or args.refit_every < 1 or args.epochs < 1 or not args.ns.startswith("/"):
         parser.error("--episodes >= 0, --refit-every >= 1, --epochs >= 1 and an absolute --ns are required")
     try:

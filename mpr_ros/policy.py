@@ -1,5 +1,5 @@
-"""A checkpoint as a running policy, ROS-free: load it into a DQN (Push) or a PPO (Keep), step phi, name
-the nearest opponent.
+"""A checkpoint as a running policy, ROS-free: load it into a DQN (Push) or a PPO (Keep, Football), step
+phi, name the nearest opponent.
 
 The encoder and agent nodes are thin wrappers around these functions.
 """
@@ -12,6 +12,7 @@ import numpy as np
 
 from mpr_ros.checkpoint import CheckpointError, load_checkpoint
 from mpr_ros.encoder import make_stepper
+from mpr_ros.envs.football import GOALKEEPER_ACTION_LABELS
 from mpr_ros.learners.dqn import DQN, DQNConfig
 from mpr_ros.learners.ppo import PPO, PPOConfig
 from mpr_ros.methods import get_method
@@ -20,13 +21,13 @@ from mpr_ros.simulation import env_spec
 SHIPPED_CHECKPOINT = Path(__file__).resolve().parent / "data" / "push_mpr_nors.safetensors"
 """The small checkpoint the package ships (mpr_ros/data/README.md says how it was made)."""
 REQUIRED_METADATA = ("env", "method", "obs_labels", "opponents")
-LEARNER_METADATA = {"push": ("dqn",), "keep": ("ppo", "action_bound")}
+LEARNER_METADATA = {"push": ("dqn",), "keep": ("ppo", "action_bound"), "football": ("ppo",)}
 
 
 def load_learner(path: str | Path, env: str = "push") -> tuple[DQN | PPO, dict]:
-    """(DQN (Push) or PPO (Keep) with the checkpoint's weights, its metadata). CheckpointError for a damaged
-    file, a checkpoint of another env or with other observation labels, or weights that do not fit the
-    method's networks."""
+    """(DQN (Push) or PPO (Keep, Football) with the checkpoint's weights, its metadata). CheckpointError for
+    a damaged file, a checkpoint of another env or with other observation or action labels, or weights that
+    do not fit the method's networks."""
     tensors, metadata = load_checkpoint(Path(path))
     spec = env_spec(env)
     missing = [k for k in REQUIRED_METADATA if k not in metadata]
@@ -40,12 +41,24 @@ def load_learner(path: str | Path, env: str = "push") -> tuple[DQN | PPO, dict]:
     if tuple(metadata["obs_labels"]) != spec.obs_labels:
         raise CheckpointError(f"checkpoint {path} has observation labels {metadata['obs_labels']}, "
                               f"expected {list(spec.obs_labels)}")
+    if env == "football":
+        labels = metadata.get("action_labels")
+        if labels is not None and tuple(labels) != GOALKEEPER_ACTION_LABELS:
+            raise CheckpointError(f"checkpoint {path} has action labels {labels}, expected the goalkeeper's "
+                                  f"{list(GOALKEEPER_ACTION_LABELS)}")
+        if metadata.get("action_bound") is not None:
+            raise CheckpointError(f"checkpoint {path} has action_bound {metadata['action_bound']!r}, "
+                                  f"expected None (Football's actions are discrete)")
     try:
         method = get_method(metadata["method"])
         if env == "keep":
             config = PPOConfig(**metadata["ppo"])
             dim = len(spec.action_labels)
             learner = PPO(len(spec.obs_labels), dim, dim, float(metadata["action_bound"]), method, config)
+        elif env == "football":
+            config = PPOConfig(**metadata["ppo"])
+            learner = PPO(len(spec.obs_labels), spec.num_actions, spec.opponent_num_actions, None, method,
+                          config)
         else:
             config = DQNConfig(**metadata["dqn"])
             learner = DQN(len(spec.obs_labels), spec.num_actions, spec.num_actions, method, config)

@@ -1,20 +1,27 @@
 """One env episode at a time with a scripted opponent: what the simulator bridge runs, ROS-free.
 
-``Simulation`` owns a ``PushBatch(1)`` or a ``KeepBatch(1)`` and samples the opponent of each episode
-uniformly from the configured set with its own seeded generator (Keep's ``test``: a new random opponent
-per episode from the paper's ranges). ``evaluate_in_process`` plays greedy episodes through the
-same class, so a ROS graph on the same seed and checkpoint must give exactly the same returns
-(test/test_graph.py holds it to that).
+``Simulation`` owns a ``PushBatch(1)``, a ``KeepBatch(1)`` or a ``FootballMatch`` (1v1 Football, with
+shooters of the pool as opponents) and samples the opponent of each episode uniformly from the configured
+set with its own seeded generator (Keep's ``test``: a new random opponent per episode from the paper's
+ranges). ``evaluate_in_process`` plays greedy episodes through the same class, so a ROS graph on the same
+seed and checkpoint must give exactly the same returns (test/test_graph.py, test_graph_keep.py and
+test_graph_football.py hold it to that).
+
+Football needs the football extra (gfootball); this module imports without it, and only a football
+``Simulation`` imports gfootball (``FootballNotInstalledError`` names the install command).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
+from mpr_ros import football_pool
+from mpr_ros.checkpoint import CheckpointError
 from mpr_ros.encoder import make_stepper
-from mpr_ros.envs import keep, push
+from mpr_ros.envs import football, keep, push
 from mpr_ros.learners import dqn, ppo
 
 
@@ -30,11 +37,14 @@ class EnvSpec:
     num_actions: int
     """Discrete actions per agent; 0 for continuous actions."""
     train_opponents: tuple
-    """Push: thresholds d; Keep: (angle, distance, force) triples."""
+    """Push: thresholds d; Keep: (angle, distance, force) triples; Football: shooter ids of the pool."""
     test_opponents: tuple
-    """Push: (0.5,); Keep: () for a new random opponent per episode from the paper's test ranges."""
+    """Push: (0.5,); Keep: () for a new random opponent per episode from the paper's test ranges;
+    Football: shooter ids 3..9."""
     action_bound: float | None = None
     """Continuous actions: the bound of each of the ego's action values; None for discrete actions."""
+    opponent_num_actions: int | None = None
+    """Discrete actions of the opponent when they differ from the ego's (Football: 11 shooter actions)."""
 
 
 ENVS = {
@@ -43,6 +53,9 @@ ENVS = {
     "keep": EnvSpec("keep", keep.EGO_OBS_LABELS, keep.ACTION_LABELS,
                     ("ego_force_x", "ego_force_y", "opponent_force_x", "opponent_force_y"),
                     0, keep.TRAIN_OPPONENTS, (), keep.KeepConfig().max_force),
+    "football": EnvSpec("football", football.OBS_LABELS, ("action",), ("ego_action", "opponent_action"),
+                        len(football.GOALKEEPER_ACTIONS), football_pool.TRAIN_SHOOTERS,
+                        football_pool.TEST_SHOOTERS, None, len(football.SHOOTER_ACTIONS)),
 }
 
 
@@ -53,11 +66,48 @@ def env_spec(env: str) -> EnvSpec:
         raise ValueError(f"unknown env {env!r}; expected one of {', '.join(ENVS)}") from None
 
 
+def _shooter_id(x) -> int | None:
+    """'3', 'pi_3' or 3 -> 3; None for anything else (negative, a float, a bool)."""
+    if isinstance(x, str):
+        x = x.strip()
+        x = x[3:] if x.startswith("pi_") else x
+        return int(x) if x.isdigit() else None
+    if isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_)) and x >= 0:
+        return int(x)
+    return None
+
+
+def _parse_shooters(opponents: str | Sequence) -> tuple[int, ...]:
+    """Football: 'train', 'test', '5', '3,4' or 'pi_3,pi_4' (or a sequence of ids) -> shooter ids."""
+    spec = ENVS["football"]
+    expected = (f"'train' ({','.join(map(str, spec.train_opponents))}), 'test' "
+                f"({','.join(map(str, spec.test_opponents))}) or a comma list of shooter ids in "
+                f"0..{football_pool.POOL_SIZE - 1} such as '3,4' (labels pi_<id>)")
+    if isinstance(opponents, str):
+        text = opponents.strip()
+        if text in ("train", "test"):
+            return spec.train_opponents if text == "train" else spec.test_opponents
+        items = text.split(",")
+    else:
+        items = list(opponents)
+    ids = tuple(_shooter_id(x) for x in items)
+    if not ids or None in ids:
+        raise ValueError(f"football opponents must be {expected}, got {opponents!r}")
+    unknown = [i for i in ids if i >= football_pool.POOL_SIZE]
+    if unknown:
+        raise ValueError(f"unknown shooter id {unknown[0]} in opponents {opponents!r}: the pool has shooters "
+                         f"0..{football_pool.POOL_SIZE - 1}; expected {expected}")
+    return ids
+
+
 def parse_opponents(env: str, opponents: str | Sequence) -> tuple:
     """Push: 'train', 'test', '0.5' or '0.1,0.3' (or a sequence of d) -> thresholds d.
     Keep: 'train', 'test' (-> (), random per episode), 'unseen', '(45,1,0.5),(0,1,0.3)' or a sequence of
-    triples -> (angle, distance, force) triples."""
+    triples -> (angle, distance, force) triples.
+    Football: 'train' (0, 0, 1, 2), 'test' (3..9), '5' or '3,4' (or a sequence of ids) -> shooter ids."""
     spec = env_spec(env)
+    if env == "football":
+        return _parse_shooters(opponents)
     if env == "keep":
         if isinstance(opponents, str):
             text = opponents.strip()
@@ -89,18 +139,34 @@ def parse_opponents(env: str, opponents: str | Sequence) -> tuple:
 
 
 class Simulation:
-    """Push or Keep, one episode at a time, against an opponent drawn per episode from ``opponents``.
+    """Push, Keep or Football, one episode at a time, against an opponent drawn per episode from
+    ``opponents``.
 
-    ``config`` is the env's config (PushConfig or KeepConfig); None takes the env's default.
+    ``config`` is the env's config (PushConfig, KeepConfig or FootballConfig); None takes the env's default.
+    ``pool`` (Football only): the folder of the shooter pool; None is the shipped pool. Every shooter named
+    in ``opponents`` is loaded here, so an id the pool lacks (ValueError) or a damaged file
+    (CheckpointError) fails before any episode, and so does a missing football extra
+    (FootballNotInstalledError, naming the install command).
+
+    Football: the ego is the goalkeeper (actions 0..11), the opponent a pool shooter ``pi_<id>`` that
+    samples from its policy. Each episode draws, from the Simulation's own generator, the seed of the
+    match's reset and the seed of the shooter's rng, so the same seed gives the same episodes given the
+    same ego actions.
     """
 
     def __init__(self, env: str = "push", opponents: str | Sequence = "test", seed: int = 0,
-                 config: push.PushConfig | keep.KeepConfig | None = None):
+                 config: push.PushConfig | keep.KeepConfig | football.FootballConfig | None = None,
+                 pool: str | Path | None = None):
         self.spec = env_spec(env)
         self.env = env
+        if pool is not None and env != "football":
+            raise ValueError(f"pool is for env 'football' (its shooters), not {env!r}")
         seeds = np.random.SeedSequence(int(seed)).spawn(2)
         batch_seed = int(seeds[0].generate_state(1)[0])
-        if env == "keep":
+        self._batch = self._match = None
+        if env == "football":
+            self._init_football(opponents, batch_seed, config, pool)
+        elif env == "keep":
             self.opponents = tuple(keep.Puller(*t) for t in parse_opponents(env, opponents))
             self._batch = keep.KeepBatch(1, config or keep.KeepConfig(), seed=batch_seed)
         else:
@@ -109,9 +175,29 @@ class Simulation:
         self._opponent_rng = np.random.default_rng(seeds[1])
         self.episode = -1
         self.t = 0
-        self.opponent: push.Defender | None = None
+        self.opponent: push.Defender | keep.Puller | football_pool.Shooter | None = None
         self._opp_obs: np.ndarray | None = None
         self._done = True
+
+    def _init_football(self, opponents, batch_seed: int, config, pool) -> None:
+        football._require_gfootball()  # first: a missing extra is the error to report, not what follows
+        ids = parse_opponents("football", opponents)
+        pool = football_pool.SHIPPED_POOL if pool is None else Path(pool)
+        shooters = {}
+        for i in dict.fromkeys(ids):
+            try:
+                shooters[i] = football_pool.load_shooter(i, pool)
+            except CheckpointError as e:
+                raise CheckpointError(f"shooter pi_{i} of the pool {pool}: {e}; expected a shooter file "
+                                      f"as 'python -m mpr_ros.football_pool train --out {pool}' writes "
+                                      f"it") from None
+        self.pool = pool
+        self.opponents = tuple(shooters[i] for i in ids)
+        config = config or football.FootballConfig()
+        if not isinstance(config, football.FootballConfig):
+            raise ValueError(f"football config must be a FootballConfig, got {type(config).__name__}")
+        self._match = football.FootballMatch(config, seed=batch_seed)
+        self._episode_rng = np.random.default_rng(batch_seed)
 
     @property
     def obs_labels(self) -> tuple[str, ...]:
@@ -127,10 +213,15 @@ class Simulation:
 
     @property
     def episode_length(self) -> int:
+        if self._match is not None:
+            return self._match.config.episode_steps
         return self._batch.config.episode_length
 
     @property
     def dt(self) -> float:
+        """Sim seconds per step (Football: gfootball's 100 physics steps per second of play)."""
+        if self._match is not None:
+            return self._match.config.physics_steps_per_frame / 100.0
         return self._batch.config.dt
 
     def start_episode(self) -> tuple[int, str, np.ndarray]:
@@ -140,7 +231,13 @@ class Simulation:
             self.opponent = self.opponents[int(self._opponent_rng.integers(len(self.opponents)))]
         else:  # Keep's test: a new random opponent
             self.opponent = keep.Puller(*keep.sample_test_opponents(1, self._opponent_rng)[0])
-        if self.env == "keep":
+        if self.env == "football":
+            match_seed, shooter_seed = (int(x) for x in self._episode_rng.integers(2**31, size=2))
+            self.opponent.rng = np.random.default_rng(shooter_seed)
+            self.opponent.reset()
+            opp, ego = self._match.reset(seed=match_seed)
+            ego = ego[None]
+        elif self.env == "keep":
             ego = opp = self._batch.reset()
         else:
             ego, opp = self._batch.reset()
@@ -153,12 +250,16 @@ class Simulation:
         """(next ego obs, joint action, reward, done) for one ego action.
 
         Push: an int action; the joint action is (ego action, opponent action). Keep: a force of shape (2,)
-        within the action bound; the joint action is (ego force x, y, opponent force x, y).
+        within the action bound; the joint action is (ego force x, y, opponent force x, y). Football: an int
+        goalkeeper action in 0..11; the joint action is (goalkeeper action, shooter action); the reward is
+        the goalkeeper's (+-1 at a round's end, else 0).
         """
         if self._done:
             raise RuntimeError("no episode in progress; call start_episode()")
         if self.env == "keep":
             return self._step_keep(ego_action)
+        if self.env == "football":
+            return self._step_football(ego_action)
         a = int(ego_action)
         if not 0 <= a < self.spec.num_actions:
             raise ValueError(f"ego action must be in 0..{self.spec.num_actions - 1}, got {ego_action!r}")
@@ -184,6 +285,25 @@ class Simulation:
         self._done = bool(done)
         return obs[0].copy(), (*a.tolist(), *b[0].tolist()), float(reward[0]), self._done
 
+    def _step_football(self, ego_action) -> tuple[np.ndarray, tuple, float, bool]:
+        n = self.spec.num_actions
+        if isinstance(ego_action, (bool, np.bool_)) or not isinstance(ego_action, (int, np.integer)) \
+                or not 0 <= ego_action < n:
+            raise ValueError(f"ego action must be an int goalkeeper action in 0..{n - 1} "
+                             f"({', '.join(football.GOALKEEPER_ACTION_LABELS)}), got {ego_action!r}")
+        a = int(ego_action)
+        b = self.opponent.act(self._opp_obs)
+        opp, ego, reward, _, truncated = self._match.step(b, a)
+        self._opp_obs = opp
+        self.t += 1
+        self._done = bool(truncated)
+        return ego.copy(), (a, b), float(reward), self._done
+
+    def close(self) -> None:
+        """Release the football engine (nothing to release for Push and Keep)."""
+        if self._match is not None:
+            self._match.close()
+
 
 def make_actor(learner: dqn.DQN | ppo.PPO) -> dqn.Actor | ppo.Actor:
     """The learner's chooser of one action for one observation and its representation."""
@@ -192,12 +312,12 @@ def make_actor(learner: dqn.DQN | ppo.PPO) -> dqn.Actor | ppo.Actor:
 
 def evaluate_in_process(learner, sim: Simulation, episodes: int, epsilon: float = 0.0,
                         rng: np.random.Generator | None = None) -> list[float]:
-    """Returns of ``episodes`` episodes of ``learner`` (a DQN on Push, a PPO on Keep) in ``sim``, one phi
-    step per observation.
+    """Returns of ``episodes`` episodes of ``learner`` (a DQN on Push, a PPO on Keep or Football) in
+    ``sim``, one phi step per observation.
 
     Exactly what the graph computes: the encoder steps phi once per observation (float32), the agent acts on
-    the observation and that representation (PPO: the policy's mean, clipped to the action bound; epsilon
-    applies to DQN only); returns are float sums in step order.
+    the observation and that representation (PPO: the policy's mean, clipped to the action bound, or its
+    most probable discrete action; epsilon applies to DQN only); returns are float sums in step order.
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     stepper = make_stepper(learner.phi) if learner.phi is not None else None

@@ -129,9 +129,11 @@ class Listener:
 
 
 def run_graph(tmp_path, offset, ns="/mpr", bridge=(), encoder=(), agent=(), planner_episodes=0, during=None,
-              episodes=5, timeout=150):
-    """Start encoder + agent (+ planner), wait for discovery, run the bridge to the end; return results."""
-    domain = _domain(offset)
+              episodes=5, timeout=150, domain=None):
+    """Start encoder + agent (+ planner), wait for discovery, run the bridge to the end; return results.
+
+    ``domain``: a ROS_DOMAIN_ID of the caller's own instead of this run's base + ``offset``."""
+    domain = _domain(offset) if domain is None else domain
     log = open(tmp_path / "graph.log", "w")
     procs = [_node("encoder_node", ns, list(encoder), domain, log),
              _node("agent_node", ns, list(agent), domain, log)]

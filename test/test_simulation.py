@@ -14,8 +14,8 @@ def test_parse_opponents():
     for bad in ("", "x", "-1", "nan"):
         with pytest.raises(ValueError):
             parse_opponents("push", bad)
-    with pytest.raises(ValueError, match="unknown env"):
-        Simulation("football")
+    with pytest.raises(ValueError, match="unknown env 'soccer'; expected one of push, keep, football"):
+        Simulation("soccer")
 
 
 def test_simulation_is_seeded_and_samples_opponents():

@@ -1,6 +1,7 @@
 """agent_node: the ego. Pairs observation(e, t) with representation(e, t) and publishes action(e, t).
 
-Acts greedily by default (``epsilon``), with the DQN of the checkpoint. It does not act on the final
+Acts greedily by default (``epsilon``), with the DQN of the checkpoint (Push), or the PPO's mean force
+(Keep) or most probable goalkeeper action (Football). It does not act on the final
 observation of an episode (t = episode_length, known from episode_start). A repeated observation (e, t) (the
 bridge re-publishes after an action timeout) gets the same action again, from the cache. Observations and
 representations wait (keyed by (e, t)) until their partner and their episode_start are in; anything older
@@ -30,8 +31,8 @@ class AgentNode(EpisodeNode):
         super().__init__("agent_node")
         path = declare(self, "checkpoint", "", "Checkpoint file (.safetensors); empty = the checkpoint "
                                                "shipped in the package.")
-        self.env = declare(self, "env", "push", "Env of the observations; checkpoints of another env are "
-                                                "rejected.")
+        self.env = declare(self, "env", "push", "Env of the observations (push, keep or football); "
+                                                "checkpoints of another env are rejected.")
         self.epsilon = declare(self, "epsilon", 0.0, "Probability of a uniformly random action (0 = greedy).")
         seed = declare(self, "seed", 0, "Seed of the epsilon-greedy generator.")
         if not 0.0 <= self.epsilon <= 1.0:

@@ -20,6 +20,11 @@ from msg_bridge.qos import DIAGNOSTICS_QOS
 EXECUTORS = {"events": EventsExecutor, "single": SingleThreadedExecutor}
 
 
+class StartupError(Exception):
+    """A node cannot start with its parameters (an unknown opponent, a damaged file, a missing extra). The
+    node has logged why, with what was expected; ``run`` exits with code 1 without a traceback."""
+
+
 def declare(node: Node, name: str, default, description: str, dynamic_typing: bool = False):
     """Declare a parameter with a typed default and a description; return its value.
 
@@ -148,7 +153,9 @@ class EpisodeNode(CountedNode):
 
 
 def run(node_cls, args=None) -> int:
-    """rclpy.init, spin the node until Ctrl-C, an external shutdown or ``node.done``; clean shutdown."""
+    """rclpy.init, spin the node until Ctrl-C, an external shutdown or ``node.done``; clean shutdown.
+
+    Returns the node's exit code; 1 when its constructor raised StartupError (already logged)."""
     rclpy.init(args=args)
     node = None
     code = 0
@@ -159,6 +166,8 @@ def run(node_cls, args=None) -> int:
         while rclpy.ok() and not node.done:
             executor.spin_once(timeout_sec=0.1)
         code = node.exit_code
+    except StartupError:
+        code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError:

@@ -1,4 +1,5 @@
-"""encoder_node: phi, one LSTM step per observation, publishing the representation and the nearest opponent.
+"""encoder_node: phi, one recurrent step per observation (Push: LSTM; Keep, Football: the GRU phi, in numpy
+(PhiGRUStepper)), publishing the representation and the nearest opponent.
 
 Subscribes: observation (per step), episode (start resets the recurrent state), checkpoint (latched path).
 Publishes: representation(e, t) with labels z_0..z_{D-1}; nearest_opponent(e, t) (DiagnosticStatus).
@@ -37,8 +38,8 @@ class EncoderNode(EpisodeNode):
         path = declare(self, "checkpoint", "",
                        "Checkpoint file (.safetensors); empty = the checkpoint shipped in the package "
                        "(mpr_ros/data/push_mpr_nors.safetensors).")
-        self.env = declare(self, "env", "push", "Env the observations come from; checkpoints of another env "
-                                                "are rejected.")
+        self.env = declare(self, "env", "push", "Env the observations come from (push, keep or football); "
+                                                "checkpoints of another env are rejected.")
         self.novelty_threshold = declare(self, "novelty_threshold", 0.0,
                                          "Distance to the nearest reference beyond which the opponent is "
                                          "'unknown'; 0 = the checkpoint's largest d2 between training "

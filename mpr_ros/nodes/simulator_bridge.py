@@ -14,12 +14,19 @@ t = 0); the encoder and agent answer a repeated step from their cache, never by 
 ``max_retries`` re-publications the episode ends as ``status=aborted`` with the return so far; the env never
 steps with a stale or invented action. Actions for any other step are logged, counted and dropped.
 
+Football (``env:=football``): the opponents are shooters of the pool folder ``pool`` (pi_<id>); every
+named shooter is loaded at startup, and an id the pool lacks, a damaged or foreign shooter file, or a
+missing football extra is logged as one error naming the id or file and what was expected, and the bridge
+exits with code 1 (no traceback). Actions are goalkeeper actions, integers 0..11; anything else is
+rejected, logged, counted and dropped as for Push.
+
 Exits (code 0) after ``episodes`` episodes (0 = run forever), so a launcher knows it is done.
 """
 from __future__ import annotations
 
 import time
 
+import torch
 from rosgraph_msgs.msg import Clock
 from rclpy.duration import Duration
 from rclpy.time import Time
@@ -28,7 +35,8 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from msg_bridge.contract import EPISODE_END, EPISODE_START, episode_event, pack_step, unpack_step
 from msg_bridge.errors import ContractError
 from msg_bridge.qos import CLOCK_QOS, EVENT_QOS, STEP_QOS, describe
-from mpr_ros.nodes.common import CountedNode, declare, run
+from mpr_ros.envs.football import FootballNotInstalledError
+from mpr_ros.nodes.common import CountedNode, StartupError, declare, run
 from mpr_ros.simulation import Simulation
 from std_msgs.msg import Float64MultiArray
 
@@ -37,13 +45,18 @@ class SimulatorBridge(CountedNode):
 
     def __init__(self):
         super().__init__("simulator_bridge")
-        env = declare(self, "env", "push", "Environment of the core to simulate: push (discrete actions) or "
-                                           "keep (continuous forces).")
+        env = declare(self, "env", "push", "Environment of the core to simulate: push (discrete actions), "
+                                           "keep (continuous forces) or football (1v1 Football, discrete "
+                                           "goalkeeper actions; needs the football extra).")
         opponents = declare(self, "opponents", "test",
                             "Opponent set, one drawn uniformly per episode: 'train', 'test', or a list. "
                             "Push: thresholds d such as '0.5' or '0.1,0.3'; Keep: (angle, distance, force) "
-                            "triples such as '(45,1,0.5)'; Keep's 'test': a new random opponent per episode.",
+                            "triples such as '(45,1,0.5)'; Keep's 'test': a new random opponent per episode; "
+                            "Football: shooter ids of the pool such as '5' or '3,4' ('train' = 0,0,1,2, "
+                            "'test' = 3..9).",
                             dynamic_typing=True)
+        pool = declare(self, "pool", "", "Football: folder of the shooter pool; empty = the pool shipped in "
+                                         "the package (mpr_ros/data/football_pool).")
         seed = declare(self, "seed", 0, "Seed of the env and of the opponent draw (same seed, same "
                                         "episodes).")
         self.episodes = declare(self, "episodes", 0, "Episodes to play before exiting; 0 = run forever.")
@@ -68,7 +81,14 @@ class SimulatorBridge(CountedNode):
                                                                   "dt).")
         if self.episodes < 0 or self.action_timeout <= 0 or self.max_retries < 0:
             raise ValueError("episodes >= 0, action_timeout > 0 and max_retries >= 0 are required")
-        self.sim = Simulation(env, str(opponents), seed)
+        if env == "football":
+            torch.set_num_threads(1)  # the shooters' LSTM, one step at a time, as in the in-process reference
+        try:
+            self.sim = Simulation(env, str(opponents), seed, pool=pool or None)
+        except (ValueError, FootballNotInstalledError) as err:  # CheckpointError is a ValueError
+            self.get_logger().error(f"cannot start env {env} with opponents {str(opponents)!r}"
+                                    f"{f' and pool {pool}' if pool else ''}: {err}")
+            raise StartupError(str(err)) from None
         self.env_name = env
 
         self.obs_pub = self.create_publisher(Float64MultiArray, "observation", STEP_QOS)
