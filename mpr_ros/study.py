@@ -437,7 +437,8 @@ def run_study(cfg: StudyConfig, out: Path, workers: int = 2, quiet: bool = False
     cfg.validate()
     out = Path(out)
     prepare_folder(out, cfg)
-    todo = [(m, s) for m in cfg.methods for s in cfg.seeds
+    # seed by seed: a study stopped early has every method at the same number of seeds
+    todo = [(m, s) for s in cfg.seeds for m in cfg.methods
             if not (run_dir(out, m, s) / "result.json").exists()]
     failures = []
     started = time.time()
