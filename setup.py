@@ -18,7 +18,9 @@ setup(
         ('share/' + package_name + '/checkpoints', ['mpr_ros/data/push_mpr_nors.safetensors']),
     ],
     install_requires=['setuptools'],
-    package_data={package_name: ['data/*.safetensors', 'data/README.md']},
+    # the shooter pool of 1v1 Football (mpr_ros/data/README.md: the command and seeds that made it)
+    package_data={package_name: ['data/*.safetensors', 'data/README.md', 'data/football_pool/*.safetensors',
+                                 'data/football_pool/*.json']},
     zip_safe=False,
     maintainer='mpr_ros maintainers',
     maintainer_email='mpr_ros@example.com',
