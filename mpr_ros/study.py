@@ -194,11 +194,11 @@ PRESETS: dict[str, dict] = {
 FOOTBALL_DEFAULTS: dict = dict(
     methods=("ppo", "ppo+mpr-nors", "ppo+mpr-rs", "ppo+actpred", "ppo+triplet"),
     train_opponents=football_pool.TRAIN_SHOOTERS, test_opponent=None,
-    unseen_opponents=football_pool.TEST_SHOOTERS, total_steps=144_000, num_envs=16, test_every=7200,
-    test_episodes=7, moving_average=5, num_sample=10, resample_every=48_000, mds_episodes=5,
+    unseen_opponents=football_pool.TEST_SHOOTERS, total_steps=76_800, num_envs=16, test_every=4800,
+    test_episodes=7, moving_average=5, num_sample=10, resample_every=25_600, mds_episodes=5,
     ppo=football_pool.football_ppo_config())
 FOOTBALL_PRESETS: dict[str, dict] = {
-    "demo": dict(methods=("ppo", "ppo+mpr-nors"), seeds=(0,), total_steps=28_800),
+    "demo": dict(methods=("ppo", "ppo+mpr-nors"), seeds=(0,), total_steps=19_200),
     "paper": dict(),
 }
 KEEP_PRESETS: dict[str, dict] = {
