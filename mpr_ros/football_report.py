@@ -8,8 +8,10 @@ pool's own pairs (gk_0, gk_5, gk_9, sampling from their policies). Writes into `
     diversity.csv     shooter, goalkeeper, episodes, rounds, goals, goal_rate
     diversity.md      the goal-rate table (rows shooters, columns goalkeepers)
     heatmaps.png      each shooter's 12 x 11 joint-action frequencies against the random goalkeeper
+    marginals.png     each shooter's action frequencies against the random goalkeeper
     d2.csv, d2.png    symmetric KL between those tables: the distances MPR would fit, for all 10 shooters
-    report.json       the pool, episodes, seed and the command
+    report.json       the pool, episodes, seed, the command, and d2's noise floor: the symmetric KL between
+                      two independent samples of the same shooter (what the study's two pi_0 labels see)
 """
 from __future__ import annotations
 
@@ -64,7 +66,7 @@ def report(pool: Path, out: Path, episodes: int, seed: int) -> list[dict]:
     rng = np.random.default_rng(seed)
     match = football.FootballMatch(seed=seed)
     keepers = _keepers(pool, rng)
-    rows, tables = [], []
+    rows, tables, self_d2 = [], [], []
     for i in range(football_pool.POOL_SIZE):
         shooter = football_pool.load_shooter(i, pool, seed=int(rng.integers(2**31)))
         for name, keeper in keepers.items():
@@ -74,6 +76,9 @@ def report(pool: Path, out: Path, episodes: int, seed: int) -> list[dict]:
             if name == "random":
                 tables.append(joint_action_table(k_act, s_act, NUM_KEEPER_ACTIONS,
                                                  len(football.SHOOTER_ACTIONS)))
+                *_, k2, s2 = play(match, shooter, keeper, episodes, rng)  # a second, independent sample
+                again = joint_action_table(k2, s2, NUM_KEEPER_ACTIONS, len(football.SHOOTER_ACTIONS))
+                self_d2.append(float(kl_d2_matrix(np.stack([tables[-1], again]))[0, 1]))
             print(f"pi_{i} vs {name}: {goals}/{rounds} rounds scored", flush=True)
     match.close()
     with open(out / "diversity.csv", "w", newline="") as f:
@@ -91,10 +96,20 @@ def report(pool: Path, out: Path, episodes: int, seed: int) -> list[dict]:
     (out / "diversity.md").write_text(intro + "\n".join(lines) + "\n")
     tables = np.stack(tables)
     d2 = kl_d2_matrix(tables)
+    between = d2[np.triu_indices(len(d2), 1)]
+    noise = {"same_shooter_d2": [round(x, 4) for x in self_d2],
+             "same_shooter_d2_mean": round(float(np.mean(self_d2)), 4),
+             "between_shooters_d2_mean": round(float(between.mean()), 4),
+             "between_shooters_d2_range": [round(float(between.min()), 4), round(float(between.max()), 4)]}
+    with open(out / "diversity.md", "a") as f:
+        f.write(f"\nd2 (symmetric KL of the joint-action tables against the random goalkeeper, {episodes} "
+                f"episodes each): between different shooters {noise['between_shooters_d2_mean']:.3f} on "
+                f"average (range {between.min():.3f}-{between.max():.3f}); between two independent samples "
+                f"of the same shooter {noise['same_shooter_d2_mean']:.3f} (the noise floor).\n")
     np.savetxt(out / "d2.csv", d2, delimiter=",", fmt="%.4f",
                header=",".join(f"pi_{i}" for i in range(len(d2))), comments="")
     _plots(out, tables, d2)
-    meta = {"pool": str(pool), "episodes": episodes, "seed": seed, "goalkeepers": names,
+    meta = {"pool": str(pool), "episodes": episodes, "seed": seed, "goalkeepers": names, **noise,
             "command": "python -m mpr_ros.football_pool " + " ".join(sys.argv[1:])}
     atomic_write(out / "report.json", lambda tmp: Path(tmp).write_text(json.dumps(meta, indent=2)))
     return rows
@@ -115,6 +130,19 @@ def _plots(out: Path, tables: np.ndarray, d2: np.ndarray) -> None:
     fig.suptitle("joint-action frequencies (goalkeeper uniformly random x shooter), per shooter")
     fig.tight_layout()
     fig.savefig(out / "heatmaps.png", dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(9, 3.8))
+    marginals = tables.sum(axis=1) / tables.sum(axis=(1, 2))[:, None]
+    width = 0.8 / len(marginals)
+    for i, m in enumerate(marginals):
+        ax.bar(np.arange(len(m)) + i * width, m, width, label=f"pi_{i}")
+    ax.set_xticks(np.arange(marginals.shape[1]) + 0.4)
+    ax.set_xticklabels(football.SHOOTER_ACTION_LABELS, rotation=30, fontsize=7)
+    ax.set_ylabel("frequency")
+    ax.set_title("each shooter's actions against the random goalkeeper", fontsize=9)
+    ax.legend(fontsize=6, ncol=5)
+    fig.tight_layout()
+    fig.savefig(out / "marginals.png", dpi=110)
     plt.close(fig)
     fig, ax = plt.subplots(figsize=(5.5, 4.8))
     im = ax.imshow(d2, cmap="magma")

@@ -127,3 +127,17 @@ def test_pool_option_is_for_football_only(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["--out", str(tmp_path / "x"), "--pool", str(tmp_path)])
     assert "--pool is for --env football" in capsys.readouterr().err
+
+
+@needs_gfootball
+def test_report_writes_the_diversity_table_heatmaps_and_d2(pool, tmp_path):
+    out = tmp_path / "report"
+    assert football_pool.main(["report", "--pool", str(pool), "--out", str(out), "--episodes", "1"]) == 0
+    table = (out / "diversity.md").read_text()
+    assert table.count("| pi_") == 10 and "| idle | random | gk_0 | gk_5 | gk_9 |" in table
+    d2 = np.loadtxt(out / "d2.csv", delimiter=",", skiprows=1)
+    assert d2.shape == (10, 10) and np.allclose(d2, d2.T) and np.all(d2[~np.eye(10, dtype=bool)] > 0)
+    meta = json.loads((out / "report.json").read_text())
+    assert len(meta["same_shooter_d2"]) == 10 and meta["episodes"] == 1
+    for f in ("heatmaps.png", "marginals.png", "d2.png", "diversity.csv"):
+        assert (out / f).stat().st_size > 0, f
