@@ -39,7 +39,7 @@ from torch import nn
 
 from mpr_ros.checkpoint import CheckpointError, atomic_write, load_checkpoint, save_checkpoint
 from mpr_ros.envs import football
-from mpr_ros.learners.ppo import PPO, Collection, PPOConfig
+from mpr_ros.learners.ppo import PPO, Collection, PPOConfig, gae
 from mpr_ros.methods import get_method
 
 POOL_SIZE = 10
@@ -214,17 +214,6 @@ def play_pair(match: football.FootballMatch, shooter: ShooterNet, keeper: PPO, e
                 outcomes[outcome] += 1
     keeper_collection = Collection(k_obs, None, k_act, k_logp, k_val, rewards)
     return (s_obs, s_act, s_logp, s_val), keeper_collection, -rewards, outcomes
-
-
-def gae(rewards: np.ndarray, values: np.ndarray, gamma: float, lam: float) -> np.ndarray:
-    """GAE advantages (B, T); episodes end by time limit, so the last step bootstraps from values[:, T]."""
-    adv = np.zeros_like(rewards)
-    running = np.zeros(rewards.shape[0], np.float32)
-    for t in reversed(range(rewards.shape[1])):
-        delta = rewards[:, t] + gamma * values[:, t + 1] - values[:, t]
-        running = delta + gamma * lam * running
-        adv[:, t] = running
-    return adv
 
 
 def update_shooter(net: ShooterNet, optimizer, batch, rewards: np.ndarray, cfg: PoolConfig,

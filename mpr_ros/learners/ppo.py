@@ -101,6 +101,18 @@ class Network(nn.Module):
         return self.body(x)
 
 
+def gae(rewards: np.ndarray, values: np.ndarray, gamma: float, lam: float) -> np.ndarray:
+    """GAE advantages (B, T) from rewards (B, T) and values (B, T+1). Episodes end by time limit only, so
+    the last step bootstraps from values[:, T], V of the final observation."""
+    adv = np.zeros_like(rewards)
+    running = np.zeros(rewards.shape[0], np.float32)
+    for t in reversed(range(rewards.shape[1])):
+        delta = rewards[:, t] + gamma * values[:, t + 1] - values[:, t]
+        running = delta + gamma * lam * running
+        adv[:, t] = running
+    return adv
+
+
 @dataclass
 class Collection:
     """One collection of episodes as PPO needs it: (B, T+1, ...) observations and representations, (B, T)
@@ -188,16 +200,8 @@ class PPO:
         return self.value(torch.as_tensor(obs, dtype=torch.float32), z).squeeze(-1).numpy()
 
     def advantages(self, c: Collection) -> tuple[np.ndarray, np.ndarray]:
-        """GAE(gamma, lambda) advantages and value targets (B, T). Episodes end by time limit only, so the
-        last step bootstraps from V of the final observation."""
-        cfg = self.config
-        horizon = c.rewards.shape[1]
-        adv = np.zeros_like(c.rewards)
-        running = np.zeros(c.rewards.shape[0], np.float32)
-        for t in reversed(range(horizon)):
-            delta = c.rewards[:, t] + cfg.gamma * c.values[:, t + 1] - c.values[:, t]
-            running = delta + cfg.gamma * cfg.gae_lambda * running
-            adv[:, t] = running
+        """GAE(gamma, lambda) advantages and value targets (B, T)."""
+        adv = gae(c.rewards, c.values, self.config.gamma, self.config.gae_lambda)
         return adv, adv + c.values[:, :-1]
 
     def update(self, c: Collection, rng: np.random.Generator) -> dict:
