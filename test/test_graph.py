@@ -266,3 +266,38 @@ def test_bad_input_is_counted_dropped_and_the_graph_goes_on(tmp_path):
     assert diag["encoder_node"]["observations_processed"] == 4 * 26
     bridge_log = (tmp_path / "graph.log").read_text()
     assert "dropped (action_wrong_step)" in bridge_log
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_nodes_stop_cleanly_on_a_signal_while_observations_stream_in(tmp_path, sig):
+    """A stop signal in the middle of the lockstep's traffic: encoder_node and agent_node exit 0 within 5 s,
+    with no traceback and no stuck-stack dump (one CI run saw agent_node ignore SIGINT, then SIGTERM)."""
+    domain = _domain(1)
+    log_path = tmp_path / "nodes.log"
+    with open(log_path, "w") as log:
+        procs = [_node("encoder_node", "/mpr", [], domain, log), _node("agent_node", "/mpr", [], domain, log)]
+        listener = Listener("/mpr", domain)
+        try:
+            listener.wait_for_graph(0)
+            obs_pub = listener.node.create_publisher(Float64MultiArray, "observation", STEP_QOS)
+            ep_pub = listener.node.create_publisher(DiagnosticStatus, "episode", EVENT_QOS)
+            rng = np.random.default_rng(0)
+            episode, step, signalled, deadline = 0, 0, None, time.monotonic() + 60
+            while any(p.poll() is None for p in procs) and time.monotonic() < deadline:
+                if step == 0:
+                    ep_pub.publish(episode_event("episode_start", episode, "d=0.5", "push", 25))
+                obs_pub.publish(pack_step(episode, step, EGO_OBS_LABELS, rng.normal(size=len(EGO_OBS_LABELS))))
+                episode, step = (episode + 1, 0) if step == 24 else (episode, step + 1)
+                listener.executor.spin_once(timeout_sec=0.001)
+                if signalled is None and episode == 4:
+                    for p in procs:
+                        p.send_signal(sig)
+                    signalled = time.monotonic()
+            stopped_after = time.monotonic() - signalled
+        finally:
+            listener.close()
+            _stop(procs)
+    out = log_path.read_text()
+    assert [p.returncode for p in procs] == [0, 0], out[-3000:]
+    assert stopped_after < 5.0, out[-3000:]
+    assert "Traceback" not in out and "Current thread" not in out, out[-3000:]

@@ -3,6 +3,8 @@ and a main loop that shuts down cleanly."""
 from __future__ import annotations
 
 import collections
+import faulthandler
+import signal
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -10,6 +12,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from msg_bridge.contract import (EPISODE_END, EPISODE_START, counters_status, diagnostics_array,
                                  parse_checkpoint_announcement, parse_episode_event)
@@ -152,29 +155,43 @@ class EpisodeNode(CountedNode):
         return EPISODE_END
 
 
-def run(node_cls, args=None) -> int:
-    """rclpy.init, spin the node until Ctrl-C, an external shutdown or ``node.done``; clean shutdown.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+STOP_DUMP_S = 5.0
+"""Seconds after a stop signal at which a node still running dumps every thread's Python stack to stderr
+(faulthandler, from its own C thread: it works even when the main thread is stuck in C++)."""
 
-    Returns the node's exit code; 1 when its constructor raised StartupError (already logged)."""
-    rclpy.init(args=args)
+
+def run(node_cls, args=None) -> int:
+    """rclpy.init, spin the node until SIGINT / SIGTERM, an external shutdown or ``node.done``; clean shutdown.
+
+    rclpy's own signal handlers are not installed: they shut the context down from another thread while the
+    executor runs, and with the EventsExecutor that raced the main loop (a CI run saw agent_node hang on
+    SIGINT and then ignore SIGTERM). A stop signal here only sets a flag; the loop, which returns from
+    ``spin_once`` at least every 0.1 s, sees it between callbacks, and the node is destroyed and the context
+    shut down from the main thread, in order. Returns the node's exit code; 1 when its constructor raised
+    StartupError (already logged)."""
+    stopping = []
+
+    def request_stop(signum, frame):
+        if not stopping:
+            faulthandler.dump_traceback_later(STOP_DUMP_S, exit=False)
+        stopping.append(signum)
+
+    previous = {sig: signal.signal(sig, request_stop) for sig in STOP_SIGNALS}
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
     try:
         node = node_cls()
         executor = EXECUTORS[node.executor_kind]()
         executor.add_node(node)
-        while rclpy.ok() and not node.done:
+        while rclpy.ok() and not node.done and not stopping:
             executor.spin_once(timeout_sec=0.1)
         code = node.exit_code
     except StartupError:
         code = 1
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
-    except RuntimeError:
-        # Ctrl-C shuts the context down under a running take_message, which then raises; that is the
-        # shutdown, not a fault. A RuntimeError while the context is still up is one.
-        if rclpy.ok():
-            raise
     finally:
         if node is not None:
             try:
@@ -183,4 +200,7 @@ def run(node_cls, args=None) -> int:
                 pass
             node.destroy_node()
         rclpy.try_shutdown()
+        faulthandler.cancel_dump_traceback_later()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return code
