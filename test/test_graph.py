@@ -286,7 +286,8 @@ def test_nodes_stop_cleanly_on_a_signal_while_observations_stream_in(tmp_path, s
             while any(p.poll() is None for p in procs) and time.monotonic() < deadline:
                 if step == 0:
                     ep_pub.publish(episode_event("episode_start", episode, "d=0.5", "push", 25))
-                obs_pub.publish(pack_step(episode, step, EGO_OBS_LABELS, rng.normal(size=len(EGO_OBS_LABELS))))
+                obs = rng.normal(size=len(EGO_OBS_LABELS))
+                obs_pub.publish(pack_step(episode, step, EGO_OBS_LABELS, obs))
                 episode, step = (episode + 1, 0) if step == 24 else (episode, step + 1)
                 listener.executor.spin_once(timeout_sec=0.001)
                 if signalled is None and episode == 4:

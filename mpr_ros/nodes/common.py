@@ -162,7 +162,7 @@ STOP_DUMP_S = 5.0
 
 
 def run(node_cls, args=None) -> int:
-    """rclpy.init, spin the node until SIGINT / SIGTERM, an external shutdown or ``node.done``; clean shutdown.
+    """rclpy.init, spin the node until SIGINT / SIGTERM, an external shutdown or ``node.done``; shut down.
 
     rclpy's own signal handlers are not installed: they shut the context down from another thread while the
     executor runs, and with the EventsExecutor that raced the main loop (a CI run saw agent_node hang on
