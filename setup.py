@@ -42,6 +42,7 @@ setup(
             'simulator_bridge = mpr_ros.nodes.simulator_bridge:main',
             'encoder_node = mpr_ros.nodes.encoder_node:main',
             'agent_node = mpr_ros.nodes.agent_node:main',
+            'encoder_agent = mpr_ros.nodes.encoder_agent:main',
             'recorder = mpr_ros.nodes.recorder:main',
         ],
     },

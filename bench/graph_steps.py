@@ -8,7 +8,9 @@ ping-pong: this process publishes Float64MultiArray(40) on ping, a second proces
 (reliable, keep_last 1000); round trips/s over N sequential round trips: two one-way hops.
 
 Both are measured with each rclpy executor: 'single' (SingleThreadedExecutor, what rclpy.spin uses: the
-plain-rclpy peer of the goal) and 'events' (EventsExecutor, what the graph's nodes use by default). The
+plain-rclpy peer of the goal) and 'events' (EventsExecutor, what the graph's nodes use by default). The graph
+is also measured 'composed' (``mpr_graph --compose``: encoder_node and agent_node in one process, events
+executor), where a step wakes two processes, as a ping-pong does. The
 machine is shared and noisy, so ``--rounds`` repeats all four measurements in turn and the ratios are the
 medians over rounds, each ratio taken within one round. Goal: graph (events) >= 0.5x ping-pong (single).
 
@@ -28,6 +30,7 @@ from results_csv import append_rows  # bench/, this script's folder
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 EXECUTORS = ("single", "events")
+GRAPHS = EXECUTORS + ("composed",)
 
 
 def qos():
@@ -102,6 +105,7 @@ def graph(kind: str, episodes: int, warmup: int, env: dict) -> tuple[float, int]
     from msg_bridge.contract import EPISODE_END, EPISODE_START, parse_episode_event
     from msg_bridge.qos import EVENT_QOS
     ns = f"/bench_{kind}"
+    executor = "events" if kind == "composed" else kind
     node = rclpy.create_node("bench_graph", namespace=ns)
     seen = {"start": None, "end": None, "steps": 0, "ended": 0}
 
@@ -118,7 +122,8 @@ def graph(kind: str, episodes: int, warmup: int, env: dict) -> tuple[float, int]
     # the bridge does not wait for this listener (it counts encoder and agent); it has seconds to match
     # while the nodes start, and only the episodes after the warm-up count
     launcher = subprocess.Popen([sys.executable, "-m", "mpr_ros.launch", "--episodes", str(episodes),
-                                 "--ns", ns, "--no-monitor", "--opponents", "train", "--executor", kind],
+                                 "--ns", ns, "--no-monitor", "--opponents", "train", "--executor", executor]
+                                + (["--compose"] if kind == "composed" else []),
                                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     while launcher.poll() is None:
         rclpy.spin_once(node, timeout_sec=0.05)
@@ -162,7 +167,8 @@ def main(argv=None) -> int:
     p.add_argument("--warmup", type=int, default=2, help="graph episodes left out of the timing")
     p.add_argument("--round-trips", type=int, default=3000)
     p.add_argument("--pong", choices=EXECUTORS, help=argparse.SUPPRESS)
-    p.add_argument("--measure", choices=[f"{m}:{k}" for m in ("ping_pong", "graph") for k in EXECUTORS],
+    p.add_argument("--measure",
+                   choices=[f"ping_pong:{k}" for k in EXECUTORS] + [f"graph:{k}" for k in GRAPHS],
                    help=argparse.SUPPRESS)
     p.add_argument("--out", type=Path, help="append one row per round to this CSV")
     args = p.parse_args(argv)
@@ -180,7 +186,7 @@ def main(argv=None) -> int:
         row = {"round": r}
         for kind in EXECUTORS:
             row[f"ping_pong_{kind}_round_trips_s"] = round(run_measure(f"ping_pong:{kind}", args, env)[0], 1)
-        for kind in EXECUTORS:
+        for kind in GRAPHS:
             rate, steps = run_measure(f"graph:{kind}", args, env)
             row[f"graph_{kind}_steps_s"] = round(rate, 1)
         row["graph_steps"] = int(steps)
@@ -190,6 +196,8 @@ def main(argv=None) -> int:
                                               / row["ping_pong_events_round_trips_s"], 3)
         row["ratio_single_vs_single"] = round(row["graph_single_steps_s"]
                                               / row["ping_pong_single_round_trips_s"], 3)
+        row["ratio_composed_vs_single"] = round(row["graph_composed_steps_s"]
+                                                / row["ping_pong_single_round_trips_s"], 3)
         rows.append(row)
         print(", ".join(f"{k} {v}" for k, v in row.items()), flush=True)
 
@@ -199,11 +207,13 @@ def main(argv=None) -> int:
     for kind in EXECUTORS:
         print(f"  raw rclpy ping-pong, {kind:6s} executor: {med(f'ping_pong_{kind}_round_trips_s'):8.0f} "
               "round trips/s")
-    for kind in EXECUTORS:
-        print(f"  graph lockstep,      {kind:6s} executor: {med(f'graph_{kind}_steps_s'):8.0f} steps/s")
+    for kind in GRAPHS:
+        what = "events executor, encoder+agent composed" if kind == "composed" else f"{kind:6s} executor"
+        print(f"  graph lockstep,      {what}: {med(f'graph_{kind}_steps_s'):8.0f} steps/s")
     print(f"  graph (events) / ping-pong (single): {med('ratio_events_vs_single'):.2f}x (goal >= 0.5x)")
     print(f"  graph (events) / ping-pong (events): {med('ratio_events_vs_events'):.2f}x")
     print(f"  graph (single) / ping-pong (single): {med('ratio_single_vs_single'):.2f}x")
+    print(f"  graph (composed) / ping-pong (single): {med('ratio_composed_vs_single'):.2f}x")
     if args.out:
         append_rows(args.out, rows)
     return 0

@@ -11,6 +11,8 @@ simulator_bridge, each as its own process in its own process group:
 
     python -m mpr_ros.nodes.<name> --ros-args --params-file config/graph.yaml -r __ns:=<ns> -p ...
 
+(with --compose, encoder_node and agent_node share one process: ``mpr_ros.nodes.encoder_agent``),
+
 forwards their output line by line with a ``[<node>]`` prefix, and runs a listener (graph_monitor) in this
 process that prints each episode's return and the nearest-known-opponent readout (the majority over the
 encoder's last 10 readings of the episode).
@@ -38,6 +40,8 @@ from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 NODES = ("encoder_node", "agent_node", "trainer_node", "recorder", "simulator_bridge")
+COMPOSED = "encoder_agent"
+"""With ``--compose``: encoder_node and agent_node in this one process (mpr_ros.nodes.encoder_agent)."""
 PUBLISHES = {"encoder_node": ("representation", "nearest_opponent"), "agent_node": ("action",),
              "trainer_node": ("checkpoint",)}
 """Topics of the nodes started before the bridge, which the recorder must have matched before it starts."""
@@ -193,6 +197,8 @@ def node_params(args, name: str, checkpoint: str) -> list[str]:
         p.update(checkpoint=checkpoint)
     elif name == "agent_node":
         p.update(checkpoint=checkpoint, seed=args.seed, epsilon=args.epsilon)
+    elif name == COMPOSED:  # each of the two nodes takes the parameters it declares
+        p.update(checkpoint=checkpoint, seed=args.seed, epsilon=args.epsilon)
     elif name == "trainer_node":
         p.update(checkpoint=checkpoint, output=str(Path(args.train_output).absolute()),
                  refit_every=args.refit_every, epochs=args.epochs, seed=args.seed)
@@ -229,6 +235,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--executor", choices=("events", "single"), default="events",
                    help="rclpy executor of every node: events (EventsExecutor, default) or single "
                         "(SingleThreadedExecutor)")
+    p.add_argument("--compose", action="store_true",
+                   help="run encoder_node and agent_node composed in one process (encoder_agent): the "
+                        "representation hop stays in the process, so a step wakes two processes, not three")
     p.add_argument("--ns", default="/mpr", help="namespace of every node (default /mpr)")
     p.add_argument("--params-file", type=Path, help="ROS parameter file (default: the package's graph.yaml)")
     p.add_argument("--train", action="store_true", help="also run trainer_node (online training)")
@@ -317,6 +326,8 @@ def main(argv: list[str] | None = None) -> int:
 
     monitor = _start_monitor(args, launcher) if not args.no_monitor else None
     names = [n for n in NODES if (n != "trainer_node" or args.train) and (n != "recorder" or args.record)]
+    if args.compose:
+        names = [COMPOSED] + [n for n in names if n not in ("encoder_node", "agent_node")]
     code = 0
     try:
         for name in names:

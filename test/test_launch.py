@@ -75,3 +75,31 @@ def test_sigint_mid_run_stops_every_node_cleanly(tmp_path):
     assert len(pids) == 3 and all(gone(pid) for pid in pids.values()), out
     for name in pids:
         assert f"[launch] {name}: exit code 0" in out, out
+
+
+def test_composed_encoder_and_agent_play_as_the_separate_nodes_do(tmp_path):
+    """--compose: encoder_node and agent_node in one process give the in-process evaluation's returns, and
+    the readout, with the same node names."""
+    import pytest
+    import torch
+
+    from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
+    from mpr_ros.simulation import Simulation, evaluate_in_process
+
+    episodes = 4
+    proc = subprocess.run([sys.executable, "-m", "mpr_ros.launch", "--compose", "--episodes", str(episodes),
+                           "--ns", "/t_compose", "--seed", "0"], cwd=tmp_path, env=launcher_env(73),
+                          capture_output=True, text=True, timeout=240)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    pids = started_pids(out)
+    assert set(pids) == {"encoder_agent", "simulator_bridge"}, out
+    assert all(gone(pid) for pid in pids.values()), out
+    assert "[t_compose.encoder_node]" in out and "[t_compose.agent_node]" in out, out
+    readouts = re.findall(r"\[monitor\] episode (\d+) vs d=0.5: return (-?[\d.]+), nearest known opponent "
+                          r"(\S+)", out)
+    assert [int(e) for e, _, _ in readouts] == list(range(episodes)), out
+    torch.set_num_threads(1)
+    learner, _ = load_learner(SHIPPED_CHECKPOINT)
+    reference = evaluate_in_process(learner, Simulation("push", "test", 0), episodes)
+    assert [float(r) for _, r, _ in readouts] == pytest.approx(reference, abs=5e-4)

@@ -60,6 +60,10 @@ def test_install_layout(install):
     study = install / 'lib' / 'mpr_ros' / 'study'
     assert study.is_file(), f'missing {study}'
     assert os.access(study, os.X_OK), f'{study} is not executable'
+    nodes = ('simulator_bridge', 'encoder_node', 'agent_node', 'encoder_agent', 'trainer_node', 'recorder')
+    for node in nodes:
+        exe = install / 'lib' / 'mpr_ros' / node
+        assert os.access(exe, os.X_OK), f'`ros2 run mpr_ros {node}` would not find {exe}'
     assert (install / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'mpr_ros').is_file()
     assert (install / 'share' / 'mpr_ros' / 'package.xml').is_file()
 

@@ -162,14 +162,24 @@ STOP_DUMP_S = 5.0
 
 
 def run(node_cls, args=None) -> int:
-    """rclpy.init, spin the node until SIGINT / SIGTERM, an external shutdown or ``node.done``; shut down.
+    """Spin one node in this process: ``run_nodes((node_cls,), args)``."""
+    return run_nodes((node_cls,), args)
+
+
+def run_nodes(node_classes, args=None) -> int:
+    """rclpy.init, spin the nodes on one executor until SIGINT / SIGTERM, an external shutdown or until one
+    of them is ``done``; shut down.
+
+    Several nodes in one process is ROS 2's composition: they keep their names, parameters and topics, and
+    messages between them stay inside the process's DDS participant. The executor is the first node's
+    (parameter ``executor``).
 
     rclpy's own signal handlers are not installed: they shut the context down from another thread while the
     executor runs, and with the EventsExecutor that raced the main loop (a CI run saw agent_node hang on
     SIGINT and then ignore SIGTERM). A stop signal here only sets a flag; the loop, which returns from
-    ``spin_once`` at least every 0.1 s, sees it between callbacks, and the node is destroyed and the context
-    shut down from the main thread, in order. Returns the node's exit code; 1 when its constructor raised
-    StartupError (already logged)."""
+    ``spin_once`` at least every 0.1 s, sees it between callbacks, and the nodes are destroyed and the context
+    shut down from the main thread, in order. Returns the largest exit code of the nodes; 1 when a
+    constructor raised StartupError (already logged)."""
     stopping = []
 
     def request_stop(signum, frame):
@@ -179,21 +189,23 @@ def run(node_cls, args=None) -> int:
 
     previous = {sig: signal.signal(sig, request_stop) for sig in STOP_SIGNALS}
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
+    nodes = []
     code = 0
     try:
-        node = node_cls()
-        executor = EXECUTORS[node.executor_kind]()
-        executor.add_node(node)
-        while rclpy.ok() and not node.done and not stopping:
+        for node_cls in node_classes:
+            nodes.append(node_cls())
+        executor = EXECUTORS[nodes[0].executor_kind]()
+        for node in nodes:
+            executor.add_node(node)
+        while rclpy.ok() and not stopping and not any(node.done for node in nodes):
             executor.spin_once(timeout_sec=0.1)
-        code = node.exit_code
+        code = max(node.exit_code for node in nodes)
     except StartupError:
         code = 1
     except ExternalShutdownException:
         pass
     finally:
-        if node is not None:
+        for node in nodes:
             try:
                 node.publish_diagnostics()
             except Exception:  # context already shut down
