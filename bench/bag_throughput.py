@@ -12,8 +12,10 @@ Write rows
 - messages: message objects in: ours ``write_message`` (rclpy serialization) vs mcap-ros2-support
   ``write_message`` (its Python CDR encoder, dicts in) vs rosbags (``serialize_cdr`` + ``write``).
 Read rows, all on the file our writer wrote: raw bytes (ours ``BagReader.messages`` vs the mcap library's
-``iter_messages`` and rosbags' ``AnyReader.messages``) and decoded messages (ours ``decoded`` with rclpy vs
-mcap-ros2-support ``read_ros2_messages`` and rosbags ``deserialize``).
+``iter_messages`` and rosbags' ``AnyReader.messages``), decoded messages (ours ``decoded`` with rclpy vs
+mcap-ros2-support ``read_ros2_messages`` and rosbags ``deserialize``), and the per-step topics
+(Float64MultiArray) decoded to arrays, what training reads: ours ``unpack_step_cdr`` on the raw bytes (the
+contract's checks included) vs rosbags ``deserialize`` (its ``.data`` is a numpy array).
 
 msgs/s = messages / seconds; MB/s = the messages' serialized bytes / seconds (1 MB = 1e6 bytes); ratio = ours
 / peer (goal >= 1.0). The best of ``--repeats`` runs of each, interleaved.
@@ -162,6 +164,29 @@ def read_mcap(path, decoded):
     return time.perf_counter() - t0, n
 
 
+def read_ours_steps(path):
+    from msg_bridge.bag import BagReader
+    from msg_bridge.contract import unpack_step_cdr
+
+    t0 = time.perf_counter()
+    reader = BagReader(path)
+    topics = [t for t, info in reader.topics.items() if info.type.endswith("Float64MultiArray")]
+    n = sum(unpack_step_cdr(m.data).values.size > 0 for m in reader.messages(topics))
+    return time.perf_counter() - t0, n
+
+
+def read_rosbags_steps(path, store):
+    from rosbags.highlevel import AnyReader
+
+    t0 = time.perf_counter()
+    n = 0
+    with AnyReader([path], default_typestore=store) as reader:
+        conns = [c for c in reader.connections if c.msgtype.endswith("Float64MultiArray")]
+        for conn, _, raw in reader.messages(connections=conns):
+            n += reader.deserialize(raw, conn.msgtype).data.size > 0
+    return time.perf_counter() - t0, n
+
+
 def read_rosbags(path, store, decoded):
     from rosbags.highlevel import AnyReader
 
@@ -201,17 +226,21 @@ def main(argv=None) -> int:
                 runs[name] = min(runs.get(name, t), t)
         bag = tmp / "ours_raw_zstd_0"
         mcap_file = bag / "ours_raw_zstd_0_0.mcap"
-        reads = {}
+        reads, counts = {}, {}
         for r in range(args.repeats):
             for name, fn in (("ours read raw", lambda: read_ours(bag, False)),
                              ("mcap read raw", lambda: read_mcap(mcap_file, False)),
                              ("rosbags read raw", lambda: read_rosbags(bag, store, False)),
                              ("ours read decoded", lambda: read_ours(bag, True)),
                              ("mcap-ros2 read decoded", lambda: read_mcap(mcap_file, True)),
-                             ("rosbags read decoded", lambda: read_rosbags(bag, store, True))):
+                             ("rosbags read decoded", lambda: read_rosbags(bag, store, True)),
+                             ("ours read steps", lambda: read_ours_steps(bag)),
+                             ("rosbags read steps", lambda: read_rosbags_steps(bag, store))):
                 t, count = fn()
-                assert count == n, (name, count, n)
+                counts[name] = count
+                assert count == n or "steps" in name, (name, count, n)
                 reads[name] = min(reads.get(name, t), t)
+        assert counts["ours read steps"] == counts["rosbags read steps"], counts
         runs.update(reads)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -225,13 +254,16 @@ def main(argv=None) -> int:
         ("read raw bytes", "ours read raw", "rosbags read raw"),
         ("read decoded", "ours read decoded", "mcap-ros2 read decoded"),
         ("read decoded", "ours read decoded", "rosbags read decoded"),
+        ("read step arrays", "ours read steps", "rosbags read steps"),
     ]
     rows = []
+    step_payload = sum(len(m[4]) for m in msgs if m[1].endswith("Float64MultiArray"))
     for what, ours, peer in comparisons:
-        row = {"what": what, "ours": ours, "peer": peer, "messages": n,
-               "ours_msgs_s": round(n / runs[ours]), "peer_msgs_s": round(n / runs[peer]),
-               "ours_MB_s": round(payload / runs[ours] / 1e6, 2),
-               "peer_MB_s": round(payload / runs[peer] / 1e6, 2),
+        count, size = (counts[ours], step_payload) if what == "read step arrays" else (n, payload)
+        row = {"what": what, "ours": ours, "peer": peer, "messages": count,
+               "ours_msgs_s": round(count / runs[ours]), "peer_msgs_s": round(count / runs[peer]),
+               "ours_MB_s": round(size / runs[ours] / 1e6, 2),
+               "peer_MB_s": round(size / runs[peer] / 1e6, 2),
                "ratio": round(runs[peer] / runs[ours], 2)}
         rows.append(row)
         print(f"{what:16s} {ours:18s} {row['ours_msgs_s']:>9,} msg/s {row['ours_MB_s']:>7.2f} MB/s  vs "

@@ -9,13 +9,14 @@ from msg_bridge.contract import (EPISODE_END, EPISODE_START, NEAREST_OPPONENT, U
                                  StepData, checkpoint_announcement, counters_status, diagnostics_array,
                                  episode_event, nearest_opponent_status, pack_step,
                                  parse_checkpoint_announcement, parse_counters, parse_episode_event,
-                                 parse_nearest_opponent, step_labels, unpack_step)
+                                 parse_nearest_opponent, step_labels, unpack_step,
+                                 unpack_step_cdr)
 from msg_bridge.errors import BagError, BridgeError, ContractError
 
 __all__ = [
     "EPISODE_END", "EPISODE_START", "NEAREST_OPPONENT", "UNKNOWN", "NearestOpponent", "StepData",
     "checkpoint_announcement", "counters_status", "diagnostics_array", "episode_event",
     "nearest_opponent_status", "pack_step", "parse_checkpoint_announcement", "parse_counters",
-    "parse_episode_event", "parse_nearest_opponent", "step_labels", "unpack_step",
+    "parse_episode_event", "parse_nearest_opponent", "step_labels", "unpack_step", "unpack_step_cdr",
     "BagError", "BridgeError", "ContractError",
 ]

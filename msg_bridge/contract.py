@@ -16,6 +16,7 @@ from __future__ import annotations
 import array
 import functools
 import math
+import struct
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -111,13 +112,16 @@ def _split_label(label: str) -> tuple[str, ...] | None:
 
 def step_labels(msg: Float64MultiArray) -> tuple[str, ...]:
     """The value labels (without episode, step) a per-step message declares in its layout."""
-    dims = msg.layout.dim
-    if len(dims) != 1:
-        raise ContractError("bad_layout", f"expected one layout dimension, got {len(dims)}")
-    labels = _split_label(dims[0].label)
+    return _labels_of([d.label for d in msg.layout.dim])
+
+
+def _labels_of(dim_labels: Sequence[str]) -> tuple[str, ...]:
+    if len(dim_labels) != 1:
+        raise ContractError("bad_layout", f"expected one layout dimension, got {len(dim_labels)}")
+    labels = _split_label(dim_labels[0])
     if labels is None:
         raise ContractError("bad_layout", f"layout label must start with 'episode,step', got "
-                                          f"{dims[0].label!r}")
+                                          f"{dim_labels[0]!r}")
     return labels
 
 
@@ -127,26 +131,76 @@ def _is_id(x: float) -> bool:
 
 def unpack_step(msg: Float64MultiArray, expected_labels: Sequence[str] | None = None) -> StepData:
     """Validate and unpack a per-step message. Raises ContractError naming what was expected."""
-    labels = step_labels(msg)
-    dim = msg.layout.dim[0]
-    n = len(msg.data)
-    if msg.layout.data_offset != 0:
-        raise ContractError("bad_layout", f"data_offset must be 0, got {msg.layout.data_offset}")
+    layout = msg.layout
+    dims = [(d.label, d.size, d.stride) for d in layout.dim]
+    return _checked_step(dims, layout.data_offset, msg.data, expected_labels)
+
+
+_CDR_LE = b"\x00\x01\x00\x00"
+_U32 = struct.Struct("<I")
+_DIM_TAIL = struct.Struct("<II")
+
+
+def unpack_step_cdr(raw: bytes, expected_labels: Sequence[str] | None = None) -> StepData:
+    """unpack_step of the std_msgs/Float64MultiArray serialized in ``raw`` (little-endian CDR, as rclpy and
+    rosbag2 write it), parsed straight from the bytes, without an rclpy message: what a bag's per-step topics
+    are read with (test/test_contract.py holds it to rclpy's deserialization + unpack_step). Raises
+    ContractError("bad_cdr") for bytes that are not such a message, otherwise exactly what unpack_step
+    raises."""
+    view = memoryview(raw)
+    if bytes(view[:4]) != _CDR_LE:
+        raise ContractError("bad_cdr", f"expected little-endian CDR (header 00 01 00 00), got "
+                                       f"{bytes(view[:4]).hex(' ') or 'no bytes'}")
+    try:
+        # offsets count from the end of the 4-byte header, which is what CDR aligns to
+        pos = 4
+        (count,) = _U32.unpack_from(view, pos)
+        pos += 4
+        if count > len(view):
+            raise ValueError(f"{count} layout dimensions")
+        dims = []
+        for _ in range(count):
+            (length,) = _U32.unpack_from(view, pos)
+            pos += 4
+            if length < 1 or pos + length > len(view) or view[pos + length - 1] != 0:
+                raise ValueError("a layout label that is not a NUL-terminated string")
+            label = str(view[pos:pos + length - 1], "utf-8")
+            pos += length + (-(pos + length - 4)) % 4
+            size, stride = _DIM_TAIL.unpack_from(view, pos)
+            pos += 8
+            dims.append((label, size, stride))
+        data_offset, n = _DIM_TAIL.unpack_from(view, pos)
+        pos += 8
+        pos += (-(pos - 4)) % 8
+        data = np.frombuffer(view, dtype="<f8", count=n, offset=pos)
+    except (struct.error, ValueError, UnicodeDecodeError) as e:
+        raise ContractError("bad_cdr", f"bytes of {len(view)} are not a serialized Float64MultiArray: "
+                                       f"{e}") from None
+    return _checked_step(dims, data_offset, data, expected_labels)
+
+
+def _checked_step(dims: Sequence[tuple[str, int, int]], data_offset: int, data,
+                  expected_labels: Sequence[str] | None) -> StepData:
+    labels = _labels_of([label for label, _, _ in dims])
+    _, size, stride = dims[0]
+    n = len(data)
+    if data_offset != 0:
+        raise ContractError("bad_layout", f"data_offset must be 0, got {data_offset}")
     if expected_labels is not None:
         expected = tuple(expected_labels)
         if labels != expected:
             raise ContractError("wrong_labels", f"expected labels {expected}, got {labels}")
-    if dim.size != len(labels) + 2 or dim.stride != dim.size:
-        raise ContractError("bad_layout", f"layout size/stride {dim.size}/{dim.stride} do not match "
+    if size != len(labels) + 2 or stride != size:
+        raise ContractError("bad_layout", f"layout size/stride {size}/{stride} do not match "
                                           f"{len(labels) + 2} labels")
     if n != len(labels) + 2:
         raise ContractError("wrong_length", f"expected {len(labels) + 2} values (episode, step, {labels}), "
                                             f"got {n}")
-    episode, step = float(msg.data[0]), float(msg.data[1])
+    episode, step = float(data[0]), float(data[1])
     if not (_is_id(episode) and _is_id(step)):
         raise ContractError("bad_id", f"episode and step must be integers in [0, 2**53), got "
                                       f"{[episode, step]}")
-    values = np.array(msg.data[2:], dtype=np.float64)
+    values = np.array(data[2:], dtype=np.float64)
     if not np.isfinite(values).all():
         raise ContractError("non_finite", f"values must be finite, got {values.tolist()}")
     values.setflags(write=False)

@@ -356,3 +356,22 @@ def test_sample_bags_train_and_hold_out_the_test_opponent(tmp_path):
     assert raw.layout.dim[0].label.startswith("episode,step,")
     assert type_hash(F64) == BagReader(SAMPLE_SAMPLING).topics["/mpr/observation"].type_hash
     assert os.path.getsize(SAMPLE_SAMPLING / "push_sampling_0.mcap") < 1_000_000
+
+
+def test_a_message_that_is_not_cdr_is_counted_and_dropped_and_its_bag_still_loads(tmp_path, episodes):
+    """Bytes that do not decode (a cut joint action, a cut episode event) cost their own message only."""
+    msgs = list(contract_messages(episodes[:3]))
+    with BagWriter(tmp_path / "damaged") as bag:
+        ch = {}
+        for i, (t, ty, m) in enumerate(msgs):
+            if t not in ch:
+                ch[t] = bag.add_topic(t, ty, [STEP_QOS])
+            raw = serialize_message(m)
+            if i in (5, len(msgs) - 1):  # episode 0's joint_action of step 1, the last episode_end
+                raw = raw[:9]
+            bag.write(ch[t], raw, 1000 + i)
+    found = load_episodes([tmp_path / "damaged"], env="push", obs_labels=EGO_OBS_LABELS)
+    assert not found.failures
+    (b,) = found.bags
+    assert b.counters["rejected_bad_cdr"] == 2
+    assert [e.label for e in b.episodes] == [lab for _, lab, *_ in episodes[1:2]]  # 0 lost a step, 2 its end

@@ -8,9 +8,10 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 
 from msg_bridge import (BridgeError, ContractError, checkpoint_announcement, counters_status, episode_event,
                         nearest_opponent_status, pack_step, parse_checkpoint_announcement, parse_counters,
-                        parse_episode_event, parse_nearest_opponent, unpack_step)
+                        parse_episode_event, parse_nearest_opponent, unpack_step, unpack_step_cdr)
 from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, TOPIC_QOS
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
 
 OBS = ("target_dx", "target_dy", "defender_dx", "defender_dy", "vel_x", "vel_y")
 
@@ -41,7 +42,7 @@ def _raw(data, label="episode,step,a,b", size=None):
                              data=list(data))
 
 
-@pytest.mark.parametrize("msg,reason", [
+REJECTED = [
     (_raw([0, 1, 2.0, 3.0, 4.0], size=4), "wrong_length"),
     (_raw([0, 1, 2.0]), "bad_layout"),
     (_raw([0, 1, float("nan"), 3.0]), "non_finite"),
@@ -51,7 +52,10 @@ def _raw(data, label="episode,step,a,b", size=None):
     (_raw([0, float("nan"), 2.0, 3.0]), "bad_id"),
     (_raw([0, 1, 2.0, 3.0], label="step,episode,a,b"), "bad_layout"),
     (Float64MultiArray(data=[0.0, 1.0]), "bad_layout"),
-])
+]
+
+
+@pytest.mark.parametrize("msg,reason", REJECTED)
 def test_unpack_rejects(msg, reason):
     with pytest.raises(ContractError) as err:
         unpack_step(msg)
@@ -64,6 +68,63 @@ def test_unpack_checks_expected_labels():
     with pytest.raises(ContractError, match="expected labels") as err:
         unpack_step(msg, OBS)
     assert err.value.reason == "wrong_labels"
+
+
+def _outcome(unpack, arg):
+    """What an unpack gives: (episode, step, labels, values) or the ContractError's reason and text."""
+    try:
+        s = unpack(arg, None)
+    except ContractError as e:
+        return ("error", e.reason, str(e))
+    return (s.episode, s.step, s.labels, s.values.tolist(), s.values.flags.writeable)
+
+
+def _cdr_cases():
+    """Messages of every shape unpack_step meets: valid ones of many lengths and labels, each rejection, an
+    empty layout, two dimensions, odd label lengths (the CDR padding after a string), empty data."""
+    rng = np.random.default_rng(0)
+    cases = [pack_step(int(rng.integers(0, 2 ** 40)), int(rng.integers(0, 1000)),
+                       tuple(f"v{j}" + "x" * int(rng.integers(0, 5)) for j in range(n)), rng.normal(size=n))
+             for n in list(range(1, 12)) + [32, 40] for _ in range(4)]
+    cases += [m for m, _ in REJECTED]
+    two = MultiArrayDimension(label="episode,step,a", size=3, stride=3)
+    cases += [Float64MultiArray(layout=MultiArrayLayout(dim=[two, two]), data=[0.0, 1.0, 2.0]),
+              Float64MultiArray(layout=MultiArrayLayout(dim=[two], data_offset=1), data=[0.0, 1.0, 2.0]),
+              Float64MultiArray(), pack_step(2 ** 53 - 1, 0, ("reward",), [1.5])]
+    return cases
+
+
+def test_unpack_step_cdr_agrees_with_rclpy_deserialization_and_unpack_step():
+    outcomes = []
+    for msg in _cdr_cases():
+        raw = serialize_message(msg)
+        outcomes.append(_outcome(unpack_step_cdr, raw))
+        assert outcomes[-1] == _outcome(unpack_step, deserialize_message(raw, Float64MultiArray))
+    assert sum(o[0] != "error" for o in outcomes) == 53  # the valid ones decode; the rest agree on why not
+
+
+def test_unpack_step_cdr_checks_expected_labels_like_unpack_step():
+    raw = serialize_message(pack_step(0, 0, OBS[:5], np.zeros(5)))
+    with pytest.raises(ContractError, match="expected labels") as err:
+        unpack_step_cdr(raw, OBS)
+    assert err.value.reason == "wrong_labels"
+    assert unpack_step_cdr(raw, OBS[:5]).labels == OBS[:5]
+
+
+@pytest.mark.parametrize("cut", [0, 3, 4, 7, 9, 30, -9, -1])
+def test_unpack_step_cdr_rejects_bytes_that_are_not_a_message(cut):
+    raw = serialize_message(pack_step(1, 2, OBS, np.arange(6.0)))
+    with pytest.raises(ContractError) as err:
+        unpack_step_cdr(raw[:cut])
+    assert err.value.reason == "bad_cdr"
+
+
+def test_unpack_step_cdr_rejects_big_endian_and_garbage():
+    raw = serialize_message(pack_step(1, 2, OBS, np.arange(6.0)))
+    for bad in (b"\x00\x00\x00\x00" + raw[4:], b"", b"\x00\x01\x00\x00" + b"\xff" * 40):
+        with pytest.raises(ContractError) as err:
+            unpack_step_cdr(bad)
+        assert err.value.reason == "bad_cdr"
 
 
 @pytest.mark.parametrize("args", [

@@ -317,7 +317,7 @@ class BagReader:
         for m in self.messages(topics):
             cls = classes.get(m.topic)
             if cls is None:
-                cls = classes[m.topic] = self._message_class(m.topic)
+                cls = classes[m.topic] = self.message_class(m.topic)
             try:
                 msg = deserialize_message(m.data, cls)
             except Exception as e:  # rclpy raises a bare RuntimeError/ RCLError on bad CDR
@@ -325,7 +325,8 @@ class BagReader:
                                f"deserialize as {m.type}: {e}") from None
             yield m, msg
 
-    def _message_class(self, topic: str):
+    def message_class(self, topic: str):
+        """The installed rclpy class of a topic, once its encoding and schema are checked (else BagError)."""
         info = self._topics[topic]
         if info.message_encoding != "cdr":
             raise BagError(f"{self.path}: topic {topic} has message encoding {info.message_encoding!r}, "
