@@ -1,23 +1,25 @@
 """Lockstep steps/s of the whole graph against raw two-process rclpy ping-pong, in one run.
 
-graph: mpr_ros.launch starts simulator_bridge, encoder_node and agent_node (separate processes); a listener in
-this process timestamps episode events; steps/s = env steps / time, from the start of episode ``--warmup`` to
-the last episode_end (the first episodes pay for the processes' first calls). One lockstep step is
-observation -> representation -> action -> (joint_action, reward, next observation): three one-way hops.
+graph: mpr_ros.launch starts simulator_bridge, encoder_node and agent_node (separate processes) with no
+monitor; steps/s = env steps / time between the end of episode ``--warmup`` and the end of the last one, from
+the time stamps of the bridge's 'episode N complete' log lines (the first episodes pay for the processes'
+first calls). One lockstep step is observation -> representation -> action -> (joint_action, reward, next
+observation): three one-way hops.
 ping-pong: this process publishes Float64MultiArray(40) on ping, a second process echoes it on pong
 (reliable, keep_last 1000); round trips/s over N sequential round trips: two one-way hops.
 
 Both are measured with each rclpy executor: 'single' (SingleThreadedExecutor, what rclpy.spin uses: the
 plain-rclpy peer of the goal) and 'events' (EventsExecutor, what the graph's nodes use by default). The graph
 is also measured 'composed' (``mpr_graph --compose``: encoder_node and agent_node in one process, events
-executor), where a step wakes two processes, as a ping-pong does. The
-machine is shared and noisy, so ``--rounds`` repeats all four measurements in turn and the ratios are the
+executor), where a step wakes two processes, as a ping-pong does. The machine is shared and noisy, so
+``--rounds`` repeats all five measurements in turn and the ratios are the
 medians over rounds, each ratio taken within one round. Goal: graph (events) >= 0.5x ping-pong (single).
 
 Usage: python bench/graph_steps.py [--rounds 3] [--episodes 60] [--round-trips 3000] [--out graph_steps.csv]
 """
 import argparse
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -99,41 +101,26 @@ def ping_pong(kind: str, round_trips: int, env: dict) -> float:
         child.wait(timeout=10)
 
 
-def graph(kind: str, episodes: int, warmup: int, env: dict) -> tuple[float, int]:
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticStatus
-    from msg_bridge.contract import EPISODE_END, EPISODE_START, parse_episode_event
-    from msg_bridge.qos import EVENT_QOS
-    ns = f"/bench_{kind}"
-    executor = "events" if kind == "composed" else kind
-    node = rclpy.create_node("bench_graph", namespace=ns)
-    seen = {"start": None, "end": None, "steps": 0, "ended": 0}
+EPISODE_LOG = re.compile(r"\[(\d+\.\d+)\] \[[^\]]*simulator_bridge\]: episode (\d+) complete vs \S+: return")
 
-    def on_episode(msg):
-        ev = parse_episode_event(msg)
-        if ev["kind"] == EPISODE_START and ev["episode"] == warmup:
-            seen["start"] = time.perf_counter()
-        elif ev["kind"] == EPISODE_END:
-            seen["ended"] += 1
-            if ev["episode"] >= warmup:
-                seen["end"] = time.perf_counter()
-                seen["steps"] += ev["steps"]
-    node.create_subscription(DiagnosticStatus, "episode", on_episode, EVENT_QOS)
-    # the bridge does not wait for this listener (it counts encoder and agent); it has seconds to match
-    # while the nodes start, and only the episodes after the warm-up count
-    launcher = subprocess.Popen([sys.executable, "-m", "mpr_ros.launch", "--episodes", str(episodes),
-                                 "--ns", ns, "--no-monitor", "--opponents", "train", "--executor", executor]
-                                + (["--compose"] if kind == "composed" else []),
-                                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    while launcher.poll() is None:
-        rclpy.spin_once(node, timeout_sec=0.05)
-    for _ in range(20):
-        rclpy.spin_once(node, timeout_sec=0.05)
-    node.destroy_node()
-    if launcher.returncode != 0 or seen["ended"] < episodes - warmup or seen["start"] is None:
-        raise RuntimeError(f"graph run failed: launcher exit {launcher.returncode}, "
-                           f"{seen['ended']} of {episodes} episodes seen")
-    return seen["steps"] / (seen["end"] - seen["start"]), seen["steps"]
+
+def graph(kind: str, episodes: int, warmup: int, env: dict) -> tuple[float, int]:
+    """Steps/s between the end of episode ``warmup`` and the end of the last one, from the time stamps of
+    the bridge's own 'episode N complete' log lines (no listener in the graph to wait for or to slow it)."""
+    from mpr_ros.simulation import Simulation
+
+    length = Simulation("push", "train", 0).episode_length
+    executor = "events" if kind == "composed" else kind
+    launcher = subprocess.run([sys.executable, "-m", "mpr_ros.launch", "--episodes", str(episodes),
+                               "--ns", f"/bench_{kind}", "--no-monitor", "--opponents", "train",
+                               "--executor", executor] + (["--compose"] if kind == "composed" else []),
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ends = {int(e): float(t) for t, e in EPISODE_LOG.findall(launcher.stdout)}
+    if launcher.returncode != 0 or sorted(ends) != list(range(episodes)):
+        raise RuntimeError(f"graph run failed: launcher exit {launcher.returncode}, {len(ends)} of "
+                           f"{episodes} episodes logged:\n{launcher.stdout[-2000:]}")
+    steps = (episodes - 1 - warmup) * length
+    return steps / (ends[episodes - 1] - ends[warmup]), steps
 
 
 def measure_main(args, env: dict) -> int:
@@ -141,14 +128,14 @@ def measure_main(args, env: dict) -> int:
     'rate steps'."""
     import rclpy
     what, kind = args.measure.split(":")
-    rclpy.init()
-    try:
-        if what == "ping_pong":
+    if what == "graph":
+        rate, steps = graph(kind, args.episodes, args.warmup, env)
+    else:
+        rclpy.init()
+        try:
             rate, steps = ping_pong(kind, args.round_trips, env), args.round_trips
-        else:
-            rate, steps = graph(kind, args.episodes, args.warmup, env)
-    finally:
-        rclpy.try_shutdown()
+        finally:
+            rclpy.try_shutdown()
     print(f"{rate} {steps}")
     return 0
 

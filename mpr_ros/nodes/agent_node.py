@@ -42,6 +42,8 @@ class AgentNode(EpisodeNode):
         self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
         self.learner, _ = load_learner(self.checkpoint_path, self.env)
         self.actor = make_actor(self.learner)
+        # fixed for the node's life: a checkpoint of another embedding size is rejected (load_checkpoint)
+        self.z_labels = tuple(f"z_{i}" for i in range(self.learner.config.embedding_dim))
 
         self.action_pub = self.create_publisher(Float64MultiArray, "action", EVENT_QOS)
         self.create_subscription(Float64MultiArray, "observation", self.on_observation, STEP_QOS)
@@ -55,10 +57,6 @@ class AgentNode(EpisodeNode):
         self.last: tuple[tuple[int, int], Float64MultiArray] | None = None
         self.get_logger().info(f"checkpoint {self.checkpoint_path}, epsilon {self.epsilon}, seed {seed}; "
                                f"action QoS {describe(EVENT_QOS)}")
-
-    @property
-    def z_labels(self) -> tuple[str, ...]:
-        return tuple(f"z_{i}" for i in range(self.learner.config.embedding_dim))
 
     @property
     def uses_representation(self) -> bool:

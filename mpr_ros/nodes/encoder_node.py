@@ -135,12 +135,12 @@ class EncoderNode(EpisodeNode):
         self.counters["observations_processed"] += 1
         self.counters["processed_since_checkpoint"] += 1
         outs = [pack_step(e, t, self.z_labels, z)]
+        self.last = (step.key, outs)
+        self.publish(outs[0])  # first: the agent waits for the representation, no one for the readout
         reading = self.encoder.nearest(z)
         if reading is not None:
             outs.append(nearest_opponent_status(e, t, reading.opponent, reading.distance, reading.novel))
-        self.last = (step.key, outs)
-        for out in outs:
-            self.publish(out)
+            self.publish(outs[1])
 
     def publish(self, msg) -> None:
         if isinstance(msg, Float64MultiArray):
