@@ -172,11 +172,18 @@ def unpack_step_cdr(raw: bytes, expected_labels: Sequence[str] | None = None) ->
         data_offset, n = _DIM_TAIL.unpack_from(view, pos)
         pos += 8
         pos += (-(pos - 4)) % 8
-        data = np.frombuffer(view, dtype="<f8", count=n, offset=pos)
+        if pos + 8 * n != len(view):
+            raise ValueError(f"{n} float64 values at byte {pos} of {len(view)}")
+        data = _doubles(n).unpack_from(view, pos)
     except (struct.error, ValueError, UnicodeDecodeError) as e:
         raise ContractError("bad_cdr", f"bytes of {len(view)} are not a serialized Float64MultiArray: "
                                        f"{e}") from None
     return _checked_step(dims, data_offset, data, expected_labels)
+
+
+@functools.lru_cache(maxsize=64)
+def _doubles(n: int) -> struct.Struct:
+    return struct.Struct(f"<{n}d")
 
 
 def _checked_step(dims: Sequence[tuple[str, int, int]], data_offset: int, data,
@@ -200,9 +207,10 @@ def _checked_step(dims: Sequence[tuple[str, int, int]], data_offset: int, data,
     if not (_is_id(episode) and _is_id(step)):
         raise ContractError("bad_id", f"episode and step must be integers in [0, 2**53), got "
                                       f"{[episode, step]}")
-    values = np.array(data[2:], dtype=np.float64)
-    if not np.isfinite(values).all():
-        raise ContractError("non_finite", f"values must be finite, got {values.tolist()}")
+    rest = data[2:]
+    if not all(map(math.isfinite, rest)):  # on Python floats: for a few values, faster than numpy's check
+        raise ContractError("non_finite", f"values must be finite, got {list(rest)}")
+    values = np.array(rest, dtype=np.float64)
     values.setflags(write=False)
     return StepData(int(episode), int(step), labels, values)
 
