@@ -335,6 +335,11 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--pairs", default=",".join(map(str, range(POOL_SIZE))), help="pair ids (default 0..9)")
     t.add_argument("--iterations", type=int, default=PoolConfig.iterations)
     t.add_argument("--workers", type=int, default=2)
+    t.add_argument("--learning-rate", type=float, default=PoolConfig.learning_rate,
+                   help="shooter's Adam step")
+    t.add_argument("--entropy-coef", type=float, default=PoolConfig.entropy_coef,
+                   help="shooter's entropy bonus")
+    t.add_argument("--epochs", type=int, default=PoolConfig.epochs, help="shooter's passes per collection")
     r = sub.add_parser("report", help="diversity table and joint-action heatmaps of a pool")
     r.add_argument("--pool", type=Path, default=SHIPPED_POOL)
     r.add_argument("--out", type=Path, required=True)
@@ -343,10 +348,12 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.command == "train":
         football._require_gfootball()
-        if args.iterations < 1:
-            p.error("--iterations must be >= 1")
-        train_pool(args.out, PoolConfig(iterations=args.iterations), parse_shooter_ids(args.pairs, "--pairs"),
-                   args.workers, argv)
+        if args.iterations < 1 or args.epochs < 1 or args.learning_rate <= 0 or args.entropy_coef < 0:
+            p.error("--iterations >= 1, --epochs >= 1, --learning-rate > 0 and --entropy-coef >= 0 are "
+                    "required")
+        cfg = PoolConfig(iterations=args.iterations, learning_rate=args.learning_rate,
+                         entropy_coef=args.entropy_coef, epochs=args.epochs)
+        train_pool(args.out, cfg, parse_shooter_ids(args.pairs, "--pairs"), args.workers, argv)
         return 0
     from mpr_ros import football_report
     football_report.report(args.pool, args.out, args.episodes, args.seed)

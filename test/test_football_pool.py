@@ -141,3 +141,13 @@ def test_report_writes_the_diversity_table_heatmaps_and_d2(pool, tmp_path):
     assert len(meta["same_shooter_d2"]) == 10 and meta["episodes"] == 1
     for f in ("heatmaps.png", "marginals.png", "d2.png", "diversity.csv"):
         assert (out / f).stat().st_size > 0, f
+
+
+@needs_gfootball
+@pytest.mark.parametrize("flag, value", [("--epochs", "0"), ("--learning-rate", "0"),
+                                         ("--entropy-coef", "-1"), ("--iterations", "0")])
+def test_bad_pool_training_settings_are_named(tmp_path, capsys, flag, value):
+    with pytest.raises(SystemExit):
+        football_pool.main(["train", "--out", str(tmp_path / "pool"), flag, value])
+    assert "--epochs >= 1, --learning-rate > 0" in capsys.readouterr().err
+    assert not (tmp_path / "pool").exists()
