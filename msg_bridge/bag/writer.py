@@ -22,6 +22,7 @@ test_bag.py reads our files with the mcap library (CRCs checked), rosbags and Fo
 """
 from __future__ import annotations
 
+import functools
 import os
 import struct
 import time
@@ -82,6 +83,14 @@ class WriterStats:
     chunks: int = 0
     messages: int = 0
     bytes: int = 0
+
+
+@functools.cache
+def _serializer():
+    """rclpy's serialize_message, imported on the first message written (raw bytes need no rclpy); an
+    import statement per message cost 7% of write_message."""
+    from rclpy.serialization import serialize_message
+    return serialize_message
 
 
 class BagWriter:
@@ -206,10 +215,8 @@ class BagWriter:
     def write_message(self, channel_id: int, msg, log_time: int | None = None,
                       publish_time: int | None = None) -> None:
         """Serialize an rclpy message (rclpy.serialization) and write it; log_time defaults to now."""
-        from rclpy.serialization import serialize_message
-
         now = time.time_ns() if log_time is None else log_time
-        self.write(channel_id, serialize_message(msg), now, publish_time)
+        self.write(channel_id, _serializer()(msg), now, publish_time)
 
     def maybe_flush(self) -> None:
         """Flush the open chunk if it is older than flush_interval (call from a timer)."""
