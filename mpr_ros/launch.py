@@ -195,9 +195,7 @@ def node_params(args, name: str, checkpoint: str) -> list[str]:
             p.update(pool=str(Path(args.pool).absolute()))
     elif name == "encoder_node":
         p.update(checkpoint=checkpoint)
-    elif name == "agent_node":
-        p.update(checkpoint=checkpoint, seed=args.seed, epsilon=args.epsilon)
-    elif name == COMPOSED:  # each of the two nodes takes the parameters it declares
+    elif name in ("agent_node", COMPOSED):  # composed, each of the two nodes takes the ones it declares
         p.update(checkpoint=checkpoint, seed=args.seed, epsilon=args.epsilon)
     elif name == "trainer_node":
         p.update(checkpoint=checkpoint, output=str(Path(args.train_output).absolute()),
