@@ -375,3 +375,13 @@ def test_a_message_that_is_not_cdr_is_counted_and_dropped_and_its_bag_still_load
     (b,) = found.bags
     assert b.counters["rejected_bad_cdr"] == 2
     assert [e.label for e in b.episodes] == [lab for _, lab, *_ in episodes[1:2]]  # 0 lost a step, 2 its end
+
+
+def test_topics_first_seen_in_later_chunks_load(tmp_path, episodes):
+    """Chunks of about one message: joint_action's channel comes after the first observation's chunk, and the
+    reader learns the observation labels from the bag (no obs_labels)."""
+    bag = write_ours(tmp_path / "tiny_chunks", list(contract_messages(episodes[:3])), chunk_size=64)
+    found = load_episodes([bag], env="push")
+    assert not found.failures
+    assert [e.label for e in found.episodes] == [lab for _, lab, *_ in episodes[:3]]
+    assert found.bags[0].obs_labels == EGO_OBS_LABELS

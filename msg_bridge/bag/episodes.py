@@ -113,6 +113,8 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
         if full_type(topics[name].type) != ROLES[role]:
             raise BagError(f"{reader.path}: topic {name} has type {topics[name].type}, the mpr_ros contract "
                            f"expects {ROLES[role]}")
+    # each schema is the installed type's; looked up now, while the table holds every topic of the bag
+    classes = {name: reader.message_class(name) for name in names}
     expected = tuple(obs_labels) if obs_labels is not None else None
     if expected is None:  # the labels the bag's first observation declares
         for _, msg in reader.decoded([f"{ns}/observation"]):
@@ -133,7 +135,6 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
 
     from rclpy.serialization import deserialize_message
 
-    classes = {name: reader.message_class(name) for name in names}  # each schema is the installed type's
     event_class = classes[f"{ns}/episode"]
     # per-step messages are parsed straight from their CDR bytes (unpack_step_cdr: the checks of unpack_step,
     # 4 us a message against 17 for rclpy's deserialization + unpack_step); episode events are rclpy messages
