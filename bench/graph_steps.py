@@ -107,9 +107,9 @@ EPISODE_LOG = re.compile(r"\[(\d+\.\d+)\] \[[^\]]*simulator_bridge\]: episode (\
 def graph(kind: str, episodes: int, warmup: int, env: dict) -> tuple[float, int]:
     """Steps/s between the end of episode ``warmup`` and the end of the last one, from the time stamps of
     the bridge's own 'episode N complete' log lines (no listener in the graph to wait for or to slow it)."""
-    from mpr_ros.simulation import Simulation
+    from mpr_ros.envs.push import PushConfig
 
-    length = Simulation("push", "train", 0).episode_length
+    length = PushConfig().episode_length  # the launcher's default Push
     executor = "events" if kind == "composed" else kind
     launcher = subprocess.run([sys.executable, "-m", "mpr_ros.launch", "--episodes", str(episodes),
                                "--ns", f"/bench_{kind}", "--no-monitor", "--opponents", "train",
