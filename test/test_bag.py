@@ -385,3 +385,22 @@ def test_topics_first_seen_in_later_chunks_load(tmp_path, episodes):
     assert not found.failures
     assert [e.label for e in found.episodes] == [lab for _, lab, *_ in episodes[:3]]
     assert found.bags[0].obs_labels == EGO_OBS_LABELS
+
+
+def test_topics_come_from_the_summary_without_reading_the_messages(tmp_path, episodes):
+    """A complete bag's topics (types, schemas, QoS, counts) are its summary's, the same as a full read finds;
+    a file without a summary (its writer was killed) is read whole instead."""
+    bag = write_ours(tmp_path / "whole", list(contract_messages(episodes[:3])), chunk_size=2048)
+    from_summary = BagReader(bag)
+    topics = from_summary.topics
+    assert not from_summary.recovery  # no message was read to list the topics
+    full = BagReader(bag)
+    assert sum(1 for _ in full.messages()) == sum(t.message_count for t in topics.values())
+    assert full.topics == topics and full.complete
+    mcap_file = next(bag.glob("*.mcap"))
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(mcap_file.read_bytes()[:mcap_file.stat().st_size // 2])
+    killed = BagReader(cut)
+    partial = killed.topics
+    assert killed.recovery and not killed.complete and killed.recovery[0].problem
+    assert 0 < sum(t.message_count for t in partial.values()) < sum(t.message_count for t in topics.values())

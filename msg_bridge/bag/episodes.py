@@ -99,11 +99,15 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
     from mpr_ros.assembly import EpisodeAssembler
 
     reader = BagReader(path)
-    topics = reader.topics
-    out = BagEpisodes(Path(path), recovery=list(reader.recovery))
-    out.warnings += [r.describe() for r in reader.recovery if r.problem]
-    if out.warnings and not any(r.messages for r in reader.recovery):
-        raise BagError("; ".join(out.warnings))
+    topics = reader.topics  # from the summaries; a file without one is read whole here, filling recovery
+
+    def unreadable() -> None:
+        problems = [r.describe() for r in reader.recovery if r.problem]
+        if problems and not any(r.messages for r in reader.recovery):
+            raise BagError("; ".join(problems))
+
+    unreadable()
+    out = BagEpisodes(Path(path))
     ns = find_namespace(topics, namespace, reader.path)
     out.namespace = ns
     names = {f"{ns}/{role}": role for role in ROLES}
@@ -171,6 +175,9 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
         except ContractError as e:
             counters[f"rejected_{e.reason}"] += 1
             first_error.setdefault(e.reason, f"{role}: {e}")
+    unreadable()  # the full pass over the contract topics: how each file was read
+    out.recovery = list(reader.recovery)
+    out.warnings += [r.describe() for r in reader.recovery if r.problem]
     counters.update(assembler.counters)
     counters["episodes_incomplete"] += len(assembler.pending)
     out.episodes = assembler.take()

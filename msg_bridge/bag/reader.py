@@ -11,9 +11,11 @@
 Reading is one pass over each file in file order, record by record (the order they were recorded); it needs
 no summary, so a file without one (the writer was killed) is read up to its last whole record: every message
 of every chunk that was written whole and passes its CRC. A complete file (summary, footer, magic) is
-cross-checked against its statistics. The record framing and the message records inside chunks are parsed
-here with ``struct`` for speed; every other record is parsed by the mcap library's record classes, and
-test_bag.py holds the result to the mcap library's own reader.
+cross-checked against its statistics. ``topics`` comes from the files' summaries when every file has one
+(schemas, channels and statistics: no pass over the messages), otherwise from a full read. The record
+framing and the message records inside chunks are parsed here with ``struct`` for speed; every other record
+is parsed by the mcap library's record classes, and test_bag.py holds the result to the mcap library's own
+reader.
 
 Nothing here imports rclpy except ``decoded()`` (deserialization).
 """
@@ -29,6 +31,7 @@ from typing import Iterable, Iterator, NamedTuple
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
+from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Schema, Statistics
 from mcap.writer import MCAP0_MAGIC
 
@@ -65,7 +68,8 @@ class TopicInfo:
     offered_qos_profiles: list = field(default_factory=list)
     type_hash: str = ""
     message_count: int = 0
-    """Messages read so far (after a full read: in the files, or recovered from them)."""
+    """Messages of the topic: the files' statistics when ``topics`` came from their summaries, else (and
+    after every full ``messages()`` read) those read, which for a damaged file is what was recovered."""
 
 
 @dataclass
@@ -155,7 +159,8 @@ class BagReader:
 
     # --- records ----------------------------------------------------------------------------
 
-    def _scan(self, file: Path, schemas: dict, channels: dict, rec: Recovery, wanted) -> Iterator[RawMessage]:
+    def _scan(self, file: Path, schemas: dict, channels: dict, rec: Recovery, wanted,
+              table: dict[str, TopicInfo]) -> Iterator[RawMessage]:
         """Messages of one file in file order; stops at the first incomplete or corrupt record."""
         rec.file_size = file.stat().st_size
         stats = None
@@ -176,7 +181,7 @@ class BagReader:
                     break
                 body = f.read(length)
                 try:
-                    out = self._record(opcode, body, schemas, channels, wanted)
+                    out = self._record(opcode, body, schemas, channels, wanted, table)
                     if opcode == Opcode.STATISTICS:
                         stats = out
                         out = ()
@@ -200,27 +205,27 @@ class BagReader:
             rec.problem = (f"its statistics count {stats.message_count} messages, {rec.messages} were "
                            f"readable")
 
-    def _record(self, opcode: int, body: bytes, schemas: dict, channels: dict, wanted) -> Iterable:
+    def _record(self, opcode: int, body: bytes, schemas: dict, channels: dict, wanted, table) -> Iterable:
         if opcode == Opcode.CHUNK:
             return self._chunk(_decompress(Chunk.read(ReadDataStream(BytesIO(body)))), schemas, channels,
-                               wanted)
+                               wanted, table)
         if opcode == Opcode.MESSAGE:
-            return self._chunk(_HEAD.pack(opcode, len(body)) + body, schemas, channels, wanted)
+            return self._chunk(_HEAD.pack(opcode, len(body)) + body, schemas, channels, wanted, table)
         if opcode == Opcode.SCHEMA:
             s = Schema.read(ReadDataStream(BytesIO(body)))
             schemas[s.id] = s
         elif opcode == Opcode.CHANNEL:
-            self._channel(Channel.read(ReadDataStream(BytesIO(body))), schemas, channels)
+            self._channel(Channel.read(ReadDataStream(BytesIO(body))), schemas, channels, table)
         elif opcode == Opcode.STATISTICS:
             return Statistics.read(ReadDataStream(BytesIO(body)))
         return ()
 
-    def _channel(self, c: Channel, schemas: dict, channels: dict) -> None:
+    @staticmethod
+    def _channel(c: Channel, schemas: dict, channels: dict, topics: dict[str, TopicInfo]) -> None:
         schema = schemas.get(c.schema_id)
         if schema is None:
             raise BagError(f"channel {c.topic} refers to schema {c.schema_id}, which comes nowhere before it")
         channels[c.id] = (c.topic, schema.name)
-        topics = self._topic_table()
         if c.topic not in topics:
             topics[c.topic] = TopicInfo(
                 c.topic, schema.name, c.message_encoding, schema.encoding,
@@ -231,7 +236,7 @@ class BagReader:
             raise BagError(f"topic {c.topic} appears with two types, {topics[c.topic].type} and "
                            f"{schema.name}")
 
-    def _chunk(self, data: bytes, schemas: dict, channels: dict, wanted) -> list[RawMessage]:
+    def _chunk(self, data: bytes, schemas: dict, channels: dict, wanted, table) -> list[RawMessage]:
         out = []
         pos, end = 0, len(data)
         counts: dict[int, int] = {}
@@ -263,29 +268,46 @@ class BagReader:
                 schemas[s.id] = s
             elif opcode == Opcode.CHANNEL:
                 self._channel(Channel.read(ReadDataStream(BytesIO(data[pos:pos + length]))), schemas,
-                              channels)
+                              channels, table)
             pos += length
-        topics = self._topic_table()
         for cid, n in counts.items():
-            topics[channels[cid][0]].message_count += n
+            table[channels[cid][0]].message_count += n
         return out
 
-    def _topic_table(self) -> dict[str, TopicInfo]:
-        if self._topics is None:
-            self._topics = {}
-        return self._topics
+    def _summary_topics(self) -> dict[str, TopicInfo] | None:
+        """The topics from every file's summary section, or None when a file has no readable summary with
+        statistics (then only a full read can say what the file holds)."""
+        table: dict[str, TopicInfo] = {}
+        for file in self.files:
+            try:
+                with open(file, "rb") as f:
+                    summary = make_reader(f).get_summary()
+            except Exception:  # no footer (writer killed) or a damaged summary: read the file instead
+                return None
+            if summary is None or summary.statistics is None:
+                return None
+            channels: dict[int, tuple[str, str]] = {}
+            for c in summary.channels.values():
+                self._channel(c, summary.schemas, channels, table)
+            for cid, n in summary.statistics.channel_message_counts.items():
+                if cid not in channels:
+                    return None
+                table[channels[cid][0]].message_count += n
+        return table
 
     # --- public -----------------------------------------------------------------------------
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[RawMessage]:
         """Every readable message of the bag, file by file in file order; ``recovery`` fills as it goes."""
         wanted = None if topics is None else set(topics)
-        self._topics = {}
+        table: dict[str, TopicInfo] = {}
         self.recovery = []
         for file in self.files:
             rec = Recovery(file)
             self.recovery.append(rec)
-            yield from self._scan(file, {}, {}, rec, wanted)
+            yield from self._scan(file, {}, {}, rec, wanted, table)
+        if wanted is None:  # a full read: its counts are what could be read
+            self._topics = table
         if self.metadata is not None and wanted is None:
             listed = self.metadata.get("message_count")
             got = sum(r.messages for r in self.recovery)
@@ -295,15 +317,22 @@ class BagReader:
 
     @property
     def topics(self) -> dict[str, TopicInfo]:
-        """Topics of the bag with their message counts (reads the bag once if it was not read yet)."""
-        if self._topics is None or not self.recovery:
+        """Topics of the bag with their message counts: from the files' summaries, or a full read of the bag
+        when a file has none (``recovery`` then says how each file was read)."""
+        if self._topics is None:
+            self._topics = self._summary_topics()
+        if self._topics is None:
             for _ in self.messages():
                 pass
         return self._topics
 
     @property
     def complete(self) -> bool:
-        return bool(self.recovery) and all(r.complete and not r.problem for r in self.recovery)
+        """Every file read whole up to its footer, with no problem (reads the bag if it was not read yet)."""
+        if not self.recovery:
+            for _ in self.messages():
+                pass
+        return all(r.complete and not r.problem for r in self.recovery)
 
     def decoded(self, topics: Iterable[str] | None = None) -> Iterator[tuple[RawMessage, object]]:
         """(RawMessage, rclpy message) pairs; each topic's schema is first checked against the installed type.
@@ -327,7 +356,9 @@ class BagReader:
 
     def message_class(self, topic: str):
         """The installed rclpy class of a topic, once its encoding and schema are checked (else BagError)."""
-        info = self._topics[topic]
+        info = self.topics.get(topic)
+        if info is None:
+            raise BagError(f"{self.path}: no topic {topic}")
         if info.message_encoding != "cdr":
             raise BagError(f"{self.path}: topic {topic} has message encoding {info.message_encoding!r}, "
                            f"expected 'cdr'")
