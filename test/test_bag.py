@@ -404,3 +404,23 @@ def test_topics_come_from_the_summary_without_reading_the_messages(tmp_path, epi
     partial = killed.topics
     assert killed.recovery and not killed.complete and killed.recovery[0].problem
     assert 0 < sum(t.message_count for t in partial.values()) < sum(t.message_count for t in topics.values())
+
+
+def test_episodes_are_assembled_in_publish_time_order_not_file_order(tmp_path, episodes):
+    """A recorder may write an episode_start after the first step messages of its episode (its executor takes
+    the topics in its own order); their publish times still say which came first."""
+    msgs = list(contract_messages(episodes[:2]))
+    order = list(range(len(msgs)))
+    order[0:4] = [1, 2, 3, 0]  # episode 0's start written after its first observation, joint action, reward
+    with BagWriter(tmp_path / "late_start") as bag:
+        ch = {}
+        for pos, i in enumerate(order):
+            t, ty, m = msgs[i]
+            if t not in ch:
+                ch[t] = bag.add_topic(t, ty, [STEP_QOS])
+            bag.write(ch[t], serialize_message(m), 1000 + pos, 500 + i)  # log: file order; publish: graph's
+    found = load_episodes([tmp_path / "late_start"], env="push", obs_labels=EGO_OBS_LABELS)
+    assert not found.failures
+    (b,) = found.bags
+    assert [e.label for e in b.episodes] == [lab for _, lab, *_ in episodes[:2]]
+    assert "rejected" not in b.counters

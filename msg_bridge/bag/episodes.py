@@ -8,8 +8,9 @@
 A bag needs, in one namespace, the contract's ``observation`` and ``joint_action``
 (std_msgs/Float64MultiArray, ``data = [episode, step, values...]`` with a layout label naming them) and
 ``episode`` (diagnostic_msgs/DiagnosticStatus episode_start / episode_end). Nothing else is assumed: not the
-writer (ours, rosbags, ``ros2 bag record``), not the namespace (found from the topic names), not the message
-order. Paths may be bag directories, bare .mcap files, or folders searched for both.
+writer (ours, rosbags, ``ros2 bag record``), not the namespace (found from the topic names), not the order of
+the messages in the file (they are taken in publish-time order). Paths may be bag directories, bare .mcap
+files, or folders searched for both.
 """
 from __future__ import annotations
 
@@ -140,9 +141,14 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
     from rclpy.serialization import deserialize_message
 
     event_class = classes[f"{ns}/episode"]
+    # In publish-time order: a recorder writes messages as its executor takes them, which across topics need
+    # not be the order they were published (bags/push_sampling, recorded live, holds an episode_start written
+    # after 22 of its episode's step messages). The sort is stable, so a bag whose publish times are all
+    # equal or zero keeps its file order.
+    contract = sorted(reader.messages(names), key=lambda m: m.publish_time)
     # per-step messages are parsed straight from their CDR bytes (unpack_step_cdr: the checks of unpack_step,
     # 4 us a message against 17 for rclpy's deserialization + unpack_step); episode events are rclpy messages
-    for m in reader.messages(names):
+    for m in contract:
         role = names[m.topic]
         counters[f"{role}_messages"] += 1
         try:
