@@ -100,6 +100,8 @@ class StudyConfig:
     """Episodes per opponent whose last 10 representations go into the MDS picture."""
     normalize_d2: bool = False
     """Divide d2 by its largest entry before fitting phi (not in the paper; README, "Push results")."""
+    defender_start: str = "target"
+    """Push: where the defender starts, PushConfig.defender_start ("uniform": MPE's spawn, the ablation)."""
     num_projections: int = 100
     """Keep: random projections of the sliced Wasserstein estimate of d2."""
     pool: str = ""
@@ -135,6 +137,9 @@ class StudyConfig:
         if self.env == "push":
             for d in (*self.train_opponents, self.test_opponent):
                 push.Defender(d)
+            push.PushConfig(defender_start=self.defender_start)
+        elif self.defender_start != "target":
+            raise ValueError(f"defender_start is a Push setting (env {self.env!r})")
         elif self.env == "football":
             ids = (*self.train_opponents, *self.unseen_opponents,
                    *(() if self.test_opponent is None else (self.test_opponent,)))
@@ -291,10 +296,11 @@ def train_run(cfg: StudyConfig, method_name: str, seed: int, out: Path, progress
     method = get_method(method_name)
     seeds = np.random.SeedSequence(seed).spawn(5)
     rng = np.random.default_rng(seeds[0])
-    train_env = push.PushBatch(cfg.num_envs, seed=int(seeds[1].generate_state(1)[0]))
-    test_env = push.PushBatch(cfg.test_episodes, seed=int(seeds[2].generate_state(1)[0]))
+    env_config = push.PushConfig(defender_start=cfg.defender_start)
+    train_env = push.PushBatch(cfg.num_envs, env_config, seed=int(seeds[1].generate_state(1)[0]))
+    test_env = push.PushBatch(cfg.test_episodes, env_config, seed=int(seeds[2].generate_state(1)[0]))
     k = len(cfg.train_opponents)
-    sample_env = push.PushBatch(k * cfg.num_sample, seed=int(seeds[3].generate_state(1)[0]))
+    sample_env = push.PushBatch(k * cfg.num_sample, env_config, seed=int(seeds[3].generate_state(1)[0]))
     sample_rng = np.random.default_rng(seeds[4])
     train_d = np.asarray(cfg.train_opponents)
     learner = DQN(push.OBS_DIM, push.NUM_ACTIONS, push.NUM_ACTIONS, method, cfg.dqn)
@@ -353,7 +359,7 @@ def train_run(cfg: StudyConfig, method_name: str, seed: int, out: Path, progress
     reference = None
     if learner.phi is not None:
         z_train, z_labels = training_representations(learner, buffer, k, cfg.mds_episodes)
-        test = rollout(push.PushBatch(cfg.mds_episodes, seed=seed), learner,
+        test = rollout(push.PushBatch(cfg.mds_episodes, env_config, seed=seed), learner,
                        np.full(cfg.mds_episodes, cfg.test_opponent), np.full(cfg.mds_episodes, -1), 0.0, rng)
         analysis.update(z_train=z_train, z_train_labels=z_labels, z_test=test.z[:, -10:])
         reference = [z_train[z_labels == i].reshape(-1, z_train.shape[-1]).mean(0).tolist()
@@ -550,6 +556,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--test-every", type=int, help="env steps between tests")
     p.add_argument("--normalize-d2", action="store_true", default=None,
                    help="scale d2 so that its largest entry is 1 (not in the paper)")
+    p.add_argument("--defender-start", choices=push.DEFENDER_STARTS,
+                   help="Push: where the defender starts (default target; uniform is MPE's spawn)")
     p.add_argument("--workers", type=int, default=2,
                    help="runs in parallel (default 2; no effect on results)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -598,7 +606,8 @@ def config_from_args(args: argparse.Namespace) -> StudyConfig:
     if env not in ENVS:
         raise ValueError(f"unknown env {env!r}; expected one of {', '.join(ENVS)}")
     settings = dict({"keep": KEEP_PRESETS, "football": FOOTBALL_PRESETS}.get(env, PRESETS)[args.preset])
-    for key in ("methods", "seeds", "total_steps", "num_envs", "test_every", "normalize_d2"):
+    for key in ("methods", "seeds", "total_steps", "num_envs", "test_every", "normalize_d2",
+                "defender_start"):
         value = getattr(args, key)
         if value is not None:
             settings[key] = value

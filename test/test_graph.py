@@ -3,6 +3,7 @@
 Each graph gets its own ROS_DOMAIN_ID (localhost discovery only). A listener node in the pytest process
 collects episode_end events and the nodes' diagnostics; the planner probe is a separate process.
 """
+from collections import Counter
 import json
 import os
 from pathlib import Path
@@ -174,37 +175,51 @@ def in_process(seed, opponents, episodes):
     return evaluate_in_process(learner, Simulation("push", opponents, seed), episodes)
 
 
+EPISODES = 20  # of the default graph: enough for the readout to say where d = 0.5 lies
+
+
 @pytest.fixture(scope="module")
 def default_graph(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("graph_default")
-    return run_graph(tmp, 0, bridge=["-p", "seed:=0", "-p", "opponents:=0.5"], planner_episodes=5)
+    return run_graph(tmp, 0, bridge=["-p", "seed:=0", "-p", "opponents:=0.5"], planner_episodes=EPISODES,
+                     episodes=EPISODES)
 
 
 def test_graph_agrees_with_in_process_evaluation(default_graph):
     listener, diag, _ = default_graph
     returns = [e["return"] for e in sorted(listener.ends, key=lambda e: e["episode"])]
-    assert [e["status"] for e in listener.ends] == ["complete"] * 5
-    assert returns == in_process(0, "0.5", 5)  # exact: lockstep, float32 phi and Q on both sides
-    assert [e["opponent"] for e in listener.ends] == ["d=0.5"] * 5
-    # every observation processed exactly once: 5 episodes x (25 + 1)
-    assert listener.obs == 130
-    assert diag["encoder_node"]["observations_processed"] == 130
+    assert [e["status"] for e in listener.ends] == ["complete"] * EPISODES
+    assert returns == in_process(0, "0.5", EPISODES)  # exact: lockstep, float32 phi and Q on both sides
+    assert [e["opponent"] for e in listener.ends] == ["d=0.5"] * EPISODES
+    # every observation processed exactly once: EPISODES x (25 + 1)
+    assert listener.obs == 26 * EPISODES
+    assert diag["encoder_node"]["observations_processed"] == 26 * EPISODES
     assert diag["encoder_node"]["rejected"] == 0
-    assert diag["agent_node"]["actions_published"] == 125
-    assert diag["agent_node"]["final_observations"] == 5
+    assert diag["agent_node"]["actions_published"] == 25 * EPISODES
+    assert diag["agent_node"]["final_observations"] == EPISODES
 
 
 def test_planner_receives_representation_and_nearest_opponent(default_graph):
     _, _, planner = default_graph
     reps, nearest = planner["representations"], planner["nearest"]
-    assert len(reps) == 130 and len(nearest) == 130
+    assert len(reps) == 26 * EPISODES and len(nearest) == 26 * EPISODES
     assert {tuple(r[2]) for r in reps} == {tuple(f"z_{i}" for i in range(32))}
     assert {r[3] for r in reps} == {32}
-    assert sorted((r[0], r[1]) for r in reps) == [(e, t) for e in range(5) for t in range(26)]
+    assert sorted((r[0], r[1]) for r in reps) == [(e, t) for e in range(EPISODES)
+                                                  for t in range(26)]
     known = {"d=0.1", "d=0.3", "d=0.75", "d=1"}
     for _, _, message, opponent, distance, novel in nearest:
         assert opponent in known and distance >= 0
         assert message == ("unknown" if novel else opponent)
+    # d = 0.5 lies between d = 0.3 and d = 0.75, as in the study's MDS: the nearest known opponent over
+    # each episode's last 10 steps (the monitor's readout) is one of the two in 15 of these 20 episodes
+    # (in process, 86 of 100; two of the four labels by chance: 10 of 20)
+    last = {}
+    for episode, step, _, opponent, _, _ in nearest:
+        if step >= 16:
+            last.setdefault(episode, []).append(opponent)
+    readouts = [Counter(ops).most_common(1)[0][0] for ops in last.values()]
+    assert sum(r in ("d=0.3", "d=0.75") for r in readouts) >= 14, readouts
 
 
 def test_graph_in_a_namespace_with_overrides(tmp_path):

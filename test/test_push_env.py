@@ -195,6 +195,29 @@ def test_speed_clamp():
                                [cfg.attacker_max_speed, cfg.defender_max_speed])
 
 
+def test_defender_starts_on_the_target_and_the_attacker_where_a_uniform_start_puts_it():
+    guarded = PushBatch(500, seed=3)
+    guarded.reset()
+    uniform = PushBatch(500, PushConfig(defender_start="uniform"), seed=3)
+    uniform.reset()
+    np.testing.assert_array_equal(guarded.pos[:, 1], np.zeros((500, 2)))
+    np.testing.assert_array_equal(guarded.pos[:, 0], uniform.pos[:, 0])
+    for pos in (uniform.pos[:, 0], uniform.pos[:, 1]):
+        assert np.abs(pos).max() <= 1.0 and pos.std(axis=0).min() > 0.5  # uniform on [-1, 1]^2: std 0.58
+
+
+def test_a_guarding_defender_waits_on_the_target_until_the_attacker_comes_within_d():
+    # attacker idle at distance 0.6 from the target: d = 0.5 never leaves, d = 0.75 goes for it at once
+    for d, moves in ((0.5, False), (0.75, True)):
+        batch = PushBatch(1, seed=0)
+        batch.reset()
+        batch.pos[0, 0] = (0.6, 0.0)
+        _, opp = batch.observations()
+        for _ in range(5):
+            _, opp, _, _ = batch.step(np.zeros(1, dtype=np.int64), defender_action(opp, d))
+        assert (np.linalg.norm(batch.pos[0, 1]) > 0.05) == moves
+
+
 @pytest.mark.parametrize("action, match", [
     (np.zeros(3, dtype=np.int64), r"shape \(2,\)"),
     (np.zeros((2, 1), dtype=np.int64), r"shape \(2,\)"),
@@ -220,6 +243,8 @@ def test_bad_construction_raises():
         PushConfig(damping=1.0)
     with pytest.raises(ValueError, match="defender_size"):
         PushConfig(defender_size=0.0)
+    with pytest.raises(ValueError, match="defender_start must be one of"):
+        PushConfig(defender_start="random")
     with pytest.raises(ValueError, match="render_mode"):
         PushParallelEnv(render_mode="human")
     with pytest.raises(RuntimeError, match="reset"):

@@ -171,12 +171,13 @@ def test_offline_training_from_sample_bags_drives_the_graph(tmp_path):
     """bags/ -> trainer (offline) -> checkpoint -> encoder_node and agent_node -> graph against d = 0.5."""
     out = tmp_path / "phi_offline.safetensors"
     lines = []
-    report = fit_from_bags([REPO / "bags"], out, FitConfig(epochs=1, seed=0), start=SHIPPED_CHECKPOINT,
+    report = fit_from_bags([REPO / "bags"], out, FitConfig(epochs=40, seed=0), start=SHIPPED_CHECKPOINT,
                            log=lines.append)
     assert report["opponents"] == ["d=0.1", "d=0.3", "d=0.75", "d=1"]
     assert sum(report["held_out_nearest"]["d=0.5"].values()) == 10  # bags/push_test, held out
-    assert len(report["correlations"]) == 2 and sum(line.startswith("epoch ") for line in lines) == 1
-    episodes = 4
+    assert len(report["correlations"]) == 41 and sum(line.startswith("epoch ") for line in lines) == 40
+    assert report["correlations"][-1] > 0.8  # measured 0.94 (0.41 for the start checkpoint)
+    episodes = 8
     proc = subprocess.run([sys.executable, "-m", "mpr_ros.launch", "--checkpoint", str(out), "--opponents",
                            "test", "--episodes", str(episodes), "--seed", "0"], cwd=REPO, env=_env(),
                           capture_output=True, text=True, timeout=180)
@@ -186,8 +187,10 @@ def test_offline_training_from_sample_bags_drives_the_graph(tmp_path):
                           proc.stdout)
     assert [int(e) for e, _, _ in readouts] == list(range(episodes))
     assert {r for _, _, r in readouts} <= {"d=0.1", "d=0.3", "d=0.75", "d=1", "unknown"}
-    # the graph acts exactly as the checkpoint does in process (the nearest opponent is measured, not fixed:
-    # README "Bags" reports it)
+    # as in the study, d = 0.5 reads as its neighbours d = 0.3 or d = 0.75: measured 7 of these 8 episodes
+    # (85 of 100 in process; two of the four labels by chance: 4 of 8)
+    assert sum(r in ("d=0.3", "d=0.75") for _, _, r in readouts) >= 6, readouts
+    # the graph acts exactly as the checkpoint does in process
     learner, _ = load_learner(out)
     reference = evaluate_in_process(learner, Simulation("push", "test", 0), episodes)
     assert [float(r) for _, r, _ in readouts] == pytest.approx(reference, abs=5e-4)

@@ -29,6 +29,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from mpr_ros.encoder import PhiStepper  # noqa: E402
+from mpr_ros.envs.push import PushConfig  # noqa: E402
 from mpr_ros.learners.dqn import Actor  # noqa: E402
 from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner  # noqa: E402
 from mpr_ros.simulation import Simulation  # noqa: E402
@@ -92,7 +93,8 @@ def main(argv=None) -> int:
 
     obs, opp, labels = play(args.ego, args.episodes, args.epsilon, args.seed)
     cv = StratifiedKFold(args.folds, shuffle=True, random_state=args.seed)
-    result = {"config": vars(args) | {"out": str(args.out)}, "chance": 1 / len(set(labels)),
+    result = {"config": vars(args) | {"out": str(args.out), "defender_start": PushConfig().defender_start},
+              "chance": 1 / len(set(labels)),
               "episodes_per_label": {k: int(v) for k, v in zip(*np.unique(labels, return_counts=True))}}
     for name, X in (("observation_history", obs), ("opponent_actions", opp),
                     ("defender_motion_features", motion_features(obs))):

@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 9104129857
+    nanoseconds: 8033264595
   starting_time:
-    nanoseconds_since_epoch: 1797185777251219124
+    nanoseconds_since_epoch: 1797216949779293142
   message_count: 1839
   topics_with_message_count:
   - topic_metadata:
@@ -72,6 +72,13 @@ rosbag2_bagfile_information:
           sec: 9223372036
           nsec: 854775807
         avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
+    message_count: 39
+  - topic_metadata:
+      name: /mpr/episode
+      type: diagnostic_msgs/msg/DiagnosticStatus
+      serialization_format: cdr
+      offered_qos_profiles:
       - history: unknown
         depth: 0
         reliability: reliable
@@ -87,8 +94,8 @@ rosbag2_bagfile_information:
           sec: 9223372036
           nsec: 854775807
         avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 39
+      type_description_hash: RIHS01_b0e3e692ea2d54a8af2f4ef1930e81556a2db55216b771f8a7d2724ed47bf0e4
+    message_count: 20
   - topic_metadata:
       name: /mpr/observation
       type: std_msgs/msg/Float64MultiArray
@@ -133,28 +140,6 @@ rosbag2_bagfile_information:
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
     message_count: 260
-  - topic_metadata:
-      name: /mpr/episode
-      type: diagnostic_msgs/msg/DiagnosticStatus
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: unknown
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_b0e3e692ea2d54a8af2f4ef1930e81556a2db55216b771f8a7d2724ed47bf0e4
-    message_count: 20
   - topic_metadata:
       name: /mpr/nearest_opponent
       type: diagnostic_msgs/msg/DiagnosticStatus
@@ -272,9 +257,9 @@ rosbag2_bagfile_information:
   files:
   - path: push_test_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797185777251219124
+      nanoseconds_since_epoch: 1797216949779293142
     duration:
-      nanoseconds: 9104129857
+      nanoseconds: 8033264595
     message_count: 1839
   custom_data: null
   ros_distro: jazzy

@@ -20,7 +20,9 @@ Reward (attacker, per step, after the physics step as in mpe2)
     - collision_penalty * [||attacker - defender|| < attacker_size + defender_size]``.
     The ParallelEnv gives the defender the negative (zero-sum); the scripted defender ignores it.
 Episodes
-    Start: both agents uniform in ``[-spawn_range, spawn_range]^2`` (MPE's [-1, 1]^2), velocities zero.
+    Start: the attacker uniform in ``[-spawn_range, spawn_range]^2`` (MPE's [-1, 1]^2); the defender on the
+    target it guards (``defender_start="target"``; ``"uniform"`` starts it like the attacker, as MPE does);
+    velocities zero.
     End: truncation after ``episode_length`` steps (MPE's ``max_cycles=25``); no termination.
 Physics
     mpe2 ``World.step`` (mpe2/_mpe_utils/core.py) operation for operation, so that
@@ -60,10 +62,11 @@ TRAIN_THRESHOLDS = (0.1, 0.3, 0.75, 1.0)
 TEST_THRESHOLD = 0.5
 MPE_SENSITIVITY = 5.0
 DEFENDER_EPS = 1e-2
+DEFENDER_STARTS = ("target", "uniform")
 
 ATTACKER, DEFENDER = 0, 1
 # Row a is the unit force of discrete action a, in mpe2's order.
-_ACTION_DIRS = np.array([[0.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+ACTION_DIRECTIONS = np.array([[0.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
 
 
 @dataclass(frozen=True)
@@ -101,7 +104,13 @@ class PushConfig:
     target: tuple[float, float] = (0.0, 0.0)
     """Fixed target position."""
     spawn_range: float = 1.0
-    """Agents start uniform in [-spawn_range, spawn_range]^2."""
+    """The attacker (and a "uniform" defender) starts uniform in [-spawn_range, spawn_range]^2."""
+    defender_start: str = "target"
+    """Where the defender starts: "target" (on the target it guards) or "uniform" (like the attacker, MPE's
+    spawn). Started on the target, a defender of threshold d stays there until the attacker comes within d,
+    so its joint-action table depends on d (d2 between the training defenders 0.12-4.3 by symmetric KL under
+    a random ego); started uniformly, every defender first walks to the target whatever its d, and the
+    tables differ by 0.01-0.05, hardly more than two samples of one table (README, "Choices")."""
     touch_reward: float = 2.0
     """Attacker bonus per step while touching the target."""
     collision_penalty: float = 2.0
@@ -125,6 +134,8 @@ class PushConfig:
             raise ValueError(f"damping must be in [0, 1), got {self.damping!r}")
         if len(self.target) != 2 or not np.all(np.isfinite(self.target)):
             raise ValueError(f"target must be two finite numbers, got {self.target!r}")
+        if self.defender_start not in DEFENDER_STARTS:
+            raise ValueError(f"defender_start must be one of {DEFENDER_STARTS}, got {self.defender_start!r}")
         for name in ("touch_reward", "collision_penalty"):
             if not np.isfinite(getattr(self, name)):
                 raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
@@ -138,7 +149,7 @@ class PushConfig:
         """
         return cls(attacker_size=0.05, attacker_mass=1.0, attacker_accel=None, attacker_max_speed=None,
                    defender_size=0.05, defender_mass=1.0, defender_accel=None, defender_max_speed=None,
-                   landmark_size=0.05, touch_reward=0.0, collision_penalty=0.0)
+                   landmark_size=0.05, touch_reward=0.0, collision_penalty=0.0, defender_start="uniform")
 
 
 def _as_actions(action: object, num_envs: int, name: str) -> np.ndarray:
@@ -175,7 +186,7 @@ class PushBatch:
         self._target = np.asarray(c.target, dtype=np.float64)
         self._mass = np.array([[c.attacker_mass], [c.defender_mass]])
         sens = [MPE_SENSITIVITY if a is None else a for a in (c.attacker_accel, c.defender_accel)]
-        self._force_table = np.stack([_ACTION_DIRS * s for s in sens])  # (agent, action, xy)
+        self._force_table = np.stack([ACTION_DIRECTIONS * s for s in sens])  # (agent, action, xy)
         max_speeds = (c.attacker_max_speed, c.defender_max_speed)
         self._max_speed = np.array([np.inf if s is None else s for s in max_speeds])
         self._dist_min = c.attacker_size + c.defender_size
@@ -186,7 +197,10 @@ class PushBatch:
         if seed is not None:
             self.np_random = np.random.default_rng(seed)
         r = self.config.spawn_range
+        # both drawn either way, so the attacker's starts do not depend on defender_start
         self.pos = self.np_random.uniform(-r, r, size=(self.num_envs, 2, 2))
+        if self.config.defender_start == "target":
+            self.pos[:, DEFENDER] = self._target
         self.vel = np.zeros((self.num_envs, 2, 2))
         self.t = 0
         self._started = True
