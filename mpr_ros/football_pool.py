@@ -65,16 +65,19 @@ class PoolConfig:
     """Collections per pair (README, "Football": chosen from the measured steps/s)."""
     episodes_per_collection: int = 16
     """Episodes per collection (Appendix D's collection)."""
-    learning_rate: float = 3e-4
-    """Adam step size of the shooter (Appendix D's PPO learning rate)."""
+    learning_rate: float = 1e-3
+    """Adam step size of the shooter. The first pool used Appendix D's 3e-4 with 4 epochs and entropy 0.01
+    (`--learning-rate 3e-4 --epochs 4 --entropy-coef 0.01`); its shooters stayed close to uniformly random and
+    close to each other (README, "The shooter pool")."""
     gamma: float = 0.99
     gae_lambda: float = 0.95
-    epochs: int = 4
-    """Passes of the shooter over each collection (CleanRL)."""
+    epochs: int = 8
+    """Passes of the shooter over each collection."""
     minibatch_episodes: int = 4
     """Whole episodes per shooter minibatch: 4 minibatches per pass."""
     clip_coef: float = 0.2
-    entropy_coef: float = 0.01
+    entropy_coef: float = 0.0
+    """No entropy bonus: each shooter settles on a style of its own instead of staying near uniform."""
     value_coef: float = 0.5
     max_grad_norm: float = 0.5
     rnn_hidden: int = 64
