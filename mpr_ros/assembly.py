@@ -2,11 +2,12 @@
 
 The trainer node feeds it what arrives on observation, joint_action and episode; the bag reader feeds it
 what a bag holds. Records of one episode may arrive in any order across topics (an observation before its
-episode_start, the episode_end before the last observation): the assembler waits for them. An episode is
-complete when its start and end events are in and it holds every observation o_0..o_T and every joint action
-(a_t, a_o,t) for t < T, where T is the end event's step count. It is dropped as incomplete when the bridge
-aborted it, or when a later episode has ended while it still misses records. Bad records (a step out of
-range, a duplicate, a record for an episode never started) are counted by reason and dropped.
+episode_start, the episode_end before the last observation, whole later episodes before its last steps):
+the assembler waits for them. An episode is complete when its start and end events are in and it holds every
+observation o_0..o_T and every joint action (a_t, a_o,t) for t < T, where T is the end event's step count. It
+is dropped as incomplete when the bridge aborted it, or when ``max_pending`` newer episodes are waiting too.
+Bad records (a step out of range, a duplicate, a record for an episode already complete or dropped) are
+counted by reason and dropped.
 """
 from __future__ import annotations
 
@@ -50,9 +51,7 @@ class EpisodeAssembler:
             return None
         if episode not in self.pending:
             if len(self.pending) >= self.max_pending:
-                oldest = min(self.pending)
-                del self.pending[oldest]
-                self.counters["episodes_incomplete"] += 1
+                self._drop(min(self.pending))
             self.pending[episode] = _Pending()
         return self.pending[episode]
 
@@ -114,9 +113,8 @@ class EpisodeAssembler:
         if p.ended:
             return self._reject("duplicate_event", f"episode_end for episode {episode} seen before")
         p.ended, p.steps, p.ret = True, steps, ret
-        # older episodes that are still missing records will not get them any more
-        for older in [e for e in self.pending if e < episode]:
-            self._drop(older)
+        # Older episodes still missing records stay pending: a subscriber's executor (or a recorder's) can
+        # take the episode topic a whole episode ahead of the step topics, and their last steps still come.
         if status != "complete":
             self._drop(episode)
             return None

@@ -407,20 +407,21 @@ def test_topics_come_from_the_summary_without_reading_the_messages(tmp_path, epi
 
 
 def test_episodes_are_assembled_in_publish_time_order_not_file_order(tmp_path, episodes):
-    """A recorder may write an episode_start after the first step messages of its episode (its executor takes
-    the topics in its own order); their publish times still say which came first."""
-    msgs = list(contract_messages(episodes[:2]))
-    order = list(range(len(msgs)))
-    order[0:4] = [1, 2, 3, 0]  # episode 0's start written after its first observation, joint action, reward
-    with BagWriter(tmp_path / "late_start") as bag:
+    """A recorder writes what its executor takes, which across topics need not be the publish order. Here
+    every episode event comes first in the file and every step message after them: in file order more
+    episodes would wait for their steps than the assembler keeps (16); their publish times say the order."""
+    msgs = list(contract_messages(episodes[:20]))
+    events = [i for i, (t, _, _) in enumerate(msgs) if t.endswith("/episode")]
+    steps = [i for i, (t, _, _) in enumerate(msgs) if not t.endswith("/episode")]
+    with BagWriter(tmp_path / "events_first") as bag:
         ch = {}
-        for pos, i in enumerate(order):
+        for pos, i in enumerate(events + steps):
             t, ty, m = msgs[i]
             if t not in ch:
                 ch[t] = bag.add_topic(t, ty, [STEP_QOS])
             bag.write(ch[t], serialize_message(m), 1000 + pos, 500 + i)  # log: file order; publish: graph's
-    found = load_episodes([tmp_path / "late_start"], env="push", obs_labels=EGO_OBS_LABELS)
+    found = load_episodes([tmp_path / "events_first"], env="push", obs_labels=EGO_OBS_LABELS)
     assert not found.failures
     (b,) = found.bags
-    assert [e.label for e in b.episodes] == [lab for _, lab, *_ in episodes[:2]]
+    assert [e.label for e in b.episodes] == [lab for _, lab, *_ in episodes[:20]]
     assert "rejected" not in b.counters

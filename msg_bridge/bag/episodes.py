@@ -142,8 +142,8 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
 
     event_class = classes[f"{ns}/episode"]
     # In publish-time order: a recorder writes messages as its executor takes them, which across topics need
-    # not be the order they were published (bags/push_sampling, recorded live, holds an episode_start written
-    # after 22 of its episode's step messages). The sort is stable, so a bag whose publish times are all
+    # not be the order they were published (bags/push_sampling, recorded live, holds episode 9's start and end
+    # before the last 22 step messages of episode 8). The sort is stable, so a bag whose publish times are all
     # equal or zero keeps its file order.
     contract = sorted(reader.messages(names), key=lambda m: m.publish_time)
     # per-step messages are parsed straight from their CDR bytes (unpack_step_cdr: the checks of unpack_step,
