@@ -34,9 +34,21 @@ _mpr_venv_main() {
         ) | _mpr_sha
     }
 
-    if [ ! -x "$venv/bin/python" ]; then
+    # A venv without pip is what `python3 -m venv` leaves behind when Debian's python3-venv is missing:
+    # made again, not reused. Checked only before the first install (no stamp yet), to keep the fast path fast.
+    if [ ! -x "$venv/bin/python" ] || { [ ! -e "$venv/.mpr_ros-requirements.sha256" ] \
+            && ! "$venv/bin/python" -c 'import pip' 2>/dev/null; }; then
+        if ! python3 -c 'import ensurepip' 2>/dev/null && command -v apt-get >/dev/null; then
+            # Debian's python3 ships venv without ensurepip; python3-venv adds it (as football-install
+            # installs its build packages: as root, or through sudo).
+            local sudo=""
+            [ "$(id -u)" -eq 0 ] || sudo=sudo
+            echo "venv.sh: python3 has no ensurepip: $sudo apt-get install python3-venv" >&2
+            { $sudo apt-get update -q && DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -q \
+                --no-install-recommends python3-venv; } >&2 || true
+        fi
         echo "venv.sh: creating $venv" >&2
-        if ! python3 -m venv "$venv"; then
+        if ! python3 -m venv --clear "$venv"; then
             echo "venv.sh: 'python3 -m venv' failed; on Debian/Ubuntu: apt-get install python3-venv" >&2
             return 1
         fi
@@ -86,7 +98,7 @@ _mpr_venv_main() {
         *":$venv/bin:"*) ;;
         *) export PATH="$venv/bin:$PATH" ;;
     esac
-    # The ROS wheels do not set AMENT_PREFIX_PATH; ament_index_python raises without it (STACK.md).
+    # The ROS wheels do not set AMENT_PREFIX_PATH; ament_index_python raises without it.
     case ":${AMENT_PREFIX_PATH:-}:" in
         *":$venv:"*) ;;
         *) export AMENT_PREFIX_PATH="$venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}" ;;
