@@ -1,0 +1,642 @@
+"""README.md's result figures, recomputed from the committed files under results/ (issue 11, item 4).
+
+Every result table of the README and the result sentences tied to a file are listed in CHECKS, each with the
+README section it is in, the files it comes from, and how to recompute it. The test fails naming the
+section, row and cell (or the sentence) whose README text differs from the recomputation, and a row of a
+checked table that nothing recomputes fails too. To tie a new figure, add an entry:
+
+    Table(name, section, header, rows, source)  a Markdown table, found by its header row in the section;
+                                                rows() maps each row's first cell (Markdown stripped) to the
+                                                other cells, formatted the README's way
+    Text(name, section, template, values, source)  a sentence: template.format(**values()) must appear in
+                                                the section (whitespace and ** ignored)
+    Claim(name, check, source)                  a statement about the files: check() returns None or why not
+
+Plain pytest, no ROS, no training: it reads summary.csv, runs/*/result.json and metrics.csv, config.json,
+mds_distances.json and the baseline CSVs (written by bench/push_baselines.py, bench/keep_baselines.py and
+bench/football_baselines.py; the Push and Football ones are re-derived here too).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+import string
+import subprocess
+import sys
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "results"
+README = ROOT / "README.md"
+
+
+# ---------------------------------------------------------------- reading the README
+
+def headings(text: str) -> list[tuple[int, int, str]]:
+    """(line index, level, title) of every Markdown heading outside fenced code."""
+    out, fenced = [], False
+    for i, line in enumerate(text.splitlines()):
+        if line.lstrip().startswith("```"):
+            fenced = not fenced
+        elif not fenced and (m := re.match(r"(#{1,6}) (.*)", line)):
+            out.append((i, len(m.group(1)), m.group(2).strip()))
+    return out
+
+
+def section(text: str, title: str) -> str:
+    """The section whose heading starts with title, its heading line included, up to the next heading of
+    the same or a higher level."""
+    lines, hs = text.splitlines(), headings(text)
+    found = [(k, h) for k, h in enumerate(hs) if h[2].startswith(title)]
+    if len(found) != 1:
+        raise LookupError(f"README: {len(found)} headings start with {title!r} (expected exactly one)")
+    k, (start, level, _) = found[0]
+    end = next((i for i, lv, _ in hs[k + 1:] if lv <= level), len(lines))
+    return "\n".join(lines[start:end])
+
+
+def clean(cell: str) -> str:
+    """A cell's text without Markdown: links to their text, no emphasis or backticks, single spaces."""
+    cell = re.sub(r"\[([^\]]*)\]\([^)]*\)", r"\1", cell)
+    cell = cell.replace("**", "").replace("*", "").replace("`", "")
+    return re.sub(r"\s+", " ", cell).strip()
+
+
+def tables(body: str) -> list[list[list[str]]]:
+    """Every Markdown table of body outside fenced code, as rows of cleaned cells (header first, no rule)."""
+    out, current, fenced = [], None, False
+    for line in body.splitlines():
+        stripped = line.strip()
+        if stripped.startswith("```"):
+            fenced = not fenced
+        if not fenced and stripped.startswith("|"):
+            cells = [clean(c) for c in stripped.strip("|").split("|")]
+            if not all(re.fullmatch(r":?-+:?", c) for c in cells):
+                current = current if current is not None else []
+                current.append(cells)
+                continue
+            if current is not None:
+                continue
+        if current is not None:
+            out.append(current)
+            current = None
+    if current is not None:
+        out.append(current)
+    return out
+
+
+def prose(body: str) -> str:
+    return re.sub(r"\s+", " ", body.replace("**", ""))
+
+
+# ---------------------------------------------------------------- the checks
+
+@dataclass
+class Table:
+    name: str
+    section: str
+    header: tuple[str, ...]
+    rows: Callable[[], dict[str, list[str]]]
+    source: str
+    index: int = 0  # which of the section's tables with this header
+
+    def errors(self, readme: str) -> list[str]:
+        where = f"README section {self.section!r}, table ({' | '.join(self.header)})"
+        found = [t for t in tables(section(readme, self.section)) if tuple(t[0]) == self.header]
+        if len(found) <= self.index:
+            return [f"{where}: not found (table {self.index} with that header)"]
+        readme_rows = {r[0]: r[1:] for r in found[self.index][1:]}
+        expected = self.rows()
+        errors = [f"{where}: row {k!r} has no source in {self.source} (tie it in test_readme_results.CHECKS)"
+                  for k in readme_rows if k not in expected]
+        errors += [f"{where}: row {k!r} ({' | '.join(v)}) from {self.source} is missing"
+                   for k, v in expected.items() if k not in readme_rows]
+        for key, cells in expected.items():
+            got = readme_rows.get(key)
+            if got is None:
+                continue
+            if len(got) != len(cells):
+                errors.append(f"{where}, row {key!r}: {len(got)} cells, expected {len(cells)}")
+                continue
+            for column, want, have in zip(self.header[1:], cells, got):
+                if want != have:
+                    errors.append(f"{where}, row {key!r}, column {column!r}: README says {have!r}, "
+                                  f"{self.source} gives {want!r}")
+        return errors
+
+
+@dataclass
+class Text:
+    name: str
+    section: str
+    template: str
+    values: Callable[[], dict]
+    source: str
+
+    def errors(self, readme: str) -> list[str]:
+        want = re.sub(r"\s+", " ", self.template.format(**self.values()))
+        body = prose(section(readme, self.section))
+        if want in body:
+            return []
+        prefix = re.sub(r"\s+", " ", next(string.Formatter().parse(self.template))[0])
+        at = body.find(prefix) if prefix else -1
+        readme_says = body[at:at + len(want) + 20] if at >= 0 else f"(nothing starting with {prefix!r})"
+        return [f"README section {self.section!r}: expected {want!r} (from {self.source}); "
+                f"README says {readme_says!r}"]
+
+
+@dataclass
+class Claim:
+    name: str
+    check: Callable[[], str | None]
+    source: str
+
+    def errors(self, readme: str) -> list[str]:
+        why = self.check()
+        return [] if why is None else [f"{self.name} ({self.source}): {why}"]
+
+
+# ---------------------------------------------------------------- the files
+
+def f2(x: float) -> str:
+    return f"{x:.2f}"
+
+
+def pm(mean: float, std: float) -> str:
+    return f"{mean:.2f} +- {std:.2f}"
+
+
+def read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@lru_cache(maxsize=None)
+def config(study: str) -> dict:
+    return json.loads((RESULTS / study / "config.json").read_text())
+
+
+@lru_cache(maxsize=None)
+def summary(study: str) -> dict[str, tuple[float, float]]:
+    return {r["method"]: (float(r["final_test_return_mean"]), float(r["final_test_return_std"]))
+            for r in read_csv(RESULTS / study / "summary.csv")}
+
+
+def finals(study: str, method: str) -> list[float]:
+    """Each seed's final test return (runs/<method>/seed_<k>/result.json), in the config's seed order."""
+    return [json.loads((RESULTS / study / "runs" / method / f"seed_{s}" / "result.json").read_text())
+            ["final_test_return"] for s in config(study)["seeds"]]
+
+
+@lru_cache(maxsize=None)
+def metrics(study: str, method: str, seed: int) -> list[dict]:
+    return read_csv(RESULTS / study / "runs" / method / f"seed_{seed}" / "metrics.csv")
+
+
+def peak(study: str, method: str) -> str:
+    """The best point of the mean (over seeds) curve of test_return_ma: "-4.10 at 147k"."""
+    runs = [metrics(study, method, s) for s in config(study)["seeds"]]
+    steps = [int(r["step"]) for r in runs[0]]
+    curve = np.mean([[float(r["test_return_ma"]) for r in run] for run in runs], axis=0)
+    best = int(np.argmax(curve))
+    return f"{curve[best]:.2f} at {round(steps[best] / 1000)}k"
+
+
+def per_seed(study: str, method: str) -> str:
+    return ", ".join(f2(x) for x in finals(study, method))
+
+
+def study_rows(study: str, columns: tuple[str, ...], label: Callable[[str], str] = str) -> dict:
+    cells = {"final test reward": lambda m: pm(*summary(study)[m]), "per seed": lambda m: per_seed(study, m),
+             "peak of the mean curve": lambda m: peak(study, m)}
+    return {label(m): [cells[c](m) for c in columns] for m in summary(study)}
+
+
+@lru_cache(maxsize=None)
+def push_baselines() -> dict[tuple[str, float], dict]:
+    return {(r["defender_start"], float(r["d"])): r for r in read_csv(RESULTS / "push_baselines.csv")}
+
+
+@lru_cache(maxsize=None)
+def keep_baselines() -> dict[float, dict]:
+    return {float(r["mass"]): r for r in read_csv(RESULTS / "keep_baselines.csv")}
+
+
+@lru_cache(maxsize=None)
+def football_baselines() -> dict[tuple[str, str, str], dict]:
+    rows = read_csv(RESULTS / "football_baselines.csv")
+    return {(r["pool"], r["goalkeeper"], r["shooters"]): r for r in rows}
+
+
+def fb(pool: str, keeper: str, shooters: str, field: str) -> float:
+    return float(football_baselines()[pool, keeper, shooters][field])
+
+
+TEST_SHOOTERS = [f"pi_{i}" for i in range(3, 10)]
+POOL_KEEPERS = ("gk_0", "gk_5", "gk_9")
+
+
+def diversity(pool_dir: str) -> dict[tuple[str, str], float]:
+    return {(r["shooter"], r["goalkeeper"]): float(r["goal_rate"])
+            for r in read_csv(RESULTS / pool_dir / "diversity.csv")}
+
+
+def diversity_rows(pool_dir: str) -> dict:
+    rates = diversity(pool_dir)
+    keepers = list(dict.fromkeys(k for _, k in rates))
+    return {f"pi_{i} ({'train' if i < 3 else 'test'})": [f2(rates[f"pi_{i}", k]) for k in keepers]
+            for i in range(10)}
+
+
+def report(pool_dir: str) -> dict:
+    return json.loads((RESULTS / pool_dir / "report.json").read_text())
+
+
+def keep_mds() -> tuple[list[str], np.ndarray, list[float]]:
+    d = json.loads((RESULTS / "keep" / "mds_distances.json").read_text())
+    return d["opponents"], np.array(d["centroid_distances"]), d["spread"]
+
+
+def keep_pair(a: str, b: str) -> str:
+    names, dist, _ = keep_mds()
+    return f"{dist[names.index(a), names.index(b)]:.4f}"
+
+
+def representation_use(name: str) -> list[dict]:
+    return read_csv(RESULTS / name)
+
+
+def loss(row: dict, which: str) -> float:
+    """How much freezing the representation costs (positive: the frozen policy is worse)."""
+    return float(row[which]) - float(row[f"{which}_frozen_z"])
+
+
+def last_entropies(study: str) -> list[float]:
+    cfg = config(study)
+    return [float(metrics(study, m, s)[-1]["charts/entropy"]) for m in cfg["methods"] for s in cfg["seeds"]]
+
+
+def timing(study: str) -> dict:
+    rows = read_csv(RESULTS / study / "timing.csv")
+    return {"wall_s": float(rows[-1]["wall_s"]), "runs": int(rows[-1]["runs_finished"])}
+
+
+def _push_text_values() -> dict:
+    means = {m: v[0] for m, v in summary("push").items()}
+    gaps = [means["dpiqn"] - v for m, v in means.items() if m != "dpiqn"]
+    b = push_baselines()["target", 0.5]
+    mds = json.loads((RESULTS / "push" / "mds_distances.json").read_text())
+    uniform = [v[0] for v in summary("push_uniform_start").values()]
+    return {"gap_lo": min(gaps), "gap_hi": max(gaps), "random": float(b["random"]),
+            "constant": float(b["best_constant"]), "constant_action": b["best_constant_action"],
+            "head": float(b["head_for_target"]),
+            "mds": ", ".join(f"{v:.2f} ({k})" for k, v in sorted(mds.items(), key=lambda kv: kv[1])),
+            "uniform_lo": min(uniform), "uniform_hi": max(uniform),
+            "d2max": pm(*summary("push_uniform_start_d2max")["dqn+mpr-nors"]),
+            "minutes": timing("push")["wall_s"] / 60}
+
+
+def _push_baseline_beats_learners() -> str | None:
+    head = float(push_baselines()["target", 0.5]["head_for_target"])
+    best = max(v[0] for v in summary("push").values())
+    return None if head > best else f"head_for_target {head} does not beat the best learner's mean {best}"
+
+
+def _keep_text_values() -> dict:
+    s, b = summary("keep"), keep_baselines()[0.1]
+    use = {(r["method"], int(r["seed"])): r for r in representation_use("keep_representation_use.csv")}
+    nors = [r for (m, _), r in use.items() if m == "ppo+mpr-nors"]
+    rs0 = use["ppo+mpr-rs", 0]
+    d2max = representation_use("keep_d2max_representation_use.csv")
+    best_seed = max(((m, k, x) for m in s for k, x in enumerate(finals("keep", m))), key=lambda t: t[2])
+    names, dist, spread = keep_mds()
+    upper = dist[np.triu_indices(len(dist), 1)]
+    return {"nothing": float(b["nothing"]), "feedback": float(b["feedback"]), "oracle": float(b["oracle"]),
+            "gap": float(b["oracle"]) - float(b["feedback"]),
+            "ppo_nors": abs(s["ppo"][0] - s["ppo+mpr-nors"][0]),
+            "best_run": best_seed[2], "best_run_seed": best_seed[1],
+            "nors_test": max(loss(r, "test") for r in nors),
+            "nors_train": max(loss(r, "train") for r in nors),
+            "rs0_test": loss(rs0, "test"), "rs0_train": loss(rs0, "train"),
+            "rs0_train_z": float(rs0["train"]), "rs0_frozen": float(rs0["train_frozen_z"]),
+            "d2max_lo": min(loss(r, "test") for r in d2max), "d2max_hi": max(loss(r, "test") for r in d2max),
+            "d2max": pm(*summary("keep_d2max")["ppo+mpr-nors"]), "ppo": pm(*s["ppo"]),
+            "d2max_minutes": timing("keep_d2max")["wall_s"] / 60, "minutes": timing("keep")["wall_s"] / 60,
+            "seconds": timing("keep")["wall_s"],
+            "mds_lo": upper.min(), "mds_hi": upper.max(), "spread_lo": min(spread), "spread_hi": max(spread),
+            "p45_0": keep_pair("(45,1,0.5)", "(0,1,0.3)"), "pm45_0": keep_pair("(-45,1,0.5)", "(0,1,0.3)"),
+            "pm45_m90": keep_pair("(-45,1,0.5)", "(-90,1.5,0.7)"),
+            "p90_45": keep_pair("(90,1,0.4)", "(45,1,0.5)"), "p90_170": keep_pair("(90,1,0.4)", "(170,2,1)"),
+            "p01_m45": keep_pair("(0,1,1)", "(-45,1,0.5)"), "p01_0": keep_pair("(0,1,1)", "(0,1,0.3)")}
+
+
+def _d2max_better_in_every_seed() -> str | None:
+    worse = [k for k, (a, b) in enumerate(zip(finals("keep_d2max", "ppo+mpr-nors"), finals("keep", "ppo")))
+             if a <= b]
+    return None if not worse else f"d2-normalised MPR-NoRS is not better than PPO in seeds {worse}"
+
+
+def _football_rows() -> dict:
+    rows = study_rows("football_v2", ("final test reward", "per seed"))
+    for keeper, label in (("idle", "stands still (idle)"), ("random", "uniformly random")):
+        per = ", ".join(f2(fb("v2", keeper, s, "reward_per_episode")) for s in TEST_SHOOTERS)
+        rows[f"fixed, not learned: {label}"] = [f2(fb("v2", keeper, "pi_3..pi_9", "reward_per_episode")),
+                                                f"per test shooter pi_3 .. pi_9: {per}"]
+    return rows
+
+
+def _football_text_values() -> dict:
+    cfg, s = config("football_v2"), summary("football_v2")
+    ppo = cfg["ppo"]
+    rows = [football_baselines()["v2", k, "pi_3..pi_9"] for k in ("idle", "random", *POOL_KEEPERS)]
+    per_episode = [int(r["rounds"]) / int(r["episodes"]) for r in rows]
+    seeds = [x for m in s for x in finals("football_v2", m)]
+    mds = json.loads((RESULTS / "football_v2" / "mds_distances.json").read_text())
+    dist = np.array(mds["centroid_distances"])
+    upper = dist[np.triu_indices(len(dist), 1)]
+    first = summary("football")
+    more = {m: float(metrics("football_more_updates", m, 0)[-1]["charts/entropy"])
+            for m in ("ppo", "ppo+mpr-nors")}
+    ent = last_entropies("football_v2")
+    best = max(s, key=lambda m: s[m][0])
+    return {"entropy_coef": ppo["entropy_coef"], "buffer": ppo["buffer_episodes"],
+            "collections": ppo["buffer_episodes"] // cfg["num_envs"], "num_envs": cfg["num_envs"],
+            "updates": ppo["update_iterations"], "batch": ppo["minibatch_size"],
+            "enc_updates": ppo["encoder_updates"], "enc_batch": ppo["encoder_batch_size"],
+            "lr": f"{ppo['learning_rate']:g}".replace("0.0003", "3e-4"),
+            "steps": f"{cfg['total_steps']:,}", "test_every": f"{cfg['test_every']:,}",
+            "test_episodes": cfg["test_episodes"], "ma": cfg["moving_average"],
+            "ma_episodes": cfg["moving_average"] * cfg["test_episodes"],
+            "idle": fb("v2", "idle", "pi_3..pi_9", "reward_per_episode"),
+            "best": best, "best_mean": s[best][0],
+            "idle_lo": fb("v2", "idle", "pi_3..pi_9", "goals_per_round_min"),
+            "idle_hi": fb("v2", "idle", "pi_3..pi_9", "goals_per_round_max"),
+            "random_lo": fb("v2", "random", "pi_3..pi_9", "goals_per_round_min"),
+            "random_hi": fb("v2", "random", "pi_3..pi_9", "goals_per_round_max"),
+            "gk_lo": min(fb("v2", k, "pi_3..pi_9", "goals_per_round_min") for k in POOL_KEEPERS),
+            "gk_hi": max(fb("v2", k, "pi_3..pi_9", "goals_per_round_max") for k in POOL_KEEPERS),
+            "rounds_lo": min(per_episode), "rounds_hi": max(per_episode),
+            "ent_lo": min(ent), "ent_hi": max(ent), "runs": len(ent), "uniform": math.log(12),
+            "seed_lo": min(seeds), "seed_hi": max(seeds),
+            "mds_lo": upper.min(), "mds_hi": upper.max(),
+            "spread_lo": min(mds["spread"]), "spread_hi": max(mds["spread"]),
+            "first": ", ".join(f"{m} {pm(*first[m])}" for m in first),
+            "first_idle": fb("v1", "idle", "pi_3..pi_9", "reward_per_episode"),
+            "more_ppo": more["ppo"], "more_nors": more["ppo+mpr-nors"],
+            "more_ppo_r": summary("football_more_updates")["ppo"][0],
+            "more_nors_r": summary("football_more_updates")["ppo+mpr-nors"][0],
+            "minutes": timing("football_v2")["wall_s"] / 60, "late_runs": timing("football_v2")["runs"]}
+
+
+def _pool_text_values() -> dict:
+    v1, v2 = report("football_pool"), report("football_pool_v2")
+    rates1, rates2 = diversity("football_pool"), diversity("football_pool_v2")
+    idle1 = [x for (_, k), x in rates1.items() if k == "idle"]
+    idle2 = [x for (_, k), x in rates2.items() if k == "idle"]
+    moving2 = [x for (_, k), x in rates2.items() if k != "idle"]
+    pool = json.loads((RESULTS / "football_pool_v2" / "pool" / "pool.json").read_text())["pairs"].values()
+    entropy, goal = [p["final_shooter_entropy"] for p in pool], [p["final_goal_rate"] for p in pool]
+    wall = [p["wall_s"] for p in pool]
+    return {"v1_mean": v1["between_shooters_d2_mean"], "v1_lo": v1["between_shooters_d2_range"][0],
+            "v1_hi": v1["between_shooters_d2_range"][1], "v1_noise": v1["same_shooter_d2_mean"],
+            "v1_idle_lo": min(idle1), "v1_idle_hi": max(idle1),
+            "v2_mean": v2["between_shooters_d2_mean"], "v2_lo": v2["between_shooters_d2_range"][0],
+            "v2_hi": v2["between_shooters_d2_range"][1], "v2_noise": v2["same_shooter_d2_mean"],
+            "v2_ratio": v2["between_shooters_d2_mean"] / v2["same_shooter_d2_mean"],
+            "v1_ratio": v1["between_shooters_d2_mean"] / v1["same_shooter_d2_mean"],
+            "ent_lo": min(entropy), "ent_hi": max(entropy), "goal_lo": min(goal), "goal_hi": max(goal),
+            "wall_lo": min(wall), "wall_hi": max(wall),
+            "moving_lo": min(moving2), "moving_hi": max(moving2),
+            "idle_lo": min(idle2), "idle_hi": max(idle2)}
+
+
+def _pool_exceptions() -> str | None:
+    """The v2 sentence names the one (shooter, goalkeeper) pair scoring no more than against idle."""
+    rates = diversity("football_pool_v2")
+    below = sorted((s, k) for (s, k), x in rates.items() if k != "idle" and x <= rates[s, "idle"])
+    return None if below == [("pi_0", "gk_5")] else f"pairs scoring no more than against idle: {below}"
+
+
+PUSH, KEEP, FOOTBALL = "Results: Push", "Results: Keep", "Results: Football"
+CHOICES, POOL = "Choices where the paper is silent", "The shooter pool"
+
+CHECKS = [
+    # ---- Push
+    Table("push-table", PUSH, ("method", "final test reward"),
+          lambda: {**study_rows("push", ("final test reward",)),
+                   "scripted, not learned: head for the target and brake":
+                       [f2(float(push_baselines()["target", 0.5]["head_for_target"]))]},
+          "results/push/summary.csv, results/push_baselines.csv"),
+    Text("push-baselines", PUSH, "a uniformly random attacker scores {random:.1f}, the best constant action "
+         "({constant_action}) {constant:.1f}, and a scripted attacker that heads for the target and brakes "
+         "{head:.1f}, better than every learner", _push_text_values, "results/push_baselines.csv"),
+    Claim("push: the scripted attacker beats every learner", _push_baseline_beats_learners,
+          "results/push_baselines.csv, results/push/summary.csv"),
+    Text("push-gap", PUSH, "DPIQN is best, by {gap_lo:.1f} to {gap_hi:.1f} over the others",
+         _push_text_values,
+         "results/push/summary.csv"),
+    Text("push-mds", PUSH, "training centroids (`mds_distances.json`) are {mds}", _push_text_values,
+         "results/push/mds_distances.json"),
+    Text("push-uniform", PUSH, "every method ended at +{uniform_lo:.1f} to +{uniform_hi:.1f}",
+         _push_text_values,
+         "results/push_uniform_start/summary.csv"),
+    Text("push-uniform-d2max", PUSH, "MPR-NoRS scored {d2max}", _push_text_values,
+         "results/push_uniform_start_d2max/summary.csv"),
+    Text("push-wall", PUSH, "the log in `results/push.log`; {minutes:.0f} min on 2 cores", _push_text_values,
+         "results/push/timing.csv"),
+    Text("push-start", CHOICES, "heading straight for the target scores +{uniform:.1f} against an "
+         "MPE-started d = 0.5 defender but {target:.1f} against a guarding one",
+         lambda: {"uniform": float(push_baselines()["uniform", 0.5]["head_for_target"]),
+                  "target": float(push_baselines()["target", 0.5]["head_for_target"])},
+         "results/push_baselines.csv"),
+    # ---- Keep
+    Table("keep-table", KEEP, ("method", "final test reward", "per seed", "peak of the mean curve"),
+          lambda: {**study_rows("keep", ("final test reward", "per seed", "peak of the mean curve")),
+                   **study_rows("keep_d2max", ("final test reward", "per seed", "peak of the mean curve"),
+                                lambda m: f"{m}, d2 normalised (ablation, results/keep_d2max/)")},
+          "results/keep/, results/keep_d2max/ (summary.csv, runs/*/seed_*/result.json and metrics.csv)"),
+    Text("keep-baselines", KEEP, "doing nothing scores {nothing:.1f}, the best memoryless feedback law "
+         "{feedback:.1f}, a keeper that knows the pull and cancels it {oracle:.1f}.", _keep_text_values,
+         "results/keep_baselines.csv"),
+    Text("keep-tie", KEEP, "MPR-NoRS ties PPO ({ppo_nors:.2f} apart", _keep_text_values,
+         "results/keep/summary.csv"),
+    Text("keep-best-run", KEEP, "MPR-RS has the best single run ({best_run:.2f}, seed {best_run_seed})",
+         _keep_text_values, "results/keep/runs/*/seed_*/result.json"),
+    Text("keep-use-nors", KEEP, "MPR-NoRS loses at most {nors_test:.1f} on test and {nors_train:.2f} on the "
+         "training opponents", _keep_text_values, "results/keep_representation_use.csv"),
+    Text("keep-use-rs", KEEP, "MPR-RS seed 0 loses {rs0_test:.1f} on test and {rs0_train:.1f} on the "
+         "training opponents ({rs0_train_z:.2f} vs {rs0_frozen:.2f})", _keep_text_values,
+         "results/keep_representation_use.csv"),
+    Text("keep-use-d2max", KEEP, "freezing it costs {d2max_lo:.1f}-{d2max_hi:.1f} on the test opponents",
+         _keep_text_values, "results/keep_d2max_representation_use.csv"),
+    Text("keep-d2max", KEEP, "the final test reward is {d2max} against PPO's {ppo}: better in every seed",
+         _keep_text_values, "results/keep_d2max/summary.csv, results/keep/summary.csv"),
+    Claim("keep: d2-normalised MPR-NoRS better than PPO in every seed", _d2max_better_in_every_seed,
+          "results/keep*/runs/*/seed_*/result.json"),
+    Text("keep-d2max-wall", KEEP, "results/keep_d2max`, {d2max_minutes:.1f} min wall for 5 runs",
+         _keep_text_values,
+         "results/keep_d2max/timing.csv"),
+    Text("keep-mds", KEEP, "centroids {mds_lo:.4f}-{mds_hi:.4f} apart against a spread of {spread_lo:.4f}-"
+         "{spread_hi:.4f} around each", _keep_text_values, "results/keep/mds_distances.json"),
+    Text("keep-mds-pairs", KEEP, "(45, 1, 0.5) and (0, 1, 0.3) are the closest pair ({p45_0}); the unseen "
+         "(-45, 1, 0.5) lies nearest (0, 1, 0.3) ({pm45_0}) and (-90, 1.5, 0.7) ({pm45_m90}), between them, "
+         "as in the paper; (90, 1, 0.4) is nearest (45, 1, 0.5) ({p90_45}) but not near (170, 2, 1) "
+         "({p90_170}); (0, 1, 1) is nearest (-45, 1, 0.5) and (0, 1, 0.3) ({p01_m45}, {p01_0})",
+         _keep_text_values,
+         "results/keep/mds_distances.json"),
+    Table("keep-masses", CHOICES, ("ball mass", "doing nothing",
+                                   "best memoryless feedback law (force = -k x - c v, grid)",
+                                   "knowing and cancelling the pull"),
+          lambda: {label: [keep_baselines()[m][k] for k in ("nothing", "feedback", "oracle")]
+                   for m, label in ((1.0, "1 (MPE)"), (0.1, "0.1 (ours)"))},
+          "results/keep_baselines.csv"),
+    Text("keep-masses-gap", CHOICES, "so the {gap:.1f} between the feedback law and the oracle",
+         _keep_text_values,
+         "results/keep_baselines.csv"),
+    # ---- Football
+    Table("football-table", FOOTBALL, ("method", "final test reward", "per seed"), _football_rows,
+          "results/football_v2/ (summary.csv, runs/*/seed_*/result.json), results/football_baselines.csv"),
+    Text("football-ppo", FOOTBALL, "Appendix D's PPO ({updates} updates of batch {batch} and {enc_updates} "
+         "encoder updates of batch {enc_batch} per {num_envs} episodes, learning rate {lr}). Two settings "
+         "the paper does not give (`config.json`, `ppo`; `football_pool.football_ppo_config`): the "
+         "goalkeeper's policy loss has an entropy bonus of {entropy_coef:g} (`entropy_coef`; Keep's PPO has "
+         "none), and phi's episode buffer keeps the last {buffer} episodes (`buffer_episodes`, "
+         "{collections} collections of {num_envs}).", _football_text_values,
+         "results/football_v2/config.json"),
+    Text("football-protocol", FOOTBALL, "is tested every {test_every} steps on {test_episodes} episodes, one "
+         "against each test shooter pi_3 .. pi_9, with its most probable action. Final test reward = the "
+         "moving average of the last {ma} tests ({ma_episodes} episodes) at {steps} steps",
+         _football_text_values,
+         "results/football_v2/config.json"),
+    Text("football-idle", FOOTBALL, "A goalkeeper that stands still scores +{idle:.2f} per episode, above "
+         "every learned goalkeeper (the best, {best}, {best_mean:.2f}): it concedes "
+         "{idle_lo:.2f}-{idle_hi:.2f} goals a round against the test shooters, a uniformly random one "
+         "{random_lo:.2f}-{random_hi:.2f}, the pool's own goalkeepers {gk_lo:.2f}-{gk_hi:.2f} "
+         "({rounds_lo:.1f}-{rounds_hi:.1f} rounds an episode)",
+         _football_text_values, "results/football_baselines.csv, results/football_v2/summary.csv"),
+    Text("football-entropy", FOOTBALL, "the policy's entropy ends at {ent_lo:.2f}-{ent_hi:.2f} in all {runs} "
+         "runs, every method, of the uniform {uniform:.3f}", _football_text_values,
+         "results/football_v2/runs/*/seed_*/metrics.csv"),
+    Text("football-scatter", FOOTBALL, "the per-seed rewards scatter from {seed_lo:.1f} to +{seed_hi:.1f}",
+         _football_text_values, "results/football_v2/runs/*/seed_*/result.json"),
+    Text("football-mds", FOOTBALL, "the 10 shooters' centroids lie {mds_lo:.3f}-{mds_hi:.3f} apart against a "
+         "spread of {spread_lo:.3f}-{spread_hi:.3f} around each", _football_text_values,
+         "results/football_v2/mds_distances.json"),
+    Text("football-first-pool", FOOTBALL, "the same study gave {first}, with d2", _football_text_values,
+         "results/football/summary.csv"),
+    Text("football-first-idle", FOOTBALL, "standing still scored +{first_idle:.2f} per episode against that "
+         "pool's test shooters", _football_text_values, "results/football_baselines.csv"),
+    Text("football-more-updates", FOOTBALL, "the entropy falls to {more_ppo:.2f} (PPO) and {more_nors:.2f} "
+         "(PPO+MPR-NoRS), and the final test reward is {more_ppo_r:.2f} (PPO) and {more_nors_r:.2f} "
+         "(PPO+MPR-NoRS)", _football_text_values, "results/football_more_updates/"),
+    Text("football-wall", FOOTBALL, "then {late_runs} in {minutes:.0f} min, `timing.csv`",
+         _football_text_values,
+         "results/football_v2/timing.csv"),
+    # ---- the shooter pool
+    Table("pool-v1-table", POOL, ("shooter", "idle", "random", "gk_0", "gk_5", "gk_9"),
+          lambda: diversity_rows("football_pool"), "results/football_pool/diversity.csv", index=0),
+    Table("pool-v2-table", POOL, ("shooter", "idle", "random", "gk_0", "gk_5", "gk_9"),
+          lambda: diversity_rows("football_pool_v2"), "results/football_pool_v2/diversity.csv", index=1),
+    Text("pool-v1-idle", POOL, "against the idle goalkeeper from {v1_idle_lo:.2f} to {v1_idle_hi:.2f}",
+         _pool_text_values, "results/football_pool/diversity.csv"),
+    Text("pool-v1-d2", POOL, "d2 between different shooters is {v1_mean:.3f} on average (range {v1_lo:.3f}-"
+         "{v1_hi:.3f}), between two independent 6-episode samples of the same shooter {v1_noise:.3f}",
+         _pool_text_values, "results/football_pool/report.json"),
+    Text("pool-v2-d2", POOL, "d2 between different shooters is {v2_mean:.3f} on average (range {v2_lo:.3f}-"
+         "{v2_hi:.3f}) against a noise floor of {v2_noise:.3f} (two samples of one shooter), {v2_ratio:.1f}x "
+         "where the first pool had {v1_ratio:.2f}x", _pool_text_values,
+         "results/football_pool/report.json, results/football_pool_v2/report.json"),
+    Text("pool-v2-training", POOL, "The shooters' action entropy fell to {ent_lo:.2f}-{ent_hi:.2f} (of 2.40; "
+         "the first pool 2.33-2.38), and each scores {goal_lo:.2f}-{goal_hi:.2f} per round against its own "
+         "co-trained goalkeeper", _pool_text_values, "results/football_pool_v2/pool/pool.json"),
+    Text("pool-v2-wall", POOL, "{wall_lo:.0f}-{wall_hi:.0f} s per pair", _pool_text_values,
+         "results/football_pool_v2/pool/pool.json"),
+    Text("pool-v2-moving", POOL, "against the random and the pool's goalkeepers the v2 shooters score "
+         "{moving_lo:.2f}-{moving_hi:.2f} a round, against one that stands still {idle_lo:.2f}-{idle_hi:.2f}",
+         _pool_text_values, "results/football_pool_v2/diversity.csv"),
+    Claim("pool v2: pi_0 against gk_5 is the only pair below idle", _pool_exceptions,
+          "results/football_pool_v2/diversity.csv"),
+]
+
+
+# ---------------------------------------------------------------- the tests
+
+@pytest.mark.parametrize("check", CHECKS, ids=[c.name for c in CHECKS])
+def test_readme_figure_is_what_the_results_give(check):
+    errors = check.errors(README.read_text())
+    assert not errors, "README.md and results/ disagree:\n" + "\n".join(errors)
+
+
+def test_every_result_table_of_the_results_sections_is_checked():
+    """A new table in a results section must be tied to its files (an entry of CHECKS)."""
+    readme = README.read_text()
+    checked = {(c.section, c.header, c.index) for c in CHECKS if isinstance(c, Table)}
+    for title in (PUSH, KEEP, FOOTBALL, POOL):
+        seen: dict = {}
+        for t in tables(section(readme, title)):
+            header = tuple(t[0])
+            index = seen[header] = seen.get(header, -1) + 1
+            if title == POOL and header[0] != "shooter":
+                continue
+            assert (title, header, index) in checked, \
+                f"README section {title!r}: table ({' | '.join(header)}) is not tied to results/ in CHECKS"
+
+
+STUDIES = sorted(p.parent.name for p in RESULTS.glob("*/summary.csv") if (p.parent / "runs").is_dir())
+
+
+@pytest.mark.parametrize("study", STUDIES)
+def test_summary_is_the_population_std_of_the_runs(study):
+    """summary.csv = mean and population std (numpy's ddof=0) of runs/*/result.json, and each result.json's
+    final return = the last moving average of its metrics.csv."""
+    cfg = config(study)
+    for method, (mean, std) in summary(study).items():
+        values = finals(study, method)
+        assert mean == pytest.approx(np.mean(values), abs=1e-9), (study, method)
+        assert std == pytest.approx(np.std(values, ddof=0), abs=1e-9), (study, method)
+        for s, v in zip(cfg["seeds"], values):
+            assert float(metrics(study, method, s)[-1]["test_return_ma"]) == pytest.approx(v, abs=1e-6)
+
+
+def test_push_baselines_csv_is_what_the_bench_writes(tmp_path):
+    out = tmp_path / "push_baselines.csv"
+    subprocess.run([sys.executable, str(ROOT / "bench" / "push_baselines.py"), "--out", str(out)], check=True,
+                   capture_output=True, timeout=120)
+    fresh, committed = read_csv(out), read_csv(RESULTS / "push_baselines.csv")
+    assert [list(r) for r in fresh] == [list(r) for r in committed]
+    for a, b in zip(fresh, committed):
+        for k in a:
+            try:
+                assert float(a[k]) == pytest.approx(float(b[k]), abs=2e-3), (k, a, b)
+            except ValueError:
+                assert a[k] == b[k], (k, a, b)
+
+
+def test_football_baselines_csv_is_what_the_bench_writes(tmp_path):
+    out = tmp_path / "football_baselines.csv"
+    subprocess.run([sys.executable, str(ROOT / "bench" / "football_baselines.py"), "--out", str(out)],
+                   check=True, capture_output=True, timeout=60)
+    assert out.read_text() == (RESULTS / "football_baselines.csv").read_text()
+
+
+def test_the_checks_catch_an_edited_figure():
+    """The test of the test: a changed table cell, a changed row name and a changed sentence each fail."""
+    readme = README.read_text()
+    by_name = {c.name: c for c in CHECKS}
+    assert not by_name["push-table"].errors(readme)
+    edited = readme.replace("| dqn | -10.46 +- 0.46 |", "| dqn | -10.47 +- 0.46 |", 1)
+    assert edited != readme
+    errors = by_name["push-table"].errors(edited)
+    assert len(errors) == 1 and "row 'dqn', column 'final test reward'" in errors[0] and "-10.47" in errors[0]
+    renamed = readme.replace("| dqn+triplet | -11.56", "| dqn+triplets | -11.56", 1)
+    assert len(by_name["push-table"].errors(renamed)) == 2  # no source for the new name; the old one missing
+    changed = readme.replace("(idle) -21.7,", "(idle) -21.8,", 1)
+    assert changed != readme and "-21.7" in by_name["push-baselines"].errors(changed)[0]
