@@ -12,20 +12,36 @@
   <maintainer email="mpr_ros@example.com">mpr_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-sklearn</exec_depend>
-  <exec_depend>python3-tqdm</exec_depend>
   <!--
-    Also needed at run time, but deliberately not declared as rosdep keys: torch (exact CPU pin), pettingzoo,
-    mpe2, mcap and safetensors. Candidate keys would be python3-torch, python3-pettingzoo-pip, python3-mcap-pip,
-    but we could not verify they exist in rosdistro, and an unknown key makes `rosdep install` fail. This package
-    is installed with pip from requirements.txt (see scripts/venv.sh), which pins them exactly; torch must stay
-    at the 2.13.0 CPU wheel, which no distro package provides.
+    Run-time dependencies, each imported by mpr_ros/ or msg_bridge/, or (builtin_interfaces) read by them:
+    test/test_package.py derives this list from the code's imports and the bag schemas' packages, and fails
+    on a missing or an unused entry.
+  -->
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <!-- msg_bridge/bag/schema.py reads the installed .msg files of the recorded types and their dependencies
+       (std_msgs/Header and rosgraph_msgs/Clock hold builtin_interfaces/Time) and parses them with rosidl_adapter -->
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rosidl_adapter</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-sklearn</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!--
+    Also needed at run time, but deliberately not declared as rosdep keys: torch (exact CPU pin), gymnasium,
+    pettingzoo, safetensors, mcap, zstandard and lz4 (the bag chunks' compression), and for the optional
+    football extra gfootball (requirements-football.txt). Candidate keys would be python3-torch,
+    python3-pettingzoo-pip, python3-mcap-pip, but we could not verify they exist in rosdistro, and an unknown
+    key makes `rosdep install` fail. This package is installed with pip from requirements.txt (see
+    scripts/venv.sh), which pins them exactly (gymnasium comes with pettingzoo); torch must stay at the
+    2.13.0 CPU wheel, which no distro package provides. mpe2, POT, rosbags and mcap-ros2-support are for
+    the tests and benches only.
   -->
 
   <test_depend>python3-pytest</test_depend>

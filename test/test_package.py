@@ -3,9 +3,13 @@
 There is no `ros2` CLI in the pip-wheel stack, so the contract `ros2 run` relies on is checked directly:
 the ament index marker, share/mpr_ros/package.xml and the executable under lib/mpr_ros/.
 """
+import ast
+import functools
 import importlib
+import importlib.metadata
 import os
 from pathlib import Path
+import re
 import shutil
 import signal
 import subprocess
@@ -17,7 +21,82 @@ import xml.etree.ElementTree as ET
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-ROS_EXEC_DEPENDS = {'rclpy', 'std_msgs', 'sensor_msgs', 'rosgraph_msgs'}
+CODE = ('mpr_ros', 'msg_bridge')  # what the package installs: its run-time imports are the exec_depends
+
+# How each third-party module the code imports is installed. A ROS package is recognised by its wheel's
+# distribution (ros-<name>, the inner names of the ros-jazzy-* wheels) or by this list of known ROS
+# packages (for a ROS install without those wheels); it is its own rosdep key.
+KNOWN_ROS = {'rclpy', 'rcl_interfaces', 'ament_index_python', 'std_msgs', 'diagnostic_msgs', 'rosgraph_msgs',
+             'builtin_interfaces', 'rosidl_adapter', 'sensor_msgs', 'geometry_msgs', 'rosidl_runtime_py',
+             'rosbag2_py', 'launch', 'launch_ros', 'tf2_ros'}
+# Python libraries with a Debian rosdep key.
+DEBIAN_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'sklearn': 'python3-sklearn',
+               'matplotlib': 'python3-matplotlib', 'tqdm': 'python3-tqdm', 'yaml': 'python3-yaml'}
+# Deliberately pip-only (package.xml's comment says why and must name each; module -> pip name).
+PIP_ONLY = {'torch': 'torch', 'gymnasium': 'gymnasium', 'pettingzoo': 'pettingzoo', 'mpe2': 'mpe2',
+            'mcap': 'mcap', 'safetensors': 'safetensors', 'zstandard': 'zstandard', 'lz4': 'lz4',
+            'ot': 'POT', 'gfootball': 'gfootball', 'gfootball_engine': 'gfootball'}
+
+
+def code_imports(repo=REPO):
+    """{top-level module: files importing it} over every import (module level, in functions, in try) of
+    the installed packages, without the standard library and the packages themselves."""
+    out = {}
+    for top in CODE:
+        for path in sorted((repo / top).rglob('*.py')):
+            for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'), str(path))):
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    names = [node.module]
+                else:
+                    continue
+                for name in names:
+                    module = name.split('.')[0]
+                    if module not in sys.stdlib_module_names and module not in CODE:
+                        out.setdefault(module, set()).add(str(path.relative_to(repo)))
+    return out
+
+
+@functools.lru_cache(maxsize=None)
+def _distributions():
+    return importlib.metadata.packages_distributions()
+
+
+def is_ros(module):
+    dists = _distributions().get(module, [])
+    return module in KNOWN_ROS or 'ros-' + module.replace('_', '-') in dists
+
+
+def schema_packages():
+    """The ROS packages whose installed .msg files msg_bridge.bag reads for the recorded types' schemas
+    (the types and every dependency), and whose Python message classes it imports by name."""
+    from msg_bridge.bag.schema import message_definition
+    from msg_bridge.contract import TOPIC_TYPES
+    out = {}
+    for type_name in sorted(set(TOPIC_TYPES.values())):
+        text = message_definition(type_name)
+        for pkg in {type_name.split('/')[0], *re.findall(r'^MSG: (\w+)/', text, re.MULTILINE)}:
+            out.setdefault(pkg, set()).add(f'msg_bridge/bag/schema.py (schema of {type_name})')
+    return out
+
+
+def expected_exec_depends(imports):
+    """{rosdep key: why}, from the code's imports and the bag schemas; raises on an unclassified import."""
+    unclassified = sorted(m for m in imports if not is_ros(m) and m not in DEBIAN_KEYS and m not in PIP_ONLY)
+    assert not unclassified, (
+        'imports that test/test_package.py does not know how to install: '
+        + '; '.join(f'{m} ({", ".join(sorted(imports[m]))})' for m in unclassified)
+        + '. Classify each: a ROS package (KNOWN_ROS), a Debian key (DEBIAN_KEYS, and an exec_depend in '
+          'package.xml) or pip-only (PIP_ONLY, and named in package.xml\'s comment).')
+    keys = {}
+    for module, files in imports.items():
+        key = module if is_ros(module) else DEBIAN_KEYS.get(module)
+        if key:
+            keys.setdefault(key, set()).update(f'import {module} in {f}' for f in files)
+    for pkg, why in schema_packages().items():
+        keys.setdefault(pkg, set()).update(why)
+    return keys
 
 
 def _colcon():
@@ -108,17 +187,55 @@ def test_package_xml():
     assert root.findtext('version') == '0.1.0'
     assert root.findtext('license') == 'Apache-2.0'
     assert root.findtext('export/build_type') == 'ament_python'
-    exec_depends = {e.text.strip() for e in root.findall('exec_depend')}
-    assert ROS_EXEC_DEPENDS <= exec_depends, ROS_EXEC_DEPENDS - exec_depends
     assert 'python3-pytest' in {e.text.strip() for e in root.findall('test_depend')}
 
 
-@pytest.mark.parametrize('pkg', sorted(ROS_EXEC_DEPENDS))
+def test_exec_depends_are_what_the_code_imports():
+    """package.xml's exec_depends = the rosdep keys of mpr_ros/'s and msg_bridge/'s imports (ROS packages
+    and Debian python3-* keys) plus the packages of the bag schemas: nothing missing, nothing unused."""
+    declared = {e.text.strip() for e in _package_xml().findall('exec_depend')}
+    expected = expected_exec_depends(code_imports())
+    missing = sorted(set(expected) - declared)
+    unused = sorted(declared - set(expected))
+    assert not missing and not unused, (
+        'package.xml does not match the code:\n'
+        + ''.join(f'  missing <exec_depend>{k}</exec_depend>: {"; ".join(sorted(expected[k]))}\n'
+                  for k in missing)
+        + ''.join(f'  unused <exec_depend>{k}</exec_depend>: nothing in {" or ".join(CODE)} imports it\n'
+                  for k in unused))
+
+
+def test_pip_only_imports_are_named_in_package_xml():
+    """Each pip-only module the code imports is named in package.xml's comment on the undeclared deps."""
+    comments = ' '.join(re.findall(r'<!--(.*?)-->', (REPO / 'package.xml').read_text(), re.DOTALL))
+    unnamed = sorted({PIP_ONLY[m] for m in code_imports() if m in PIP_ONLY
+                      and not re.search(rf'\b{re.escape(PIP_ONLY[m])}\b', comments)})
+    assert not unnamed, f'package.xml\'s comment on the pip-only dependencies does not name {unnamed}'
+
+
+def _ros_exec_depends():
+    root = _package_xml()
+    keys = (e.text.strip() for e in root.findall('exec_depend'))
+    return sorted(k for k in keys if not k.startswith('python3-'))
+
+
+@pytest.mark.parametrize('pkg', _ros_exec_depends())
 def test_ros_exec_depend_importable(pkg):
     """Each ROS package named in exec_depend imports in this venv (message packages via their .msg)."""
-    exec_depends = {e.text.strip() for e in _package_xml().findall('exec_depend')}
-    assert pkg in exec_depends
-    importlib.import_module(pkg if pkg == 'rclpy' else pkg + '.msg')
+    importlib.import_module(pkg + '.msg' if pkg.endswith(('_msgs', '_interfaces')) else pkg)
+
+
+def test_the_derivation_catches_a_new_import(tmp_path):
+    """The test of the test: a new ROS import shows up as a missing key, an unknown one as unclassified."""
+    for top in CODE:
+        shutil.copytree(REPO / top, tmp_path / top, ignore=shutil.ignore_patterns('__pycache__', 'data'))
+    probe = tmp_path / 'mpr_ros' / 'probe.py'
+    probe.write_text('def f():\n    from sensor_msgs.msg import Image\n    import yaml.constructor\n')
+    keys = expected_exec_depends(code_imports(tmp_path))
+    assert 'sensor_msgs' in keys and 'import sensor_msgs in mpr_ros/probe.py' in keys['sensor_msgs']
+    probe.write_text('import requests\n')
+    with pytest.raises(AssertionError, match=r'requests \(mpr_ros/probe.py\).*Classify'):
+        expected_exec_depends(code_imports(tmp_path))
 
 
 def test_installed_encoder_node_starts_and_publishes(install):
