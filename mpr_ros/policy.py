@@ -5,6 +5,7 @@ The encoder and agent nodes are thin wrappers around these functions.
 """
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from mpr_ros.envs.football import GOALKEEPER_ACTION_LABELS
 from mpr_ros.learners.dqn import DQN, DQNConfig
 from mpr_ros.learners.ppo import PPO, PPOConfig
 from mpr_ros.methods import get_method
-from mpr_ros.simulation import env_spec
+from mpr_ros.simulation import Simulation, env_spec, evaluate_in_process
 
 SHIPPED_CHECKPOINT = Path(__file__).resolve().parent / "data" / "push_mpr_nors.safetensors"
 """The small checkpoint the package ships (mpr_ros/data/README.md says how it was made)."""
@@ -140,3 +141,47 @@ class EpisodeEncoder:
             return None
         label, dist = nearest_opponent(z, self.references, self.labels, np.inf)
         return Reading(label, dist, dist > self.novelty_threshold)
+
+
+def majority(readings: dict, last_step: int, window: int) -> tuple[str | None, int, int, float | None]:
+    """The launcher's per-episode readout: (readout, votes, readings counted, mean distance) over the
+    readings {step: (label or "unknown", distance)} of steps last_step-window+1..last_step."""
+    steps = [s for s in sorted(readings) if last_step - window < s <= last_step]
+    if not steps:
+        return None, 0, 0, None
+    counts = Counter(readings[s][0] for s in steps)
+    top = max(counts.values())
+    # ties go to the label read most recently
+    best = next(readings[s][0] for s in reversed(steps) if counts[readings[s][0]] == top)
+    dist = sum(readings[s][1] for s in steps) / len(steps)
+    return best, counts[best], len(steps), dist
+
+
+def readings_in_process(learner: DQN | PPO, metadata: dict, sim: Simulation, episodes: int,
+                        novelty_threshold: float | None = None, epsilon: float = 0.0
+                        ) -> tuple[list[str], list[dict[int, Reading]]]:
+    """(each episode's opponent label, its {step: Reading}) for ``episodes`` episodes in ``sim``: the
+    encoder_node's nearest_opponent stream, computed as evaluate_in_process plays (the graph publishes
+    the same)."""
+    encoder = EpisodeEncoder(learner, metadata, novelty_threshold)
+    opponents: list[str] = []
+    readings: list[dict[int, Reading]] = []
+
+    def observe(episode: int, opponent: str, step: int, z: np.ndarray) -> None:
+        if episode == len(readings):
+            opponents.append(opponent)
+            readings.append({})
+        readings[episode][step] = encoder.nearest(z)
+
+    evaluate_in_process(learner, sim, episodes, epsilon, observe=observe)
+    return opponents, readings
+
+
+def episode_readouts(readings: list[dict[int, Reading]], window: int = 10) -> list[str | None]:
+    """Each episode's readout as the launcher prints it: the majority message (label, or "unknown" when
+    novel) over the episode's last ``window`` steps."""
+    out = []
+    for episode in readings:
+        messages = {t: ("unknown" if r.novel else r.opponent, r.distance) for t, r in episode.items()}
+        out.append(majority(messages, max(messages, default=0), window)[0])
+    return out

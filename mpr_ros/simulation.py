@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -311,26 +311,30 @@ def make_actor(learner: dqn.DQN | ppo.PPO) -> dqn.Actor | ppo.Actor:
 
 
 def evaluate_in_process(learner, sim: Simulation, episodes: int, epsilon: float = 0.0,
-                        rng: np.random.Generator | None = None) -> list[float]:
+                        rng: np.random.Generator | None = None,
+                        observe: Callable[[int, str, int, np.ndarray], None] | None = None) -> list[float]:
     """Returns of ``episodes`` episodes of ``learner`` (a DQN on Push, a PPO on Keep or Football) in
     ``sim``, one phi step per observation.
 
     Exactly what the graph computes: the encoder steps phi once per observation (float32), the agent acts on
     the observation and that representation (PPO: the policy's mean, clipped to the action bound, or its
     most probable discrete action; epsilon applies to DQN only); returns are float sums in step order.
+    ``observe(episode, opponent, step, z)`` sees each representation as the encoder would publish it.
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     stepper = make_stepper(learner.phi) if learner.phi is not None else None
     actor = make_actor(learner)
     returns = []
     for _ in range(episodes):
-        _, _, obs = sim.start_episode()
+        _, opponent, obs = sim.start_episode()
         state, total = None, 0.0
         for t in range(sim.episode_length + 1):
             obs32 = np.asarray(obs, dtype=np.float32)
             z = None
             if stepper is not None:
                 z, state = stepper.step(obs32, state)
+                if observe is not None:
+                    observe(len(returns), opponent, t, z)
             if t == sim.episode_length:
                 break
             action = actor.act(obs32, z, epsilon, rng)

@@ -4,6 +4,7 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
+from thresholds import threshold
 
 from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
 from mpr_ros.envs import push
@@ -29,10 +30,13 @@ def episodes():
     return push_episodes(50, seed=2)
 
 
+FIT_CONFIG = FitConfig(epochs=100, batch_size=32, hidden_size=64, learning_rate=3e-3, seed=0)
+
+
 @pytest.fixture(scope="module")
 def fitted(episodes):
     torch.set_num_threads(1)
-    return fit(episodes, FitConfig(epochs=100, batch_size=32, hidden_size=64, learning_rate=3e-3, seed=0))
+    return fit(episodes, FIT_CONFIG)
 
 
 def test_fit_raises_rank_correlation_with_d2_and_lowers_the_loss(fitted):
@@ -43,12 +47,11 @@ def test_fit_raises_rank_correlation_with_d2_and_lowers_the_loss(fitted):
     assert fitted.d2.shape == (4, 4) and np.allclose(fitted.d2, fitted.d2.T)
     assert np.all(np.diag(fitted.d2) == 0)
     assert np.all(fitted.d2[~np.eye(4, dtype=bool)] > 0)
-    # the fresh phi's embedding distances barely rank pairs by d2; the fitted one's do, on these episodes
-    # (measured: 0.071 -> 0.146, eval loss 0.00169 -> 0.00093; d2 between the defenders is only 0.01-0.1)
-    assert fitted.correlations[0] < 0.1
-    assert fitted.correlations[-1] > 0.12
-    assert np.mean(fitted.correlations[-10:]) > fitted.correlations[0] + 0.04
-    assert fitted.eval_losses[-1] < 0.75 * fitted.eval_losses[0]
+    # the metric loss on held-out episodes falls; the threshold comes from 12 seeds of this fit, and a
+    # frozen phi falls below it (results/test_distributions/). The rank correlation with d2 rises in every
+    # seed too, but from 0.05 to 0.56, too widely to assert
+    reduction = 1.0 - fitted.eval_losses[-1] / fitted.eval_losses[0]
+    assert reduction >= threshold("fit_push", "eval_loss_reduction"), fitted.eval_losses
     assert fitted.reference_representations.shape == (4, 32)
 
 

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 from football_helpers import damaged_pool, make_pool, needs_gfootball
+from thresholds import threshold
 
 from mpr_ros import football_pool
 from mpr_ros.checkpoint import CheckpointError
@@ -21,11 +22,13 @@ def pool(tmp_path_factory):
     return make_pool(tmp_path_factory.mktemp("pool"), range(football_pool.POOL_SIZE))
 
 
-def test_discrete_ppo_learns_a_contextual_choice():
-    """The categorical policy learns to pick the action its one-hot observation names (chance: 1/4)."""
-    torch.manual_seed(0)
-    rng = np.random.default_rng(0)
-    cfg = PPOConfig(update_iterations=20, minibatch_size=256, entropy_coef=0.01)
+def categorical_accuracy(seed: int, broken: bool = False) -> float:
+    """The categorical policy learns to pick the action its one-hot observation names (chance: 1/4): its
+    greedy accuracy after 40 updates. broken: learning rate 0."""
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    cfg = PPOConfig(update_iterations=20, minibatch_size=256, entropy_coef=0.01,
+                    learning_rate=0.0 if broken else PPOConfig.learning_rate)
     learner = PPO(4, 4, 4, None, get_method("ppo"), cfg)
     horizon, n = 5, 64
 
@@ -41,7 +44,14 @@ def test_discrete_ppo_learns_a_contextual_choice():
 
     for _ in range(40):
         learner.update(play()[0], rng)
-    assert play(deterministic=True)[1] > 0.9
+    return float(play(deterministic=True)[1])
+
+
+def test_discrete_ppo_learns_a_contextual_choice():
+    """The threshold comes from 20 seeds; a learning rate of 0 falls below it
+    (results/test_distributions/)."""
+    accuracy = categorical_accuracy(0)
+    assert accuracy >= threshold("ppo_categorical", "greedy_accuracy"), accuracy
 
 
 @needs_gfootball

@@ -3,7 +3,6 @@
 Each graph gets its own ROS_DOMAIN_ID (localhost discovery only). A listener node in the pytest process
 collects episode_end events and the nodes' diagnostics; the planner probe is a separate process.
 """
-from collections import Counter
 import json
 import os
 from pathlib import Path
@@ -20,12 +19,14 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, String
 import torch
+from readouts import push_readout_stats
+from thresholds import threshold
 
 from msg_bridge.contract import (checkpoint_announcement, episode_event, pack_step, parse_counters,
                                  parse_episode_event)
 from msg_bridge.qos import DIAGNOSTICS_QOS, EVENT_QOS, LATCHED_QOS, STEP_QOS
 from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
-from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
+from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner, readings_in_process
 from mpr_ros.simulation import Simulation, evaluate_in_process
 from mpr_ros.envs.push import EGO_OBS_LABELS
 
@@ -211,15 +212,28 @@ def test_planner_receives_representation_and_nearest_opponent(default_graph):
     for _, _, message, opponent, distance, novel in nearest:
         assert opponent in known and distance >= 0
         assert message == ("unknown" if novel else opponent)
-    # d = 0.5 lies between d = 0.3 and d = 0.75, as in the study's MDS: the nearest known opponent over
-    # each episode's last 10 steps (the monitor's readout) is one of the two in 15 of these 20 episodes
-    # (in process, 86 of 100; two of the four labels by chance: 10 of 20)
-    last = {}
-    for episode, step, _, opponent, _, _ in nearest:
-        if step >= 16:
-            last.setdefault(episode, []).append(opponent)
-    readouts = [Counter(ops).most_common(1)[0][0] for ops in last.values()]
-    assert sum(r in ("d=0.3", "d=0.75") for r in readouts) >= 14, readouts
+    # the graph's readings are the checkpoint's readings in process, step by step
+    learner, meta = load_learner(SHIPPED_CHECKPOINT)
+    _, expected = readings_in_process(learner, meta, Simulation("push", "0.5", 0), EPISODES)
+    got = {(episode, step): (opponent, distance, novel)
+           for episode, step, _, opponent, distance, novel in nearest}
+    for episode, readings in enumerate(expected):
+        for step, r in readings.items():
+            opponent, distance, novel = got[(episode, step)]
+            assert (opponent, novel) == (r.opponent, r.novel), (episode, step)
+            assert distance == pytest.approx(r.distance, rel=1e-6), (episode, step)
+
+
+def test_shipped_checkpoint_places_the_unseen_opponent_between_its_neighbours():
+    """d = 0.5 lies between d = 0.3 and d = 0.75, as in the study's MDS: most episodes against it read as one
+    of the two, and the training defenders are named far above chance. In process, which the graph equals
+    (above); thresholds from 20 seeds of episodes, where a zeroed phi (a constant readout) and a
+    re-initialised one fall below the balanced accuracy's (results/test_distributions/)."""
+    torch.set_num_threads(1)
+    learner, meta = load_learner(SHIPPED_CHECKPOINT)
+    stats = push_readout_stats(learner, meta, seed=0)
+    assert stats["neighbour_readouts"] >= threshold("graph_readout", "neighbour_readouts"), stats
+    assert stats["balanced_accuracy"] >= threshold("graph_readout", "balanced_accuracy"), stats
 
 
 def test_graph_in_a_namespace_with_overrides(tmp_path):

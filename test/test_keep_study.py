@@ -2,10 +2,13 @@
 command line behave as for Push."""
 import csv
 import json
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from thresholds import threshold
 
 from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs import keep
@@ -46,18 +49,27 @@ def load(path):
     return learner, meta
 
 
-def test_ppo_mpr_beats_a_zero_force_keeper_against_random_test_opponents(tmp_path):
-    """Learning test: PPO+MPR-NoRS, fixed seed, about a minute on 2 cores."""
-    cfg = StudyConfig.for_env("keep", methods=("ppo+mpr-nors",), seeds=(0,), total_steps=96_000)
-    train_run(cfg, "ppo+mpr-nors", 0, tmp_path)
-    learner, meta = load(tmp_path / "runs" / "ppo+mpr-nors" / "seed_0" / "checkpoint.safetensors")
-    learned, zero = evaluate(learner), evaluate(None)
-    # doing nothing leaves the ball circling the puller's target: about -28 per episode; the README's best
-    # memoryless feedback law scores -4.7, cancelling the pull exactly -0.1
-    assert learned > zero + 15.0, (learned, zero)
+def learned_minus_zero(seed: int, out=None, broken: bool = False) -> float:
+    """PPO+MPR-NoRS after 96,000 steps against random test opponents, minus the zero-force keeper (300
+    episodes each). broken: learning rates 0, so no network ever changes."""
+    ppo = PPOConfig(learning_rate=0.0, encoder_learning_rate=0.0) if broken else PPOConfig()
+    cfg = StudyConfig.for_env("keep", methods=("ppo+mpr-nors",), seeds=(seed,), total_steps=96_000, ppo=ppo)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(out or tmp)
+        train_run(cfg, "ppo+mpr-nors", seed, out)
+        learner, meta = load(out / "runs" / "ppo+mpr-nors" / f"seed_{seed}" / "checkpoint.safetensors")
     d2 = np.asarray(meta["d2"])
     assert d2.shape == (4, 4) and np.all(d2[~np.eye(4, dtype=bool)] > 0)
     assert len(meta["reference_representations"]) == 4
+    return evaluate(learner) - evaluate(None)
+
+
+def test_ppo_mpr_beats_a_zero_force_keeper_against_random_test_opponents(tmp_path):
+    """Learning test: PPO+MPR-NoRS, about a minute on 2 cores. Doing nothing leaves the ball circling the
+    puller's target (about -28 per episode); the threshold comes from 12 seeds of this run, and frozen
+    learning rates fall below it (results/test_distributions/)."""
+    gain = learned_minus_zero(0, tmp_path)
+    assert gain >= threshold("keep_learning", "learned_minus_zero"), gain
 
 
 @pytest.mark.parametrize("method", ["ppo", "ppo+mpr-rs", "ppo+actpred", "ppo+triplet"])

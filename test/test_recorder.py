@@ -20,6 +20,9 @@ from rclpy.node import Node
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import String
+import torch
+from readouts import push_readout_stats
+from thresholds import threshold
 
 from msg_bridge.bag import BagReader
 from msg_bridge.bag.episodes import read_bag
@@ -27,7 +30,7 @@ from msg_bridge.contract import TOPIC_TYPES
 from msg_bridge.qos import LATCHED_QOS
 from mpr_ros.fit import FitConfig
 from mpr_ros.nodes.trainer_node import fit_from_bags
-from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
+from mpr_ros.policy import SHIPPED_CHECKPOINT, episode_readouts, load_learner, readings_in_process
 from mpr_ros.simulation import Simulation, evaluate_in_process
 
 REPO = Path(__file__).resolve().parents[1]
@@ -176,7 +179,15 @@ def test_offline_training_from_sample_bags_drives_the_graph(tmp_path):
     assert report["opponents"] == ["d=0.1", "d=0.3", "d=0.75", "d=1"]
     assert sum(report["held_out_nearest"]["d=0.5"].values()) == 10  # bags/push_test, held out
     assert len(report["correlations"]) == 41 and sum(line.startswith("epoch ") for line in lines) == 40
-    assert report["correlations"][-1] > 0.8  # measured 0.94 (0.41 for the start checkpoint)
+    # the fitted phi ranks the bags' opponent pairs by d2 and names the training defenders above chance (in
+    # process, 400 episodes); thresholds from 12 fit seeds, where a frozen fit falls below the correlation's
+    # and a zeroed phi below the balanced accuracy's (results/test_distributions/). How often it reads
+    # d = 0.5 as d = 0.3 or d = 0.75 varies too much between fits (126-185 of 200) to assert.
+    assert report["correlations"][-1] >= threshold("offline_fit", "final_correlation"), report["correlations"]
+    torch.set_num_threads(1)  # as the nodes run phi
+    learner, meta = load_learner(out)
+    stats = push_readout_stats(learner, meta, seed=0)
+    assert stats["balanced_accuracy"] >= threshold("offline_fit", "balanced_accuracy"), stats
     episodes = 8
     proc = subprocess.run([sys.executable, "-m", "mpr_ros.launch", "--checkpoint", str(out), "--opponents",
                            "test", "--episodes", str(episodes), "--seed", "0"], cwd=REPO, env=_env(),
@@ -186,12 +197,9 @@ def test_offline_training_from_sample_bags_drives_the_graph(tmp_path):
     readouts = re.findall(r"\[monitor\] episode (\d+) vs d=0.5: return (\S+), nearest known opponent (\S+)",
                           proc.stdout)
     assert [int(e) for e, _, _ in readouts] == list(range(episodes))
-    assert {r for _, _, r in readouts} <= {"d=0.1", "d=0.3", "d=0.75", "d=1", "unknown"}
-    # as in the study, d = 0.5 reads as its neighbours d = 0.3 or d = 0.75: measured 7 of these 8 episodes
-    # (85 of 100 in process; two of the four labels by chance: 4 of 8)
-    assert sum(r in ("d=0.3", "d=0.75") for _, _, r in readouts) >= 6, readouts
-    # the graph acts exactly as the checkpoint does in process
-    learner, _ = load_learner(out)
+    # the graph reads and acts exactly as the checkpoint does in process
+    _, readings = readings_in_process(learner, meta, Simulation("push", "test", 0), episodes)
+    assert [r for _, _, r in readouts] == episode_readouts(readings)
     reference = evaluate_in_process(learner, Simulation("push", "test", 0), episodes)
     assert [float(r) for _, r, _ in readouts] == pytest.approx(reference, abs=5e-4)
 

@@ -3,10 +3,13 @@ import csv
 import json
 import subprocess
 import sys
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from thresholds import threshold
 
 from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs import push
@@ -31,20 +34,29 @@ def evaluate(learner, d, episodes=200, seed=123):
     return float(played.returns.mean())
 
 
-def test_mpr_nors_beats_a_random_ego_against_the_unseen_opponent(tmp_path):
-    """Learning test: DQN+MPR-NoRS, fixed seed, a couple of minutes on 2 cores."""
-    cfg = StudyConfig(methods=("dqn+mpr-nors",), seeds=(0,), total_steps=12_000)
-    train_run(cfg, "dqn+mpr-nors", 0, tmp_path)
-    tensors, meta = load_checkpoint(tmp_path / "runs" / "dqn+mpr-nors" / "seed_0" / "checkpoint.safetensors")
+def learned_minus_random(seed: int, out=None, broken: bool = False) -> float:
+    """DQN+MPR-NoRS after 12,000 steps against d = 0.5, minus a uniformly random attacker (200 episodes
+    each). broken: learning rates 0, so neither the Q-network nor phi ever changes."""
+    dqn = DQNConfig(learning_rate=0.0, encoder_learning_rate=0.0) if broken else DQNConfig()
+    cfg = StudyConfig(methods=("dqn+mpr-nors",), seeds=(seed,), total_steps=12_000, dqn=dqn)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(out or tmp)
+        train_run(cfg, "dqn+mpr-nors", seed, out)
+        run = out / "runs" / "dqn+mpr-nors" / f"seed_{seed}"
+        tensors, meta = load_checkpoint(run / "checkpoint.safetensors")
     learner = DQN(push.OBS_DIM, push.NUM_ACTIONS, push.NUM_ACTIONS, get_method(meta["method"]),
                   DQNConfig(**meta["dqn"]))
     learner.load_state_dict(tensors)
-    learned, random = evaluate(learner, push.TEST_THRESHOLD), evaluate(None, push.TEST_THRESHOLD)
-    # against a guarding d=0.5 defender a uniformly random attacker scores -22.6 per episode, the best
-    # constant action (idle) -21.8, heading for the target with braking -3.5 (bench/push_baselines.py);
-    # measured here: -15.0 after 12,000 steps
-    assert learned > random + 5.0, (learned, random)
     assert len(meta["reference_representations"]) == 4 and len(meta["d2"]) == 4
+    return evaluate(learner, push.TEST_THRESHOLD) - evaluate(None, push.TEST_THRESHOLD)
+
+
+def test_mpr_nors_beats_a_random_ego_against_the_unseen_opponent(tmp_path):
+    """Learning test: DQN+MPR-NoRS, a couple of minutes on 2 cores. Against a guarding d = 0.5 defender a
+    uniformly random attacker scores about -22.6 per episode (bench/push_baselines.py); the threshold comes
+    from 12 seeds of this run, and frozen learning rates fall below it (results/test_distributions/)."""
+    gain = learned_minus_random(0, tmp_path)
+    assert gain >= threshold("push_learning", "learned_minus_random"), gain
 
 
 @pytest.mark.parametrize("method", ["dqn", "dqn+mpr-rs", "dpiqn", "dqn+triplet"])

@@ -13,7 +13,6 @@ Used in-process by mpr_ros.launch; also runnable alone: python -m mpr_ros.nodes.
 from __future__ import annotations
 
 import time
-from collections import Counter
 from dataclasses import dataclass, field
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -22,6 +21,7 @@ from msg_bridge.contract import EPISODE_END, parse_episode_event, parse_nearest_
 from msg_bridge.errors import ContractError
 from msg_bridge.qos import EVENT_QOS
 from mpr_ros.nodes.common import CountedNode, run
+from mpr_ros.policy import majority
 
 
 @dataclass
@@ -46,19 +46,6 @@ class EpisodeSummary:
             return text + ", no nearest-opponent readings"
         return (f"{text}, nearest known opponent {self.readout} ({self.votes}/{self.window} of the last "
                 f"{self.window} steps, distance {self.distance:.4g})")
-
-
-def majority(readings: dict, last_step: int, window: int) -> tuple[str | None, int, int, float | None]:
-    """(readout, votes, readings counted, mean distance) over steps last_step-window+1..last_step."""
-    steps = [s for s in sorted(readings) if last_step - window < s <= last_step]
-    if not steps:
-        return None, 0, 0, None
-    counts = Counter(readings[s][0] for s in steps)
-    top = max(counts.values())
-    # ties go to the label read most recently
-    best = next(readings[s][0] for s in reversed(steps) if counts[readings[s][0]] == top)
-    dist = sum(readings[s][1] for s in steps) / len(steps)
-    return best, counts[best], len(steps), dist
 
 
 class GraphMonitor(CountedNode):
