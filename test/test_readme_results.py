@@ -627,6 +627,17 @@ def test_football_baselines_csv_is_what_the_bench_writes(tmp_path):
     assert out.read_text() == (RESULTS / "football_baselines.csv").read_text()
 
 
+def test_readme_links_stay_inside_the_repository():
+    """Every relative link of the README names a file or folder of the repository, and no text points at the
+    workplace's shared/ folder (issue 11, item 6: anything a user needs is in the repo)."""
+    readme = README.read_text()
+    targets = {t.split("#")[0] for t in re.findall(r"\]\(([^)\s]+)\)", readme)}
+    bad = sorted(t for t in targets if t and not re.match(r"[a-z]+://", t)
+                 and (not (ROOT / t).exists() or not (ROOT / t).resolve().is_relative_to(ROOT)))
+    assert not bad, f"README links to paths that are not in the repository: {bad}"
+    assert "shared/" not in readme, "README points at shared/, which is not part of the repository"
+
+
 def test_the_checks_catch_an_edited_figure():
     """The test of the test: a changed table cell, a changed row name and a changed sentence each fail."""
     readme = README.read_text()
