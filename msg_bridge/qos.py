@@ -5,11 +5,12 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
-"""Per-step data that trains or feeds the lockstep: observation, representation, joint_action, reward."""
+"""Per-step streams: observation, representation, joint_action, reward, and nearest_opponent (no lockstep
+paces its listeners, so a planner or monitor that stalls for a few episodes must still find every reading)."""
 
 EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
-"""One message per step or episode that must not be lost: action, episode, nearest_opponent."""
+"""One message per lockstep step or per episode that must not be lost: action, episode."""
 
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -26,7 +27,7 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Re
 
 TOPIC_QOS = {
     "observation": STEP_QOS, "representation": STEP_QOS, "joint_action": STEP_QOS, "reward": STEP_QOS,
-    "action": EVENT_QOS, "episode": EVENT_QOS, "nearest_opponent": EVENT_QOS,
+    "nearest_opponent": STEP_QOS, "action": EVENT_QOS, "episode": EVENT_QOS,
     "checkpoint": LATCHED_QOS, "diagnostics": DIAGNOSTICS_QOS, "/clock": CLOCK_QOS,
 }
 """Topic name (relative, as nodes create them) -> profile."""

@@ -98,6 +98,12 @@ _mpr_venv_main() {
         *":$venv/bin:"*) ;;
         *) export PATH="$venv/bin:$PATH" ;;
     esac
+    # The package's executables (mpr_graph, trainer_node, the nodes) go where `ros2 run` looks for them,
+    # lib/mpr_ros (setup.cfg's script_dir), not bin/: on PATH too, so the README's commands run as written.
+    case ":$PATH:" in
+        *":$venv/lib/mpr_ros:"*) ;;
+        *) export PATH="$PATH:$venv/lib/mpr_ros" ;;
+    esac
     # The ROS wheels do not set AMENT_PREFIX_PATH; ament_index_python raises without it.
     case ":${AMENT_PREFIX_PATH:-}:" in
         *":$venv:"*) ;;

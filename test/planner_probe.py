@@ -25,7 +25,7 @@ class PlannerProbe(Node):
         self.reps, self.nearest, self.ends = [], [], []
         self.inputs = [
             self.create_subscription(Float64MultiArray, "representation", self.on_rep, STEP_QOS),
-            self.create_subscription(DiagnosticStatus, "nearest_opponent", self.on_near, EVENT_QOS)]
+            self.create_subscription(DiagnosticStatus, "nearest_opponent", self.on_near, STEP_QOS)]
         self.observations = 0
         self.listening = False
 

@@ -19,6 +19,7 @@ bench/football_baselines.py; the Push and Football ones are re-derived here too)
 from __future__ import annotations
 
 import csv
+from collections import Counter
 import json
 import math
 import re
@@ -425,7 +426,39 @@ def _pool_exceptions() -> str | None:
     return None if below == [("pi_0", "gk_5")] else f"pairs scoring no more than against idle: {below}"
 
 
+def graph_readouts(log: str) -> tuple[Counter, float]:
+    """(readouts counted, mean return) of an mpr_graph log under results/."""
+    text = (RESULTS / log).read_text()
+    found = re.findall(r"\[monitor\] episode \d+ vs \S+: return \S+, nearest known opponent (d=[0-9.]+)",
+                       text)
+    mean = float(re.findall(r"\[launch\] \d+ episodes, mean return (\S+)", text)[-1])
+    return Counter(found), mean
+
+
+def _readout_values() -> dict:
+    shipped = json.loads((RESULTS / "readouts" / "shipped.json").read_text())
+    offline = json.loads((RESULTS / "readouts" / "offline.json").read_text())
+    report = json.loads((RESULTS / "bags" / "offline" / "checkpoint.json").read_text())
+    g, g_mean = graph_readouts("readouts/graph_shipped_d05.log")
+    o, o_mean = graph_readouts("bags/offline_graph_d05.log")
+    held = report["held_out_nearest"]["d=0.5"]
+    return {
+        "shipped_n": shipped["neighbour_readouts"], "shipped_of": shipped["config"]["test_episodes"],
+        "shipped_ba": shipped["balanced_accuracy"],
+        "g75": g["d=0.75"], "g3": g["d=0.3"], "g1": g["d=1"], "g01": g["d=0.1"],
+        "g_n": g["d=0.3"] + g["d=0.75"], "g_of": sum(g.values()),
+        "o3": o["d=0.3"], "o75": o["d=0.75"], "o1": o["d=1"], "o01": o["d=0.1"],
+        "o_n": o["d=0.3"] + o["d=0.75"], "o_of": sum(o.values()), "o_mean": o_mean,
+        "offline_n": offline["neighbour_readouts"], "offline_of": offline["config"]["test_episodes"],
+        "offline_ba": offline["balanced_accuracy"],
+        "loss0": report["losses"][0], "loss1": report["losses"][-1],
+        "corr0": report["correlations"][0], "corr1": report["correlations"][-1],
+        "held3": held.get("d=0.3", 0), "held01": held.get("d=0.1", 0), "held75": held.get("d=0.75", 0),
+    }
+
+
 PUSH, KEEP, FOOTBALL = "Results: Push", "Results: Keep", "Results: Football"
+BAGS, BENCH = "Sample bags and offline training", "Benchmarks"
 CHOICES, POOL = "Choices where the paper is silent", "The shooter pool"
 
 CHECKS = [
@@ -564,6 +597,23 @@ CHECKS = [
          _pool_text_values, "results/football_pool_v2/diversity.csv"),
     Claim("pool v2: pi_0 against gk_5 is the only pair below idle", _pool_exceptions,
           "results/football_pool_v2/diversity.csv"),
+    # ---- readouts of the shipped and the offline checkpoint (tools/push_readouts.py, mpr_graph logs)
+    Text("push-readout", PUSH, "reads d = 0.5 as d = 0.3 or d = 0.75 in {shipped_n} of {shipped_of} episodes "
+         "and names the training opponent with a balanced accuracy of {shipped_ba:.2f} (chance 0.25)",
+         _readout_values, "results/readouts/shipped.json"),
+    Text("graph-readout", BENCH, "d=0.75 in {g75}, d=0.3 in {g3}, d=1 in {g1}, d=0.1 in {g01} episodes, i.e. "
+         "0.3 or 0.75 in {g_n} of {g_of} (in process over {shipped_of} episodes: {shipped_n},",
+         _readout_values, "results/readouts/graph_shipped_d05.log, results/readouts/shipped.json"),
+    Text("offline-fit", BAGS, "loss {loss0:.2f} -> {loss1:.2f}; rank correlation of embedding distances with "
+         "d2 {corr0:.2f} for the start checkpoint (the shipped one), {corr1:.2f} after. The 10 held-out "
+         "d = 0.5 episodes of `push_test` are nearest to d=0.3 ({held3}), d=0.1 ({held01}), "
+         "d=0.75 ({held75})",
+         _readout_values, "results/bags/offline/checkpoint.json"),
+    Text("offline-graph", BAGS, "mean return {o_mean:.2f}): the nearest known opponent (majority of the last "
+         "10 steps) is d=0.3 in {o3}, d=0.75 in {o75}, d=1 in {o1} and d=0.1 in {o01} episode, i.e. 0.3 or "
+         "0.75 in {o_n} of {o_of} (in process over {offline_of} episodes: {offline_n}, balanced accuracy on "
+         "the training defenders {offline_ba:.2f};", _readout_values,
+         "results/bags/offline_graph_d05.log, results/readouts/offline.json"),
 ]
 
 

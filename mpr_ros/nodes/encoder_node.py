@@ -50,7 +50,7 @@ class EncoderNode(EpisodeNode):
         self.z_labels = tuple(f"z_{i}" for i in range(self.encoder.embedding_dim))
 
         self.rep_pub = self.create_publisher(Float64MultiArray, "representation", STEP_QOS)
-        self.near_pub = self.create_publisher(DiagnosticStatus, "nearest_opponent", EVENT_QOS)
+        self.near_pub = self.create_publisher(DiagnosticStatus, "nearest_opponent", STEP_QOS)
         self.create_subscription(Float64MultiArray, "observation", self.on_observation, STEP_QOS)
         self.create_subscription(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
         self.create_subscription(String, "checkpoint", self.on_checkpoint, LATCHED_QOS)

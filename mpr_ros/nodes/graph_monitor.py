@@ -19,7 +19,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 
 from msg_bridge.contract import EPISODE_END, parse_episode_event, parse_nearest_opponent
 from msg_bridge.errors import ContractError
-from msg_bridge.qos import EVENT_QOS
+from msg_bridge.qos import EVENT_QOS, STEP_QOS
 from mpr_ros.nodes.common import CountedNode, run
 from mpr_ros.policy import majority
 
@@ -60,7 +60,7 @@ class GraphMonitor(CountedNode):
         self.summaries: list[EpisodeSummary] = []
         self.create_subscription(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
         self.nearest_sub = self.create_subscription(DiagnosticStatus, "nearest_opponent", self.on_nearest,
-                                                    EVENT_QOS)
+                                                    STEP_QOS)
         self.create_timer(0.1, self.flush)
 
     def on_episode(self, msg: DiagnosticStatus) -> None:
