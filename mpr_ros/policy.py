@@ -185,3 +185,20 @@ def episode_readouts(readings: list[dict[int, Reading]], window: int = 10) -> li
         messages = {t: ("unknown" if r.novel else r.opponent, r.distance) for t, r in episode.items()}
         out.append(majority(messages, max(messages, default=0), window)[0])
     return out
+
+
+def readout_report(learner: DQN | PPO, metadata: dict, test: Simulation, train: Simulation,
+                   episodes: int, window: int = 10) -> dict:
+    """How a checkpoint's readout names opponents, in process: ``test_readouts`` {readout: episodes} over
+    ``episodes`` episodes of ``test``; over twice as many of ``train`` (its opponents labelled as the
+    checkpoint's), ``train_confusion`` {true label: {readout: episodes}} and ``balanced_accuracy``, the mean
+    over labels of the share of their episodes read as themselves (a constant readout scores 1 / labels)."""
+    _, test_readings = readings_in_process(learner, metadata, test, episodes)
+    names, train_readings = readings_in_process(learner, metadata, train, 2 * episodes)
+    test_readouts = episode_readouts(test_readings, window)
+    train_readouts = episode_readouts(train_readings, window)
+    confusion = {label: dict(Counter(r for r, n in zip(train_readouts, names) if n == label).most_common())
+                 for label in sorted(set(names))}
+    recall = [counts.get(label, 0) / sum(counts.values()) for label, counts in confusion.items()]
+    return {"test_readouts": dict(Counter(test_readouts).most_common()), "train_confusion": confusion,
+            "balanced_accuracy": float(np.mean(recall))}

@@ -34,11 +34,17 @@ def evaluate(learner, d, episodes=200, seed=123):
     return float(played.returns.mean())
 
 
-def learned_minus_random(seed: int, out=None, broken: bool = False) -> float:
-    """DQN+MPR-NoRS after 12,000 steps against d = 0.5, minus a uniformly random attacker (200 episodes
-    each). broken: learning rates 0, so neither the Q-network nor phi ever changes."""
+LEARNING_STEPS = 20_000
+"""The learning test's budget: at 12,000 steps the gain over a random attacker spread from 3.2 to 12.3 over
+12 seeds, too widely for a threshold above 0 (results/test_distributions/push_learning_12k.csv)."""
+
+
+def learned_minus_random(seed: int, out=None, broken: bool = False,
+                         total_steps: int = LEARNING_STEPS) -> float:
+    """DQN+MPR-NoRS after ``total_steps`` steps against d = 0.5, minus a uniformly random attacker (200
+    episodes each). broken: learning rates 0, so neither the Q-network nor phi ever changes."""
     dqn = DQNConfig(learning_rate=0.0, encoder_learning_rate=0.0) if broken else DQNConfig()
-    cfg = StudyConfig(methods=("dqn+mpr-nors",), seeds=(seed,), total_steps=12_000, dqn=dqn)
+    cfg = StudyConfig(methods=("dqn+mpr-nors",), seeds=(seed,), total_steps=total_steps, dqn=dqn)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(out or tmp)
         train_run(cfg, "dqn+mpr-nors", seed, out)

@@ -29,12 +29,15 @@ def test_summary_is_recomputed_from_the_per_seed_files():
                 assert got[key] == str(value), (want["stat"], want["metric"], key)
 
 
-def test_every_statistic_has_a_metric_a_broken_method_fails():
+def test_every_broken_method_fails_an_asserted_metric():
     rows = committed()
     assert {r["stat"] for r in rows} == set(test_distributions.STATS)
-    for stat in test_distributions.STATS:
-        own = [r for r in rows if r["stat"] == stat]
-        assert any(r["separates"] == "True" and r["asserted"] == "True" for r in own), stat
+    for stat, (_, _, variants, asserted, _) in test_distributions.STATS.items():
+        if not asserted:  # reported only
+            continue
+        failed = {v for r in rows if r["stat"] == stat and r["asserted"] == "True"
+                  for v in r["fails"].split(";")}
+        assert set(variants[1:]) <= failed, (stat, set(variants[1:]) - failed)
 
 
 def test_thresholds_rest_on_ten_or_more_seeds():

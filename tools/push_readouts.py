@@ -15,40 +15,30 @@ import argparse
 import hashlib
 import json
 import sys
-from collections import Counter
 from pathlib import Path
-
-import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(REPO), str(REPO / "test")]  # test/readouts.py: the statistics the tests assert
 
 import torch  # noqa: E402
 
-from mpr_ros.policy import (SHIPPED_CHECKPOINT, episode_readouts, load_learner,  # noqa: E402
-                            readings_in_process)
-from mpr_ros.simulation import Simulation  # noqa: E402
-from readouts import NEIGHBOURS  # noqa: E402
+from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner  # noqa: E402
+from readouts import push_readout_stats  # noqa: E402
 
 
 def readouts(checkpoint: Path, seed: int, episodes: int) -> dict:
     torch.set_num_threads(1)  # as encoder_node runs phi
     learner, meta = load_learner(checkpoint)
-    _, test = readings_in_process(learner, meta, Simulation("push", "test", seed), episodes)
-    names, train = readings_in_process(learner, meta, Simulation("push", "train", seed), 2 * episodes)
-    test_readouts, train_readouts = episode_readouts(test), episode_readouts(train)
-    confusion = {label: dict(Counter(r for r, n in zip(train_readouts, names) if n == label).most_common())
-                 for label in meta["opponents"]}
-    recall = [confusion[label].get(label, 0) / sum(confusion[label].values()) for label in meta["opponents"]]
+    stats = push_readout_stats(learner, meta, seed, episodes)
+    path = checkpoint.resolve()
     return {
-        "config": {"checkpoint": str(checkpoint.resolve().relative_to(REPO)) if checkpoint.resolve()
-                   .is_relative_to(REPO) else str(checkpoint),
+        "config": {"checkpoint": str(path.relative_to(REPO) if path.is_relative_to(REPO) else path),
                    "sha256": hashlib.sha256(checkpoint.read_bytes()).hexdigest(), "seed": seed,
                    "test_episodes": episodes, "train_episodes": 2 * episodes, "window": 10},
-        "test_readouts": dict(Counter(test_readouts).most_common()),
-        "neighbour_readouts": sum(r in NEIGHBOURS for r in test_readouts),
-        "train_confusion": confusion,
-        "balanced_accuracy": round(float(np.mean(recall)), 4),
+        "test_readouts": stats["test_readouts"],
+        "neighbour_readouts": stats["neighbour_readouts"],
+        "train_confusion": stats["train_confusion"],
+        "balanced_accuracy": round(stats["balanced_accuracy"], 4),
     }
 
 

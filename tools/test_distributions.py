@@ -9,9 +9,8 @@ broken one, and sets each threshold from the measured spread:
                 but no higher than midway between the lowest correct run and the highest broken one
 
 so that, under a normal model of the spread, a correct implementation passes with probability 0.99997 on any
-machine. Counts of episodes are rounded down to an integer. A metric "separates" when every broken run falls
-below its threshold; each statistic's test asserts at least one metric that does (test/test_thresholds.py
-holds that), so a broken method fails it.
+machine. Counts of episodes are rounded down to an integer. Every broken variant falls below the threshold
+of at least one metric its test asserts (test/test_thresholds.py holds that), so a broken method fails it.
 
     python tools/test_distributions.py --stat all                 # every statistic, default seeds
     python tools/test_distributions.py --stat push_learning --seeds 0-11 --workers 2
@@ -62,26 +61,23 @@ def _break_phi(learner, variant: str, seed: int):
     return learner
 
 
-def _push_references(learner, seed: int, per_label: int = 50) -> list:
-    """Reference representations of phi as the study makes them: the mean final-step representation of
-    each training defender's episodes (a re-initialised phi needs its own)."""
-    from mpr_ros.encoder import make_stepper
-    from mpr_ros.learners.dqn import Actor
-    from mpr_ros.simulation import Simulation
+def _push_references(learner, seed: int, episodes: int = 200) -> dict:
+    """Reference representations of phi as the study makes them: the final-step representations of each
+    training defender's episodes, to be averaged (a re-initialised phi needs its own)."""
+    from mpr_ros.simulation import Simulation, evaluate_in_process
 
-    sim = Simulation("push", "train", 50_000 + seed)
-    actor, stepper, rng = Actor(learner), make_stepper(learner.phi), np.random.default_rng(seed)
-    finals: dict = {}
-    for _ in range(per_label * 4):
-        _, label, obs = sim.start_episode()
-        state = None
-        for t in range(sim.episode_length + 1):
-            z, state = stepper.step(np.asarray(obs, np.float32), state)
-            if t == sim.episode_length:
-                break
-            obs, _, _, _ = sim.step(actor.act(np.asarray(obs, np.float32), z, 0.0, rng))
-        finals.setdefault(label, []).append(z)
+    sim, finals = Simulation("push", "train", 50_000 + seed), {}
+
+    def observe(episode, opponent, step, z):
+        if step == sim.episode_length:
+            finals.setdefault(opponent, []).append(z)
+
+    evaluate_in_process(learner, sim, episodes, observe=observe)
     return finals
+
+
+def _scalars(stats: dict) -> dict:
+    return {k: v for k, v in stats.items() if not isinstance(v, dict)}
 
 
 def graph_readout(seed: int, variant: str) -> dict:
@@ -100,7 +96,7 @@ def graph_readout(seed: int, variant: str) -> dict:
             finals = _push_references(learner, seed)
             meta = {**meta, "reference_representations":
                     [np.mean(finals[lab], axis=0).tolist() for lab in meta["opponents"]]}
-    return push_readout_stats(learner, meta, seed)
+    return _scalars(push_readout_stats(learner, meta, seed))
 
 
 def offline_fit(seed: int, variant: str) -> dict:
@@ -123,7 +119,7 @@ def offline_fit(seed: int, variant: str) -> dict:
         learner, meta = load_learner(out)
     if variant == "zeroed":
         learner = _break_phi(learner, "zeroed", seed)
-    return {"final_correlation": report["correlations"][-1], **push_readout_stats(learner, meta, 0)}
+    return {"final_correlation": report["correlations"][-1], **_scalars(push_readout_stats(learner, meta, 0))}
 
 
 def fit_push(seed: int, variant: str) -> dict:
@@ -145,10 +141,18 @@ def fit_push(seed: int, variant: str) -> dict:
 
 
 def push_learning(seed: int, variant: str) -> dict:
-    """test_study: DQN+MPR-NoRS after 12,000 steps against d = 0.5, minus a uniformly random attacker."""
+    """test_study: DQN+MPR-NoRS after 20,000 steps against d = 0.5, minus a uniformly random attacker."""
     from test_study import learned_minus_random
 
     return {"learned_minus_random": learned_minus_random(seed, broken=variant == "frozen")}
+
+
+def push_learning_12k(seed: int, variant: str) -> dict:
+    """The same at 12,000 steps, the budget the test had first (reported: why it is 20,000 now)."""
+    from test_study import learned_minus_random
+
+    gain = learned_minus_random(seed, broken=variant == "frozen", total_steps=12_000)
+    return {"learned_minus_random": gain}
 
 
 def keep_learning(seed: int, variant: str) -> dict:
@@ -175,6 +179,7 @@ STATS = {
     "fit_push": (fit_push, range(12), ("correct", "frozen"),
                  ("eval_loss_reduction",), ("final_correlation", "correlation_gain")),
     "push_learning": (push_learning, range(12), ("correct", "frozen"), ("learned_minus_random",), ()),
+    "push_learning_12k": (push_learning_12k, range(12), ("correct", "frozen"), (), ("learned_minus_random",)),
     "keep_learning": (keep_learning, range(12), ("correct", "frozen"), ("learned_minus_zero",), ()),
     "ppo_categorical": (ppo_categorical, range(20), ("correct", "frozen"), ("greedy_accuracy",), ()),
 }
@@ -196,10 +201,16 @@ def _done(path: Path) -> set:
 
 
 def _append(path: Path, row: dict) -> None:
-    new = not path.is_file()
+    """One row, in the columns of the file's header (a new file takes the row's)."""
+    fields = list(row)
+    if path.is_file():
+        with open(path, newline="") as f:
+            fields = next(csv.reader(f))
+        if set(fields) != set(row):
+            raise ValueError(f"{path} has the columns {fields}, this row {list(row)}")
     with open(path, "a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(row))
-        if new:
+        w = csv.DictWriter(f, fieldnames=fields)
+        if f.tell() == 0:
             w.writeheader()
         w.writerow(row)
 
@@ -244,21 +255,22 @@ def summarize(out: Path = OUT) -> list[dict]:
             good = np.array([float(r[metric]) for r in data if r["variant"] == variants[0]])
             broken = {v: [float(r[metric]) for r in data if r["variant"] == v] for v in variants[1:]}
             mean, std = float(good.mean()), float(good.std(ddof=1)) if len(good) > 1 else math.nan
-            worst_broken = max((max(b) for b in broken.values() if b), default=math.nan)
             threshold = mean - SIGMAS * std
-            if worst_broken < good.min():
-                # no closer to the correct runs than midway to the broken ones (a spread of 0 over the
-                # seeds does not say the next machine cannot differ)
-                threshold = min(threshold, (good.min() + worst_broken) / 2)
+            below = [max(b) for b in broken.values() if b and max(b) < good.min()]
+            if below:
+                # no closer to the correct runs than midway to the broken ones below them (a spread of 0
+                # over the seeds does not say the next machine cannot differ)
+                threshold = min(threshold, (good.min() + max(below)) / 2)
             if metric in COUNTS:
                 threshold = math.floor(threshold)
             rows.append({
                 "stat": stat, "metric": metric, "asserted": metric in asserted, "n": len(good),
                 "mean": round(mean, 6), "std": round(std, 6),
                 "min": round(float(good.min()), 6), "max": round(float(good.max()), 6),
-                "threshold": round(threshold, 6), "broken_max": round(worst_broken, 6),
+                "threshold": round(threshold, 6),
                 "broken": ";".join(f"{v}:{max(b):.4g}" for v, b in broken.items() if b),
-                "separates": bool(worst_broken < threshold),
+                # the broken variants every run of which falls below the threshold
+                "fails": ";".join(v for v, b in broken.items() if b and max(b) < round(threshold, 6)),
             })
     return rows
 
@@ -272,16 +284,18 @@ def write_summary(rows: list[dict]) -> None:
              "Written by `python tools/test_distributions.py --summary` from the per-seed files here. "
              f"threshold = mean - {SIGMAS:g} std (sample std), or midway between the lowest correct and the "
              "highest broken run when that is lower; counts rounded down. A test passes when its statistic "
-             "is >= the threshold. broken: the largest value of each broken variant (3 seeds). Metrics not "
-             "asserted are reported only: their spread leaves no threshold that means anything.", "",
+             "is >= the threshold. broken: the largest value of each broken variant (3 seeds); fails: the "
+             "broken variants all of whose runs fall below the threshold. Each broken variant fails at least "
+             "one asserted metric of its statistic. Metrics not asserted are reported only: their spread "
+             "leaves no threshold that means anything.", "",
              "| statistic | metric | asserted | n | mean | std | min | max | threshold | broken (max) | "
-             "separates |",
+             "fails |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['stat']} | {r['metric']} | {'yes' if r['asserted'] else 'no'} | {r['n']} | "
                      f"{r['mean']:.4g} | {r['std']:.3g} | "
                      f"{r['min']:.4g} | {r['max']:.4g} | {r['threshold']:.4g} | {r['broken']} | "
-                     f"{'yes' if r['separates'] else 'NO'} |")
+                     f"{r['fails'] or '-'} |")
     (OUT / "summary.md").write_text("\n".join(lines) + "\n")
 
 
@@ -316,7 +330,7 @@ def main(argv=None) -> int:
         write_summary(rows)
         for r in rows:
             print(f"{r['stat']}.{r['metric']}: n {r['n']}, mean {r['mean']:.4g} +- {r['std']:.3g}, "
-                  f"threshold {r['threshold']:.4g}, broken {r['broken']}, separates {r['separates']}")
+                  f"threshold {r['threshold']:.4g}, broken {r['broken']}, fails {r['fails'] or '-'}")
     return 0
 
 
