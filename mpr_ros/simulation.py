@@ -12,7 +12,6 @@ Football needs the football extra (gfootball); this module imports without it, a
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -21,121 +20,14 @@ import numpy as np
 from mpr_ros import football_pool
 from mpr_ros.checkpoint import CheckpointError
 from mpr_ros.encoder import make_stepper
-from mpr_ros.envs import football, keep, push
+from mpr_ros.envs import env_spec, football, keep, push
 from mpr_ros.learners import dqn, ppo
 
 
-@dataclass(frozen=True)
-class EnvSpec:
-    """What the graph needs to know about an env: labels of its per-step messages and its opponents."""
-
-    name: str
-    obs_labels: tuple[str, ...]
-    action_labels: tuple[str, ...]
-    """Labels of the action message's values (one discrete action: ("action",))."""
-    joint_action_labels: tuple[str, ...]
-    num_actions: int
-    """Discrete actions per agent; 0 for continuous actions."""
-    train_opponents: tuple
-    """Push: thresholds d; Keep: (angle, distance, force) triples; Football: shooter ids of the pool."""
-    test_opponents: tuple
-    """Push: (0.5,); Keep: () for a new random opponent per episode from the paper's test ranges;
-    Football: shooter ids 3..9."""
-    action_bound: float | None = None
-    """Continuous actions: the bound of each of the ego's action values; None for discrete actions."""
-    opponent_num_actions: int | None = None
-    """Discrete actions of the opponent when they differ from the ego's (Football: 11 shooter actions)."""
-
-
-ENVS = {
-    "push": EnvSpec("push", push.EGO_OBS_LABELS, ("action",), ("ego_action", "opponent_action"),
-                    push.NUM_ACTIONS, push.TRAIN_THRESHOLDS, (push.TEST_THRESHOLD,)),
-    "keep": EnvSpec("keep", keep.EGO_OBS_LABELS, keep.ACTION_LABELS,
-                    ("ego_force_x", "ego_force_y", "opponent_force_x", "opponent_force_y"),
-                    0, keep.TRAIN_OPPONENTS, (), keep.KeepConfig().max_force),
-    "football": EnvSpec("football", football.OBS_LABELS, ("action",), ("ego_action", "opponent_action"),
-                        len(football.GOALKEEPER_ACTIONS), football_pool.TRAIN_SHOOTERS,
-                        football_pool.TEST_SHOOTERS, None, len(football.SHOOTER_ACTIONS)),
-}
-
-
-def env_spec(env: str) -> EnvSpec:
-    try:
-        return ENVS[env]
-    except KeyError:
-        raise ValueError(f"unknown env {env!r}; expected one of {', '.join(ENVS)}") from None
-
-
-def _shooter_id(x) -> int | None:
-    """'3', 'pi_3' or 3 -> 3; None for anything else (negative, a float, a bool)."""
-    if isinstance(x, str):
-        x = x.strip()
-        x = x[3:] if x.startswith("pi_") else x
-        return int(x) if x.isdigit() else None
-    if isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_)) and x >= 0:
-        return int(x)
-    return None
-
-
-def _parse_shooters(opponents: str | Sequence) -> tuple[int, ...]:
-    """Football: 'train', 'test', '5', '3,4' or 'pi_3,pi_4' (or a sequence of ids) -> shooter ids."""
-    spec = ENVS["football"]
-    expected = (f"'train' ({','.join(map(str, spec.train_opponents))}), 'test' "
-                f"({','.join(map(str, spec.test_opponents))}) or a comma list of shooter ids in "
-                f"0..{football_pool.POOL_SIZE - 1} such as '3,4' (labels pi_<id>)")
-    if isinstance(opponents, str):
-        text = opponents.strip()
-        if text in ("train", "test"):
-            return spec.train_opponents if text == "train" else spec.test_opponents
-        items = text.split(",")
-    else:
-        items = list(opponents)
-    ids = tuple(_shooter_id(x) for x in items)
-    if not ids or None in ids:
-        raise ValueError(f"football opponents must be {expected}, got {opponents!r}")
-    unknown = [i for i in ids if i >= football_pool.POOL_SIZE]
-    if unknown:
-        raise ValueError(f"unknown shooter id {unknown[0]} in opponents {opponents!r}: the pool has shooters "
-                         f"0..{football_pool.POOL_SIZE - 1}; expected {expected}")
-    return ids
-
-
 def parse_opponents(env: str, opponents: str | Sequence) -> tuple:
-    """Push: 'train', 'test', '0.5' or '0.1,0.3' (or a sequence of d) -> thresholds d.
-    Keep: 'train', 'test' (-> (), random per episode), 'unseen', '(45,1,0.5),(0,1,0.3)' or a sequence of
-    triples -> (angle, distance, force) triples.
-    Football: 'train' (0, 0, 1, 2), 'test' (3..9), '5' or '3,4' (or a sequence of ids) -> shooter ids."""
-    spec = env_spec(env)
-    if env == "football":
-        return _parse_shooters(opponents)
-    if env == "keep":
-        if isinstance(opponents, str):
-            text = opponents.strip()
-            named = {"train": spec.train_opponents, "test": spec.test_opponents,
-                     "unseen": keep.UNSEEN_OPPONENTS}
-            return named[text] if text in named else keep.parse_opponent_spec(text)
-        triples = tuple(keep.Puller.of(t).triple for t in opponents)
-        if not triples:
-            raise ValueError("opponents must name at least one opponent")
-        return triples
-    if isinstance(opponents, str):
-        text = opponents.strip()
-        if text == "train":
-            return spec.train_opponents
-        if text == "test":
-            return spec.test_opponents
-        try:
-            values = tuple(float(x) for x in text.split(","))
-        except ValueError:
-            raise ValueError(f"opponents must be 'train', 'test' or a comma list of d, got "
-                             f"{opponents!r}") from None
-    else:
-        values = tuple(float(x) for x in opponents)
-    if not values:
-        raise ValueError("opponents must name at least one opponent")
-    for d in values:
-        push.Defender(d)  # validates: finite, >= 0
-    return values
+    """The opponents named by ``opponents`` for ``env``, through its description's parser
+    (mpr_ros.envs.builtin documents Push's, Keep's and Football's specs)."""
+    return env_spec(env).parse_opponents(opponents)
 
 
 class Simulation:
@@ -159,7 +51,7 @@ class Simulation:
                  pool: str | Path | None = None):
         self.spec = env_spec(env)
         self.env = env
-        if pool is not None and env != "football":
+        if pool is not None and not self.spec.takes_pool:
             raise ValueError(f"pool is for env 'football' (its shooters), not {env!r}")
         seeds = np.random.SeedSequence(int(seed)).spawn(2)
         batch_seed = int(seeds[0].generate_state(1)[0])
@@ -344,4 +236,4 @@ def evaluate_in_process(learner, sim: Simulation, episodes: int, epsilon: float 
     return returns
 
 
-__all__ = ["ENVS", "EnvSpec", "Simulation", "env_spec", "evaluate_in_process", "parse_opponents"]
+__all__ = ["Simulation", "env_spec", "evaluate_in_process", "parse_opponents"]
