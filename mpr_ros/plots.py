@@ -14,6 +14,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from sklearn.manifold import MDS  # noqa: E402
 
+from mpr_ros.envs import env_spec  # noqa: E402
+
 
 def _runs(out: Path, cfg, method: str):
     for seed in cfg.seeds:
@@ -52,24 +54,12 @@ def learning_curves(out: Path, cfg) -> None:
 
 
 def _opponent_label(cfg, o) -> str:
-    """How the pictures name an opponent of cfg's env."""
-    if cfg.env == "push":
-        return f"d={o:g}"
-    if cfg.env == "football":
-        return f"pi_{int(o)}"
-    return "({:g},{:g},{:g})".format(*o)
+    """How the pictures name an opponent of cfg's env (its description's opponent_label)."""
+    return env_spec(cfg.env).opponent_label(o)
 
 
 def _test_label(cfg) -> str:
-    if cfg.env == "football":
-        if cfg.test_opponent is not None:
-            return f"test shooter pi_{cfg.test_opponent}"
-        return "test shooters " + ", ".join(f"pi_{i}" for i in cfg.unseen_opponents)
-    if cfg.env == "push":
-        return f"test opponent d={cfg.test_opponent:g}"
-    if cfg.test_opponent is None:
-        return "a new random test opponent per episode"
-    return "test opponent ({:g},{:g},{:g})".format(*cfg.test_opponent)
+    return env_spec(cfg.env).test_label(cfg)
 
 
 def _first_analysis(out: Path, cfg, key: str, prefer: tuple[str, ...]):

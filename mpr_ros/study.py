@@ -48,27 +48,22 @@ from mpr_ros import plots
 from mpr_ros.buffer import EpisodeBatch, EpisodeBuffer
 from mpr_ros.checkpoint import atomic_write, save_checkpoint
 from mpr_ros.distance import joint_action_table, kl_d2_matrix
-from mpr_ros import football_pool
-from mpr_ros.envs import football, keep, push
+from mpr_ros.envs import env_names, env_spec, push
 from mpr_ros.learners.dqn import DQN, DQNConfig, linear_schedule
 from mpr_ros.learners.ppo import PPOConfig
 from mpr_ros.methods import METHODS, get_method
-
-ENVS = ("push", "keep", "football")
-LEARNERS = {"push": "dqn", "keep": "ppo", "football": "ppo"}
-EPISODE_LENGTHS = {"push": push.PushConfig().episode_length, "keep": keep.KeepConfig().episode_length,
-                   "football": football.FootballConfig().episode_steps}
 
 
 @dataclass(frozen=True)
 class StudyConfig:
     """Everything that decides a study's results (the number of workers does not).
 
-    The defaults are Push's; ``StudyConfig.for_env("keep")`` starts from Keep's (KEEP_DEFAULTS).
+    The defaults are Push's; ``StudyConfig.for_env("keep")`` starts from Keep's (the study_defaults of its
+    EnvDescription, mpr_ros.envs).
     """
 
     env: str = "push"
-    """Environment: one of ENVS."""
+    """Environment: a registered env (mpr_ros.envs.env_names())."""
     methods: tuple[str, ...] = ("dqn", "dqn+mpr-nors", "dqn+mpr-rs", "dpiqn", "dqn+triplet")
     """Methods to run, by their paper names."""
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
@@ -114,43 +109,24 @@ class StudyConfig:
     @classmethod
     def for_env(cls, env: str, **settings) -> StudyConfig:
         """A config with the defaults of ``env``, then ``settings``."""
-        if env not in ENVS:
-            raise ValueError(f"unknown env {env!r}; expected one of {', '.join(ENVS)}")
-        base = {"keep": KEEP_DEFAULTS, "football": FOOTBALL_DEFAULTS}.get(env, {})
+        base = env_spec(env).study_defaults
         return cls(**{**base, "env": env, **settings})
 
     def validate(self) -> None:
-        if self.env not in ENVS:
-            raise ValueError(f"unknown env {self.env!r}; expected one of {', '.join(ENVS)}")
+        description = env_spec(self.env)
         if not self.methods:
             raise ValueError("no methods given")
         for m in self.methods:
-            if get_method(m).learner != LEARNERS[self.env]:
+            if get_method(m).learner != description.learner:
                 raise ValueError(f"method {m!r} does not run on {self.env} (it takes "
-                                 f"{LEARNERS[self.env]} methods)")
+                                 f"{description.learner} methods)")
         if len(set(self.methods)) != len(self.methods) or len(set(self.seeds)) != len(self.seeds):
             raise ValueError("methods and seeds must not repeat")
         if not self.seeds or any(s < 0 for s in self.seeds):
             raise ValueError(f"seeds must be non-negative integers, got {self.seeds}")
         if len(self.train_opponents) < 2:
             raise ValueError("the training set needs at least 2 opponents for d2 to mean anything")
-        if self.env == "push":
-            for d in (*self.train_opponents, self.test_opponent):
-                push.Defender(d)
-            push.PushConfig(defender_start=self.defender_start)
-        elif self.defender_start != "target":
-            raise ValueError(f"defender_start is a Push setting (env {self.env!r})")
-        elif self.env == "football":
-            ids = (*self.train_opponents, *self.unseen_opponents,
-                   *(() if self.test_opponent is None else (self.test_opponent,)))
-            football_pool.parse_shooter_ids(",".join(map(str, ids)), "football shooters")
-            if self.test_opponent is None and not self.unseen_opponents:
-                raise ValueError("football: no test shooters (unseen_opponents) and no test_opponent")
-        else:
-            for t in (*self.train_opponents, *self.unseen_opponents):
-                keep.Puller.of(t)
-            if self.test_opponent is not None:
-                keep.Puller.of(self.test_opponent)
+        description.validate_study(self)
         positive = {"num_envs": self.num_envs, "test_every": self.test_every,
                     "test_episodes": self.test_episodes, "moving_average": self.moving_average,
                     "num_sample": self.num_sample, "resample_every": self.resample_every,
@@ -169,8 +145,13 @@ class StudyConfig:
     def from_dict(cls, d: dict) -> StudyConfig:
         d = dict(d)
         d["dqn"] = DQNConfig(**d.get("dqn", {}))
-        d["ppo"] = PPOConfig(**d.get("ppo", {})) if "ppo" in d or d.get("env") != "football" \
-            else football_pool.football_ppo_config()
+        if "ppo" in d:
+            d["ppo"] = PPOConfig(**d["ppo"])
+        else:  # the env's default (Football's is Appendix D's), PPOConfig() for an env not registered here
+            try:
+                d["ppo"] = env_spec(d.get("env", "push")).study_defaults.get("ppo", PPOConfig())
+            except ValueError:
+                d["ppo"] = PPOConfig()
         for key in ("methods", "seeds"):
             if key in d:
                 d[key] = tuple(d[key])
@@ -182,34 +163,9 @@ class StudyConfig:
         return cls(**d)
 
 
-# Keep's study (README, "Results: Keep" says how the budget was chosen).
-KEEP_DEFAULTS: dict = dict(
-    methods=("ppo", "ppo+mpr-nors", "ppo+mpr-rs", "ppo+actpred", "ppo+triplet"),
-    train_opponents=keep.TRAIN_OPPONENTS, test_opponent=None, unseen_opponents=keep.UNSEEN_OPPONENTS,
-    total_steps=320_000, num_envs=64, test_every=6400, test_episodes=100, moving_average=5,
-    num_sample=200, resample_every=64_000, mds_episodes=20)
-
-PRESETS: dict[str, dict] = {
-    # The README's main job: MPR against plain DQN, one seed, a few minutes on 2 cores.
-    "demo": dict(methods=("dqn", "dqn+mpr-nors"), seeds=(0,), total_steps=20_000),
-    # The paper's Push study at the default budget.
-    "paper": dict(),
-}
-# 1v1 Football's study (README, "Results: Football" says how the budget was measured and chosen).
-FOOTBALL_DEFAULTS: dict = dict(
-    methods=("ppo", "ppo+mpr-nors", "ppo+mpr-rs", "ppo+actpred", "ppo+triplet"),
-    train_opponents=football_pool.TRAIN_SHOOTERS, test_opponent=None,
-    unseen_opponents=football_pool.TEST_SHOOTERS, total_steps=76_800, num_envs=16, test_every=4800,
-    test_episodes=7, moving_average=5, num_sample=10, resample_every=25_600, mds_episodes=5,
-    ppo=football_pool.football_ppo_config())
-FOOTBALL_PRESETS: dict[str, dict] = {
-    "demo": dict(methods=("ppo", "ppo+mpr-nors"), seeds=(0,), total_steps=19_200),
-    "paper": dict(),
-}
-KEEP_PRESETS: dict[str, dict] = {
-    "demo": dict(methods=("ppo", "ppo+mpr-nors"), seeds=(0,), total_steps=192_000),
-    "paper": dict(),
-}
+def preset_names() -> tuple[str, ...]:
+    """The study's --preset choices: every registered env's (demo and paper for the three)."""
+    return tuple(sorted({p for name in env_names() for p in env_spec(name).study_presets}))
 
 
 # --- rollouts -------------------------------------------------------------------------------
@@ -284,13 +240,14 @@ def run_dir(out: Path, method: str, seed: int) -> Path:
 
 
 def train_run(cfg: StudyConfig, method_name: str, seed: int, out: Path, progress=None) -> dict:
-    """Algorithm 1 for one method and seed; writes the run's folder and returns its result."""
-    if cfg.env == "keep":
-        from mpr_ros import study_keep  # it imports this module's helpers
-        return study_keep.train_run(cfg, method_name, seed, out, progress)
-    if cfg.env == "football":
-        from mpr_ros import study_football
-        return study_football.train_run(cfg, method_name, seed, out, progress)
+    """Algorithm 1 for one method and seed; writes the run's folder and returns its result. The env's
+    description names the code path (its train_run: train_push_run here, mpr_ros.study_keep's,
+    mpr_ros.study_football's)."""
+    return env_spec(cfg.env).resolve_train_run()(cfg, method_name, seed, out, progress)
+
+
+def train_push_run(cfg: StudyConfig, method_name: str, seed: int, out: Path, progress=None) -> dict:
+    """Push's Algorithm 1 (DQN) for one method and seed; writes the run's folder and returns its result."""
     torch.set_num_threads(1)
     torch.manual_seed(seed)
     method = get_method(method_name)
@@ -451,12 +408,14 @@ def run_study(cfg: StudyConfig, out: Path, workers: int = 2, quiet: bool = False
     if todo:
         ctx = mp.get_context("spawn")
         queue = ctx.Manager().Queue()
-        per_iteration = cfg.num_envs * EPISODE_LENGTHS[cfg.env]
+        per_iteration = cfg.num_envs * env_spec(cfg.env).episode_length
         total = len(todo) * math.ceil(cfg.total_steps / per_iteration) * per_iteration
         with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool, \
                 tqdm(total=total, unit="step", unit_scale=True, disable=quiet,
                      desc=f"{len(todo)} runs") as bar:
-            futures = {pool.submit(train_run, cfg, m, s, out, queue): (m, s) for m, s in todo}
+            # the env's own function, so a worker imports the module that defines (and registers) it
+            run = env_spec(cfg.env).resolve_train_run()
+            futures = {pool.submit(run, cfg, m, s, out, queue): (m, s) for m, s in todo}
             pending = set(futures)
             while pending:
                 while not queue.empty():
@@ -508,13 +467,9 @@ def summarize(out: Path, cfg: StudyConfig) -> list[dict]:
              "final_test_return_std": float(np.std(v))} for m, v in done.items()]
     write_csv(out / "summary.csv", rows)
     plots.learning_curves(out, cfg)
-    if cfg.env in ("keep", "football"):
-        if cfg.env == "football":
-            plots.heatmaps(out, cfg)
-        distances = plots.mds_keep(out, cfg)
-    else:
-        plots.heatmaps(out, cfg)
-        distances = plots.mds(out, cfg)
+    distances = None
+    for name in env_spec(cfg.env).plots:  # the last one's distances (MDS) go into mds_distances.json
+        distances = getattr(plots, name)(out, cfg)
     if distances is not None:
         atomic_write(out / "mds_distances.json",
                      lambda tmp: Path(tmp).write_text(json.dumps(distances, indent=2)))
@@ -535,10 +490,10 @@ def _csv_of(kind, what, error=argparse.ArgumentTypeError):
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mpr_ros.study", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--preset", choices=sorted(PRESETS), default="paper",
+    p.add_argument("--preset", choices=preset_names(), default="paper",
                    help="starting point for every setting below (default: paper)")
     p.add_argument("--out", type=Path, required=True, help="results folder")
-    p.add_argument("--env", help=f"environment ({', '.join(ENVS)})")
+    p.add_argument("--env", help=f"environment ({', '.join(env_names())})")
     p.add_argument("--methods", type=_csv_of(str, "method names"),
                    help=f"comma-separated methods: {', '.join(METHODS)}")
     p.add_argument("--seeds", type=_csv_of(int, "integer seeds"), help="comma-separated seeds, e.g. 0,1,2")
@@ -564,56 +519,21 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _opponents_from_args(env: str, train: str | None, test: str | None) -> dict:
-    """--train-opponents and --test-opponent, parsed for the env. ValueError names what is malformed."""
-    settings = {}
-    if env == "football":
-        if train is not None:
-            settings["train_opponents"] = football_pool.parse_shooter_ids(train, "--train-opponents")
-        if test is not None:
-            if test.strip() == "test":
-                settings["test_opponent"] = None
-            else:
-                ids = football_pool.parse_shooter_ids(test, "--test-opponent")
-                if len(ids) != 1:
-                    raise ValueError(f"--test-opponent takes 'test' or one shooter id, got {test!r}")
-                settings["test_opponent"] = ids[0]
-        return settings
-    if env == "keep":
-        if train is not None:
-            settings["train_opponents"] = keep.parse_opponent_spec(train)
-        if test is not None:
-            if test.strip() == "random":
-                settings["test_opponent"] = None
-            else:
-                triples = keep.parse_opponent_spec(test)
-                if len(triples) != 1:
-                    raise ValueError(f"--test-opponent takes 'random' or one triple, got {len(triples)}")
-                settings["test_opponent"] = triples[0]
-        return settings
-    if train is not None:
-        settings["train_opponents"] = _csv_of(float, "defender thresholds d", ValueError)(train)
-    if test is not None:
-        try:
-            settings["test_opponent"] = float(test)
-        except ValueError:
-            raise ValueError(f"--test-opponent: expected a defender threshold d, got {test!r}") from None
-    return settings
-
-
 def config_from_args(args: argparse.Namespace) -> StudyConfig:
     env = args.env or "push"
-    if env not in ENVS:
-        raise ValueError(f"unknown env {env!r}; expected one of {', '.join(ENVS)}")
-    settings = dict({"keep": KEEP_PRESETS, "football": FOOTBALL_PRESETS}.get(env, PRESETS)[args.preset])
+    description = env_spec(env)
+    if args.preset not in description.study_presets:
+        raise ValueError(f"env {env!r} has no preset {args.preset!r}; expected one of "
+                         f"{', '.join(description.study_presets)}")
+    settings = dict(description.study_presets[args.preset])
     for key in ("methods", "seeds", "total_steps", "num_envs", "test_every", "normalize_d2",
                 "defender_start"):
         value = getattr(args, key)
         if value is not None:
             settings[key] = value
-    settings.update(_opponents_from_args(env, args.train_opponents, args.test_opponent))
+    settings.update(description.study_opponents_from_args(args.train_opponents, args.test_opponent))
     if args.pool is not None:
-        if env != "football":
+        if not description.takes_pool:
             raise ValueError("--pool is for --env football")
         settings["pool"] = str(Path(args.pool).absolute())
     cfg = StudyConfig.for_env(env, **settings)
