@@ -38,6 +38,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mpr_ros.envs import env_names, env_spec
+
 PACKAGE_DIR = Path(__file__).resolve().parent
 NODES = ("encoder_node", "agent_node", "trainer_node", "recorder", "simulator_bridge")
 COMPOSED = "encoder_agent"
@@ -215,7 +217,7 @@ def node_params(args, name: str, checkpoint: str) -> list[str]:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mpr_graph", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--env", default="push", choices=("push", "keep", "football"),
+    p.add_argument("--env", default="push", choices=env_names(),
                    help="push (DQN, discrete actions), keep (PPO, continuous forces; needs --checkpoint) or "
                         "football (PPO goalkeeper against pool shooters; needs --checkpoint and the football "
                         "extra)")
@@ -265,26 +267,20 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.train and args.env == "keep":
-        parser.error(f"--train fits phi to d2 from discrete joint-action tables (Push); env {args.env!r} has "
-                     f"continuous actions, for which the trainer has no d2 yet")
-    if args.train and args.env == "football":
-        parser.error("--train is for Push only: the trainer fits a Push DQN checkpoint's LSTM phi on 5 x 5 "
-                     "joint-action tables; Football's PPO goalkeeper (GRU phi, 12 x 11 tables) is trained by "
-                     "the football study, not in the graph yet")
-    if args.env != "push" and not args.checkpoint:
-        parser.error(f"--env {args.env} needs --checkpoint: a PPO checkpoint of the {args.env} study (the "
-                     f"shipped checkpoint is Push's)")
-    if args.pool and args.env != "football":
+    description = env_spec(args.env)
+    if args.train and description.trainer_refusal:
+        parser.error(description.trainer_refusal)
+    if description.shipped_checkpoint is None and not args.checkpoint:
+        parser.error(f"--env {args.env} needs --checkpoint: a {description.learner.upper()} checkpoint of "
+                     f"the {args.env} study (the shipped checkpoint is Push's)")
+    if args.pool and not description.takes_pool:
         parser.error(f"--pool is the football shooter pool; env {args.env!r} has no pool")
     if args.pool and not Path(args.pool).is_dir():
         parser.error(f"--pool {args.pool} is not a folder")
-    if args.env == "football":
-        from mpr_ros.envs import football  # no gfootball at import; _require_gfootball imports it
-        try:
-            football._require_gfootball()
-        except football.FootballNotInstalledError as e:
-            parser.error(str(e))
+    try:
+        description.require_installed()  # Football: gfootball (imported only here, not at import time)
+    except ImportError as e:  # the env's extra is missing; the error names the install command
+        parser.error(str(e))
     if args.episodes < 0 or args.refit_every < 1 or args.epochs < 1 or not args.ns.startswith("/"):
         parser.error("--episodes >= 0, --refit-every >= 1, --epochs >= 1 and an absolute --ns are required")
     try:

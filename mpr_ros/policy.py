@@ -13,16 +13,20 @@ import numpy as np
 
 from mpr_ros.checkpoint import CheckpointError, load_checkpoint
 from mpr_ros.encoder import make_stepper
-from mpr_ros.envs.football import GOALKEEPER_ACTION_LABELS
 from mpr_ros.learners.dqn import DQN, DQNConfig
 from mpr_ros.learners.ppo import PPO, PPOConfig
 from mpr_ros.methods import get_method
 from mpr_ros.simulation import Simulation, env_spec, evaluate_in_process
 
-SHIPPED_CHECKPOINT = Path(__file__).resolve().parent / "data" / "push_mpr_nors.safetensors"
+SHIPPED_CHECKPOINT: Path = env_spec("push").shipped_checkpoint
 """The small checkpoint the package ships (mpr_ros/data/README.md says how it was made)."""
 REQUIRED_METADATA = ("env", "method", "obs_labels", "opponents")
-LEARNER_METADATA = {"push": ("dqn",), "keep": ("ppo", "action_bound"), "football": ("ppo",)}
+
+
+def learner_metadata(spec) -> tuple[str, ...]:
+    """Metadata a checkpoint of the env's learner needs: its config (dqn or ppo) and, for continuous
+    actions, the action bound."""
+    return (spec.learner,) + (() if spec.discrete else ("action_bound",))
 
 
 def load_learner(path: str | Path, env: str = "push") -> tuple[DQN | PPO, dict]:
@@ -36,33 +40,32 @@ def load_learner(path: str | Path, env: str = "push") -> tuple[DQN | PPO, dict]:
         raise CheckpointError(f"checkpoint {path} lacks metadata {missing}")
     if metadata["env"] != env:
         raise CheckpointError(f"checkpoint {path} is for env {metadata['env']!r}, expected {env!r}")
-    missing = [k for k in LEARNER_METADATA[env] if k not in metadata]
+    missing = [k for k in learner_metadata(spec) if k not in metadata]
     if missing:
         raise CheckpointError(f"checkpoint {path} lacks metadata {missing}")
     if tuple(metadata["obs_labels"]) != spec.obs_labels:
         raise CheckpointError(f"checkpoint {path} has observation labels {metadata['obs_labels']}, "
                               f"expected {list(spec.obs_labels)}")
-    if env == "football":
+    names = spec.action_space.names if spec.discrete else ()
+    if names:  # an env that names its discrete actions (Football's goalkeeper)
         labels = metadata.get("action_labels")
-        if labels is not None and tuple(labels) != GOALKEEPER_ACTION_LABELS:
-            raise CheckpointError(f"checkpoint {path} has action labels {labels}, expected the goalkeeper's "
-                                  f"{list(GOALKEEPER_ACTION_LABELS)}")
+        if labels is not None and tuple(labels) != names:
+            raise CheckpointError(f"checkpoint {path} has action labels {labels}, expected the "
+                                  f"{spec.ego_role}'s {list(names)}")
         if metadata.get("action_bound") is not None:
             raise CheckpointError(f"checkpoint {path} has action_bound {metadata['action_bound']!r}, "
-                                  f"expected None (Football's actions are discrete)")
+                                  f"expected None ({spec.display_name}'s actions are discrete)")
     try:
         method = get_method(metadata["method"])
-        if env == "keep":
+        ego, opponent = spec.action_space, spec.opponent_action_space
+        if spec.learner == "ppo":
             config = PPOConfig(**metadata["ppo"])
-            dim = len(spec.action_labels)
-            learner = PPO(len(spec.obs_labels), dim, dim, float(metadata["action_bound"]), method, config)
-        elif env == "football":
-            config = PPOConfig(**metadata["ppo"])
-            learner = PPO(len(spec.obs_labels), spec.num_actions, spec.opponent_num_actions, None, method,
-                          config)
+            bound = None if spec.discrete else float(metadata["action_bound"])
+            learner = PPO(len(spec.obs_labels), ego.n if ego.discrete else ego.size,
+                          opponent.n if opponent.discrete else opponent.size, bound, method, config)
         else:
             config = DQNConfig(**metadata["dqn"])
-            learner = DQN(len(spec.obs_labels), spec.num_actions, spec.num_actions, method, config)
+            learner = DQN(len(spec.obs_labels), ego.n, opponent.n, method, config)
         learner.load_state_dict(tensors)
     except (ValueError, TypeError, RuntimeError, KeyError) as e:
         raise CheckpointError(f"checkpoint {path} does not fit method {metadata['method']!r}: {e}") from e
@@ -73,7 +76,7 @@ def load_learner(path: str | Path, env: str = "push") -> tuple[DQN | PPO, dict]:
             raise CheckpointError(f"checkpoint {path}: reference_representations of shape {arr.shape}, "
                                   f"expected "
                                   f"({len(metadata['opponents'])}, {config.embedding_dim}) finite values")
-    for net in (learner.q,) if env == "push" else (learner.policy, learner.value):
+    for net in (learner.q,) if spec.learner == "dqn" else (learner.policy, learner.value):
         net.eval()
     if learner.phi is not None:
         learner.phi.eval()

@@ -37,7 +37,7 @@ from msg_bridge.errors import ContractError
 from msg_bridge.qos import CLOCK_QOS, EVENT_QOS, STEP_QOS, describe
 from mpr_ros.envs.football import FootballNotInstalledError
 from mpr_ros.nodes.common import CountedNode, StartupError, declare, run
-from mpr_ros.simulation import Simulation
+from mpr_ros.simulation import Simulation, env_spec
 from std_msgs.msg import Float64MultiArray
 
 
@@ -81,9 +81,10 @@ class SimulatorBridge(CountedNode):
                                                                   "dt).")
         if self.episodes < 0 or self.action_timeout <= 0 or self.max_retries < 0:
             raise ValueError("episodes >= 0, action_timeout > 0 and max_retries >= 0 are required")
-        if env == "football":
-            torch.set_num_threads(1)  # the shooters' LSTM, one step at a time, as in the in-process reference
         try:
+            threads = env_spec(env).torch_threads  # Football: 1, as in the in-process reference
+            if threads is not None:
+                torch.set_num_threads(threads)
             self.sim = Simulation(env, str(opponents), seed, pool=pool or None)
         except (ValueError, FootballNotInstalledError) as err:  # CheckpointError is a ValueError
             self.get_logger().error(f"cannot start env {env} with opponents {str(opponents)!r}"
