@@ -100,6 +100,10 @@ class EnvDescription:
     train_run: str | Callable
     """The study's code path for one run: a callable (cfg, method, seed, out, progress) -> result, or its
     import path 'module:function'."""
+    simulator: str | Callable | None = None
+    """The core a Simulation steps (mpr_ros.simulation): a class (description, opponents, seed, config, pool)
+    with opponents, episode_length, dt, reset(opponent), step(action, opponent, opponent_obs), close() and,
+    for an empty opponent set, new_opponent(rng); or its import path 'module:Class'."""
     study_defaults: Mapping[str, Any] = field(default_factory=dict)
     """StudyConfig settings of the env's study (besides the dataclass defaults, which are Push's)."""
     study_presets: Mapping[str, Mapping[str, Any]] = field(
@@ -178,6 +182,10 @@ class EnvDescription:
     def action_bound(self) -> float | None:
         """Continuous actions: the bound of each of the ego's action values; None for discrete actions."""
         return None if self.action_space.discrete else self.action_space.high
+
+    def resolve_simulator(self) -> Callable:
+        """The class of the env's Simulation core (simulator, imported when named by path)."""
+        return _resolve(self.simulator)
 
     def resolve_train_run(self) -> Callable:
         """The study's function for one run of this env (train_run, imported when named by path)."""
