@@ -177,7 +177,7 @@ def train_run(cfg, method_name: str, seed: int, out: Path, progress=None) -> dic
         reference = [z_mds[distinct.index(i)].mean(axis=0).tolist() for i in train_ids]
     match.close()
     save_checkpoint(folder / "checkpoint.safetensors", learner.state_dict(), {
-        "env": "football", "method": method_name, "seed": seed, "ppo": dataclasses.asdict(pcfg),
+        "env": cfg.env, "method": method_name, "seed": seed, "ppo": dataclasses.asdict(pcfg),
         "obs_labels": list(football.OBS_LABELS), "action_labels": list(football.GOALKEEPER_ACTION_LABELS),
         "action_bound": None, "opponents": [f"pi_{i}" for i in train_ids], "d2": d2.tolist(),
         "reference_representations": reference, "pool": str(pool)})
