@@ -5,24 +5,32 @@
     write_checkpoint("phi_1.safetensors", result)
 
 Input: complete episodes, each an ``Episode``: the ego's observation history (T+1, obs_dim), the ego's
-actions (T,), the opponent's actions (T,) and the opponent's label ("d=0.3"). The trainer node assembles them
-from the observation / joint_action / episode topics; msg_bridge.bag.load_episodes from bags. Nothing here
-knows ROS.
+actions (T,), the opponent's actions (T,) and the opponent's label ("d=0.3"); for an env of continuous
+actions (Keep) the actions are (T, action_size) floats instead. The trainer node assembles them from the
+observation / joint_action / episode topics; msg_bridge.bag.load_episodes from bags. Nothing here knows ROS.
+
+The env's facts come from its description (``spec``, an ``mpr_ros.envs.EnvDescription``; None: Push's
+discrete tables of ``FitConfig.num_ego_actions`` x ``num_opponent_actions`` and a DQN's LSTM phi, as before
+descriptions existed): whether its actions are discrete, their bounds, its d2 estimator and its learner.
 
 Steps (paper, "Policy Distance Estimation" and Algorithm 1, lines 2-8 and the phi update):
 1. Group the episodes by opponent label (labels sorted, so the order is the same for the same set).
 2. One joint-action table f^i per label (``distance.joint_action_table``) and the d2 matrix of symmetric KL
-   between them (``distance.kl_d2_matrix``).
+   between them (``distance.kl_d2_matrix``). Continuous actions (Keep): the set of (a, a_o) samples per label
+   and the d2 matrix of sliced Wasserstein between them (the description's d2, ``distance.sw_d2_matrix``),
+   as the Keep study computes it: each agent's force divided by its bound (the Box's), ``num_projections``
+   random unit projections drawn once from ``default_rng(seed)``.
    Which episodes: the paper estimates f^i from episodes sampled with a *fixed* ego policy (a uniformly random
    ego for MPR-NoRS; the current epsilon-greedy ego for MPR-RS). ``fit`` takes them from ``sampling_episodes``
    when given, otherwise from ``episodes`` themselves. Online, those are the buffered episodes of the running
    graph: the ego is agent_node with the checkpoint's Q-network, which the trainer never changes, so the ego
    policy is fixed up to the representation it reads (phi changes at each refit, as the ego changes between
    MPR-RS re-estimates). Offline (trainer_node --bags), the bags' episodes play that role.
-3. Fit phi (starting from the checkpoint's phi when given) with ``encoder.metric_loss`` for ``epochs``
-   epochs. An epoch is ceil(N / batch_size) Adam steps; each step draws ``batch_size`` episodes uniformly
-   with replacement and pairs episode k with episode k+1 of the batch (uniform pairs, as the study does); the
-   loss applies at every step of the history, as in the study.
+3. Fit phi (starting from the checkpoint's phi when given: its LSTM for a DQN checkpoint, its GRU for a
+   PPO one; fresh, the description's learner's: 'dqn' -> LSTM, 'ppo' -> GRU of PPOConfig's sizes) with
+   ``encoder.metric_loss`` for ``epochs`` epochs. An epoch is ceil(N / batch_size) Adam steps; each step
+   draws ``batch_size`` episodes uniformly with replacement and pairs episode k with episode k+1 of the batch
+   (uniform pairs, as the study does); the loss applies at every step of the history, as in the study.
 4. Report per epoch the mean training loss and the Spearman rank correlation (``scipy.stats.spearmanr``)
    between ||phi(h^i) - phi(h^j)|| of final-step representations and d2(label_i, label_j), over the pairs of
    episodes of different labels (all of them, or ``correlation_pairs`` drawn uniformly when there are more).
@@ -34,6 +42,9 @@ Steps (paper, "Policy Distance Estimation" and Algorithm 1, lines 2-8 and the ph
 ``write_checkpoint`` writes a checkpoint that encoder_node and agent_node load unchanged: the metadata keys of
 the study's checkpoint (env, method, seed, dqn, obs_labels, opponents, d2, reference_representations), the
 fitted ``phi.*`` tensors and the starting checkpoint's ``q.*`` tensors, plus a ``fit`` entry with the report.
+For a PPO phi (Keep) the keys of the Keep study's checkpoint: ppo instead of dqn, action_labels and
+action_bound, and the starting checkpoint's policy.*, value.* and log_std tensors. Without a starting
+checkpoint the output has no policy weights (q.* or policy.*): agent_node and load_learner cannot load it.
 """
 from __future__ import annotations
 
@@ -48,9 +59,11 @@ import numpy as np
 import torch
 
 from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
-from mpr_ros.distance import DEFAULT_PSEUDO_COUNT, joint_action_table, kl_d2_matrix
-from mpr_ros.encoder import Phi, l2_distance, metric_loss
+from mpr_ros.distance import (DEFAULT_NUM_PROJECTIONS, DEFAULT_PSEUDO_COUNT, joint_action_table, kl_d2_matrix,
+                              random_projections)
+from mpr_ros.encoder import Phi, PhiGRU, l2_distance, metric_loss
 from mpr_ros.learners.dqn import DQNConfig
+from mpr_ros.learners.ppo import PPOConfig
 
 
 @dataclass(frozen=True)
@@ -60,9 +73,9 @@ class Episode:
     obs: np.ndarray
     """The ego's observation history o_0..o_T, shape (T+1, obs_dim)."""
     actions: np.ndarray
-    """The ego's actions a_0..a_{T-1}, shape (T,), integers."""
+    """The ego's actions a_0..a_{T-1}, shape (T,), integers; continuous actions: (T, action_size) floats."""
     opponent_actions: np.ndarray
-    """The opponent's actions, shape (T,), integers."""
+    """The opponent's actions, shape (T,), integers; continuous actions: (T, opponent_action_size) floats."""
     label: str
     """The opponent's label, e.g. "d=0.3" (Defender.label)."""
     episode_id: int | None = None
@@ -90,11 +103,14 @@ class FitConfig:
     pseudo_count: float = DEFAULT_PSEUDO_COUNT
     """Additive smoothing of the joint-action tables before the KL (distance.py)."""
     hidden_size: int = 128
-    """LSTM units of a fresh phi (no starting checkpoint); a checkpoint's phi keeps its own size."""
+    """LSTM units of a fresh LSTM phi (no starting checkpoint, a 'dqn' env); a checkpoint's phi keeps its own
+    size. A fresh GRU phi (a 'ppo' env) has PPOConfig's encoder_hidden_size, as the study's."""
     embedding_dim: int = 32
     """Representation size of a fresh phi; a checkpoint's phi keeps its own size."""
     reference_steps: int = 1
     """Final steps averaged into each label's reference representation (1: the final step)."""
+    num_projections: int = DEFAULT_NUM_PROJECTIONS
+    """Continuous actions: random projections of the sliced Wasserstein d2 (the Keep study's default)."""
     correlation_pairs: int = 20000
     """At most this many cross-label episode pairs enter the rank correlation (drawn uniformly)."""
     loss_steps: int = 1
@@ -113,10 +129,11 @@ class FitResult:
     """The fitted encoder (eval mode)."""
     labels: list[str]
     """Opponent labels, sorted; the row order of d2, tables and reference_representations."""
-    tables: np.ndarray
-    """Joint-action count tables (K, A, A_o)."""
+    tables: np.ndarray | None
+    """Joint-action count tables (K, A, A_o); None for continuous actions (d2 from samples)."""
     d2: np.ndarray
-    """Symmetric-KL distances between the labels' tables (K, K)."""
+    """Symmetric-KL distances between the labels' tables (K, K); continuous actions: sliced Wasserstein
+    between the labels' (a, a_o) samples."""
     reference_representations: np.ndarray
     """Mean final-step representation per label (K, D)."""
     losses: list[float]
@@ -133,7 +150,9 @@ class FitResult:
     start_tensors: dict[str, torch.Tensor] = field(default_factory=dict)
     """The starting checkpoint's tensors (its q.* go into the written checkpoint)."""
     start_metadata: dict = field(default_factory=dict)
-    """The starting checkpoint's metadata (env, method, seed, dqn, obs_labels carry over)."""
+    """The starting checkpoint's metadata (env, method, seed, dqn or ppo, obs_labels carry over)."""
+    spec: object = None
+    """The env's description the fit used (None: Push's discrete defaults)."""
     wall_s: float = 0.0
     """Seconds the fit took."""
 
@@ -148,8 +167,25 @@ class FitResult:
 
 # --- input checks ---------------------------------------------------------------------------
 
-def check_episodes(episodes: Sequence[Episode], what: str = "episodes") -> list[Episode]:
-    """Episodes as float32/int64 arrays of consistent shape, or a ValueError naming the first bad one."""
+def _continuous(spec) -> bool:
+    """Whether the description's joint actions are continuous (None: Push's discrete ones)."""
+    return spec is not None and not (spec.action_space.discrete and spec.opponent_action_space.discrete)
+
+
+def action_sizes(spec) -> tuple[int, int] | None:
+    """(ego values, opponent values) of one joint action of a continuous env; None for discrete actions
+    (and for spec None): what EpisodeAssembler and the bag reader take."""
+    if not _continuous(spec):
+        return None
+    return spec.action_space.size, spec.opponent_action_space.size
+
+
+def check_episodes(episodes: Sequence[Episode], what: str = "episodes", spec=None) -> list[Episode]:
+    """Episodes as float32/int64 arrays of consistent shape, or a ValueError naming the first bad one.
+
+    spec: the env's description; for continuous actions they are (T, size) float32 arrays of the Box sizes.
+    """
+    continuous = _continuous(spec)
     if isinstance(episodes, Episode):
         raise ValueError(f"{what} must be a list of Episode, got a single Episode")
     out, shape = [], None
@@ -168,7 +204,17 @@ def check_episodes(episodes: Sequence[Episode], what: str = "episodes") -> list[
             raise ValueError(f"{name}: observations must have shape (T+1, obs_dim) with T >= 1, "
                              f"got {obs.shape}")
         horizon = obs.shape[0] - 1
-        for field_name, arr in (("actions", actions), ("opponent_actions", opp)):
+        if continuous:
+            for field_name, arr, space in (("actions", actions, spec.action_space),
+                                           ("opponent_actions", opp, spec.opponent_action_space)):
+                size = space.size
+                if arr.shape != (horizon, size):
+                    raise ValueError(f"{name}: {field_name} must have shape ({horizon}, {size}) for "
+                                     f"{horizon + 1} observations and continuous actions of {size} values, "
+                                     f"got {arr.shape}")
+                if not np.all(np.isfinite(arr.astype(np.float64))):
+                    raise ValueError(f"{name}: {field_name} hold NaN or inf")
+        for field_name, arr in (() if continuous else (("actions", actions), ("opponent_actions", opp))):
             if arr.shape != (horizon,):
                 raise ValueError(f"{name}: {field_name} must have shape ({horizon},) for {horizon + 1} "
                                  f"observations, got {arr.shape}")
@@ -181,7 +227,8 @@ def check_episodes(episodes: Sequence[Episode], what: str = "episodes") -> list[
         elif obs.shape != shape:
             raise ValueError(f"{name}: observations have shape {obs.shape}, but {what}[0] has {shape}; "
                              f"all episodes of one fit must have the same length and obs_dim")
-        out.append(Episode(obs, actions.astype(np.int64), opp.astype(np.int64), ep.label.strip(),
+        dtype = np.float32 if continuous else np.int64
+        out.append(Episode(obs, actions.astype(dtype), opp.astype(dtype), ep.label.strip(),
                            ep.episode_id, ep.ret))
     return out
 
@@ -194,38 +241,68 @@ def group_by_label(episodes: Sequence[Episode]) -> dict[str, list[int]]:
     return dict(sorted(groups.items()))
 
 
-def estimate_d2(episodes: Sequence[Episode], labels: Sequence[str], config: FitConfig = FitConfig()
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """Joint-action tables (K, A, A_o) per label and their d2 (K, K), from the given (sampling) episodes."""
+def sample_scale(spec) -> np.ndarray:
+    """Per-dimension scale of the (a, a_o) samples of a continuous env: each agent's action bound (the Box's
+    largest |bound|), repeated over its values (Keep: the keeper's max_force, the puller's
+    MAX_OPPONENT_FORCE; study_keep.sample_scale)."""
+    out = []
+    for space in (spec.action_space, spec.opponent_action_space):
+        bound = max(abs(float(space.low)), abs(float(space.high)))
+        out += [bound] * space.size
+    return np.asarray(out, dtype=np.float64)
+
+
+def estimate_d2(episodes: Sequence[Episode], labels: Sequence[str], config: FitConfig = FitConfig(),
+                spec=None) -> tuple[np.ndarray | None, np.ndarray]:
+    """Joint-action tables (K, A, A_o) per label and their d2 (K, K), from the given (sampling) episodes.
+
+    Continuous actions (spec's): (None, d2) with d2 the description's sliced Wasserstein between each label's
+    (a, a_o) samples, scaled by sample_scale, along num_projections projections drawn from the seed.
+    """
     groups = group_by_label(episodes)
     missing = [lab for lab in labels if lab not in groups]
     if missing:
         raise ValueError(f"no sampling episodes for opponent label(s) {missing}; d2 needs each label's "
                          f"joint actions")
+    if _continuous(spec):
+        samples = [np.concatenate([np.concatenate([episodes[i].actions, episodes[i].opponent_actions], axis=1)
+                                   for i in groups[lab]]) for lab in labels]
+        projections = random_projections(samples[0].shape[1], config.num_projections,
+                                         np.random.default_rng(config.seed))
+        return None, np.asarray(spec.d2(samples, projections, sample_scale(spec)), dtype=np.float64)
+    num_ego, num_opp = config.num_ego_actions, config.num_opponent_actions
+    if spec is not None:
+        num_ego, num_opp = spec.action_space.n, spec.opponent_action_space.n
     tables = []
     for lab in labels:
         eps = [episodes[i] for i in groups[lab]]
         try:
             tables.append(joint_action_table(np.concatenate([e.actions for e in eps]),
                                              np.concatenate([e.opponent_actions for e in eps]),
-                                             config.num_ego_actions, config.num_opponent_actions))
+                                             num_ego, num_opp))
         except ValueError as e:
             raise ValueError(f"episodes of opponent {lab!r}: {e}") from e
     tables = np.stack(tables)
-    return tables, kl_d2_matrix(tables, config.pseudo_count)
+    d2 = kl_d2_matrix if spec is None else spec.d2
+    return tables, d2(tables, config.pseudo_count)
 
 
 # --- starting point -------------------------------------------------------------------------
 
-def phi_from_checkpoint(tensors: dict[str, torch.Tensor], metadata: dict, obs_dim: int) -> Phi:
-    """The checkpoint's phi, rebuilt with the sizes of its DQN config; ValueError when it has none."""
+def phi_from_checkpoint(tensors: dict[str, torch.Tensor], metadata: dict, obs_dim: int) -> Phi | PhiGRU:
+    """The checkpoint's phi, rebuilt with the sizes of its config: a PPO checkpoint's (metadata 'ppo') GRU,
+    a DQN checkpoint's LSTM; ValueError when it has none."""
     phi_tensors = {k[4:]: v for k, v in tensors.items() if k.startswith("phi.")}
     if not phi_tensors:
         raise ValueError(f"the starting checkpoint (method {metadata.get('method')!r}) has no phi.* tensors")
-    dqn = DQNConfig(**metadata.get("dqn", {}))
     has_head = any(k.startswith("action_head.") for k in phi_tensors)
     num_opp = phi_tensors["action_head.weight"].shape[0] if has_head else None
-    phi = Phi(obs_dim, dqn.encoder_hidden_size, 2, dqn.embedding_dim, num_opp)
+    if "ppo" in metadata:
+        ppo = PPOConfig(**metadata["ppo"])
+        phi = PhiGRU(obs_dim, ppo.encoder_hidden_size, ppo.embedding_dim, num_opp)
+    else:
+        dqn = DQNConfig(**metadata.get("dqn", {}))
+        phi = Phi(obs_dim, dqn.encoder_hidden_size, 2, dqn.embedding_dim, num_opp)
     try:
         phi.load_state_dict(phi_tensors)
     except RuntimeError as e:
@@ -282,13 +359,15 @@ def cross_label_pairs(label_idx: np.ndarray, max_pairs: int, rng: np.random.Gene
 
 def fit(episodes: Sequence[Episode], config: FitConfig = FitConfig(), start=None,
         sampling_episodes: Sequence[Episode] | None = None,
-        progress: Callable[[int, float, float], None] | None = None) -> FitResult:
+        progress: Callable[[int, float, float], None] | None = None, spec=None) -> FitResult:
     """Estimate d2 per opponent label and fit phi to it with the metric loss (module docstring).
 
     episodes: complete episodes with opponent labels, at least 2 labels.
     start: a checkpoint path, or (tensors, metadata) from load_checkpoint, or None (a fresh phi).
     sampling_episodes: the episodes the joint-action tables come from (default: ``episodes``).
     progress(epoch, loss, correlation) is called after each epoch.
+    spec: the env's description (mpr_ros.envs.env_spec(name)): its action spaces choose the d2 estimator
+    and the episodes' action shapes, its learner a fresh phi; None: Push's discrete defaults (FitConfig).
     """
     t0 = time.perf_counter()
     for name in ("epochs", "batch_size", "reference_steps", "correlation_pairs"):
@@ -298,7 +377,7 @@ def fit(episodes: Sequence[Episode], config: FitConfig = FitConfig(), start=None
         raise ValueError(f"FitConfig.loss_steps must be >= 0, got {config.loss_steps}")
     if not config.learning_rate > 0:
         raise ValueError(f"FitConfig.learning_rate must be > 0, got {config.learning_rate}")
-    episodes = check_episodes(episodes)
+    episodes = check_episodes(episodes, spec=spec)
     if not episodes:
         raise ValueError("no episodes to fit on")
     groups = group_by_label(episodes)
@@ -307,8 +386,8 @@ def fit(episodes: Sequence[Episode], config: FitConfig = FitConfig(), start=None
                          f"between opponents), got {len(groups)}: {sorted(groups)}")
     labels = list(groups)
     sampling = episodes if sampling_episodes is None else check_episodes(sampling_episodes,
-                                                                         "sampling_episodes")
-    tables, d2 = estimate_d2(sampling, labels, config)
+                                                                         "sampling_episodes", spec)
+    tables, d2 = estimate_d2(sampling, labels, config, spec)
 
     obs_dim = episodes[0].obs.shape[1]
     start_tensors, start_metadata = _load_start(start)
@@ -317,7 +396,13 @@ def fit(episodes: Sequence[Episode], config: FitConfig = FitConfig(), start=None
         if labels_of_start is not None and len(labels_of_start) != obs_dim:
             raise ValueError(f"the starting checkpoint reads observations of {len(labels_of_start)} fields "
                              f"{labels_of_start}, the episodes have {obs_dim}")
+        if spec is not None and spec.learner not in start_metadata:
+            raise ValueError(f"the starting checkpoint (method {start_metadata.get('method')!r}) has no "
+                             f"{spec.learner!r} config; env {spec.name!r} is learnt by {spec.learner}")
         phi = phi_from_checkpoint(start_tensors, start_metadata, obs_dim)
+    elif spec is not None and spec.learner == "ppo":
+        torch.manual_seed(config.seed)
+        phi = PhiGRU(obs_dim, PPOConfig().encoder_hidden_size, config.embedding_dim)
     else:
         torch.manual_seed(config.seed)
         phi = Phi(obs_dim, config.hidden_size, 2, config.embedding_dim)
@@ -371,7 +456,7 @@ def fit(episodes: Sequence[Episode], config: FitConfig = FitConfig(), start=None
     return FitResult(phi=phi, labels=labels, tables=tables, d2=d2, reference_representations=reference,
                      losses=losses, eval_losses=eval_losses, correlations=correlations,
                      episodes_per_label={lab: len(ix) for lab, ix in groups.items()}, config=config,
-                     start_tensors=start_tensors, start_metadata=start_metadata,
+                     start_tensors=start_tensors, start_metadata=start_metadata, spec=spec,
                      wall_s=time.perf_counter() - t0)
 
 
@@ -379,7 +464,7 @@ def nearest_labels(result: FitResult, episodes: Sequence[Episode]) -> list[str]:
     """For each episode, the label whose reference representation is nearest to the episode's final-step
     representations (averaged over ``reference_steps``, as the references are): the readout encoder_node
     gives, computed offline (e.g. for episodes of an opponent the fit has not seen)."""
-    episodes = check_episodes(episodes)
+    episodes = check_episodes(episodes, spec=result.spec)
     if not episodes:
         return []
     obs = torch.as_tensor(np.stack([ep.obs for ep in episodes]))
@@ -403,6 +488,8 @@ def checkpoint_contents(result: FitResult, env: str | None = None, obs_labels: S
         raise ValueError("without a starting checkpoint, write_checkpoint needs env and obs_labels")
     if len(obs_labels) != result.phi.obs_dim:
         raise ValueError(f"obs_labels {list(obs_labels)} do not match phi's obs_dim {result.phi.obs_dim}")
+    if isinstance(result.phi, PhiGRU):
+        return _ppo_checkpoint_contents(result, env, obs_labels, seed)
     dqn = dict(meta0.get("dqn", {}))
     if not dqn:
         dqn = dataclasses.asdict(DQNConfig(encoder_hidden_size=result.phi.lstm.hidden_size,
@@ -415,6 +502,39 @@ def checkpoint_contents(result: FitResult, env: str | None = None, obs_labels: S
         "seed": int(seed if seed is not None else meta0.get("seed", result.config.seed)),
         "dqn": dqn,
         "obs_labels": list(obs_labels),
+        "opponents": list(result.labels),
+        "d2": result.d2.tolist(),
+        "reference_representations": result.reference_representations.tolist(),
+        "fit": result.report(),
+    }
+    return tensors, metadata
+
+
+def _ppo_checkpoint_contents(result: FitResult, env: str, obs_labels: list, seed: int | None
+                             ) -> tuple[dict[str, torch.Tensor], dict]:
+    """A PPO phi's checkpoint: the keys of the Keep study's checkpoint (env, method, seed, ppo, obs_labels,
+    action_labels, action_bound, opponents, d2, reference_representations) and the starting checkpoint's
+    policy.*, value.* and log_std tensors."""
+    meta0 = result.start_metadata
+    ppo = dict(meta0.get("ppo", {}))
+    if not ppo:
+        ppo = dataclasses.asdict(PPOConfig(encoder_hidden_size=result.phi.gru.hidden_size,
+                                           embedding_dim=result.phi.embedding_dim))
+    spec = result.spec
+    if spec is None or spec.name != env:
+        from mpr_ros.envs import env_spec
+
+        spec = env_spec(env)
+    tensors = {k: v for k, v in result.start_tensors.items() if not k.startswith("phi.")}
+    tensors.update({f"phi.{k}": v for k, v in result.phi.state_dict().items()})
+    metadata = {
+        "env": env,
+        "method": meta0.get("method", "ppo+mpr-nors"),
+        "seed": int(seed if seed is not None else meta0.get("seed", result.config.seed)),
+        "ppo": ppo,
+        "obs_labels": list(obs_labels),
+        "action_labels": list(meta0.get("action_labels", spec.action_labels)),
+        "action_bound": meta0.get("action_bound", spec.action_bound),
         "opponents": list(result.labels),
         "d2": result.d2.tolist(),
         "reference_representations": result.reference_representations.tolist(),
