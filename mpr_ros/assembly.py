@@ -8,6 +8,10 @@ observation o_0..o_T and every joint action (a_t, a_o,t) for t < T, where T is t
 is dropped as incomplete when the bridge aborted it, or when ``max_pending`` newer episodes are waiting too.
 Bad records (a step out of range, a duplicate, a record for an episode already complete or dropped) are
 counted by reason and dropped.
+
+Joint actions are a pair of non-negative integers (discrete actions, the default), or, with
+``action_sizes=(ego_size, opponent_size)``, the ego's and the opponent's finite float vectors (continuous
+actions, e.g. Keep's forces: the joint_action message's values split after ego_size).
 """
 from __future__ import annotations
 
@@ -27,14 +31,16 @@ class _Pending:
     ret: float | None = None
     ended: bool = False
     obs: dict[int, np.ndarray] = field(default_factory=dict)
-    joint: dict[int, tuple[int, int]] = field(default_factory=dict)
+    joint: dict[int, tuple] = field(default_factory=dict)
 
 
 class EpisodeAssembler:
     """Collects records per episode id and hands out complete ``fit.Episode`` objects."""
 
-    def __init__(self, obs_dim: int, max_pending: int = 16):
+    def __init__(self, obs_dim: int, max_pending: int = 16, action_sizes: tuple[int, int] | None = None):
         self.obs_dim = obs_dim
+        self.action_sizes = None if action_sizes is None else (int(action_sizes[0]), int(action_sizes[1]))
+        """None: discrete actions (one integer each); (ego, opponent) values of continuous actions."""
         self.max_pending = max_pending
         self.pending: dict[int, _Pending] = {}
         self.done: set[int] = set()
@@ -87,8 +93,21 @@ class EpisodeAssembler:
         p.obs[step] = values
         return self._maybe_finish(episode)
 
-    def joint_action(self, episode: int, step: int, ego: float, opponent: float) -> str | None:
-        if ego != int(ego) or opponent != int(opponent) or ego < 0 or opponent < 0:
+    def joint_action(self, episode: int, step: int, ego, opponent) -> str | None:
+        """One joint action: two integers (discrete), or the ego's and the opponent's value vectors
+        (continuous, ``action_sizes``)."""
+        if self.action_sizes is not None:
+            ego = np.asarray(ego, dtype=np.float32).reshape(-1)
+            opponent = np.asarray(opponent, dtype=np.float32).reshape(-1)
+            if (ego.size, opponent.size) != self.action_sizes:
+                want = f"{self.action_sizes[0]} + {self.action_sizes[1]}"
+                got = f"{ego.size} + {opponent.size}"
+                return self._reject("wrong_length", f"joint_action of episode {episode} step {step}: "
+                                                    f"expected {want} values, got {got}")
+            if not (np.all(np.isfinite(ego)) and np.all(np.isfinite(opponent))):
+                return self._reject("bad_action", f"joint_action of episode {episode} step {step}: actions "
+                                                  f"must be finite, got {ego}, {opponent}")
+        elif ego != int(ego) or opponent != int(opponent) or ego < 0 or opponent < 0:
             return self._reject("bad_action", f"joint_action of episode {episode} step {step}: actions must "
                                               f"be non-negative integers, got {ego}, {opponent}")
         p = self._get(episode)
@@ -100,7 +119,7 @@ class EpisodeAssembler:
         if step in p.joint:
             return self._reject("duplicate_step",
                                 f"joint_action of episode {episode} step {step} seen before")
-        p.joint[step] = (int(ego), int(opponent))
+        p.joint[step] = (int(ego), int(opponent)) if self.action_sizes is None else (ego, opponent)
         return self._maybe_finish(episode)
 
     def end(self, episode: int, steps: int, status: str = "complete",
@@ -132,9 +151,14 @@ class EpisodeAssembler:
         t = p.steps
         if len(p.obs) == t + 1 and len(p.joint) == t and all(s in p.obs for s in range(t + 1)) \
                 and all(s in p.joint for s in range(t)):
-            joint = np.array([p.joint[s] for s in range(t)], dtype=np.int64).reshape(t, 2)
-            self.completed.append(Episode(np.stack([p.obs[s] for s in range(t + 1)]), joint[:, 0],
-                                          joint[:, 1], p.label, episode, p.ret))
+            if self.action_sizes is None:
+                joint = np.array([p.joint[s] for s in range(t)], dtype=np.int64).reshape(t, 2)
+                ego, opponent = joint[:, 0], joint[:, 1]
+            else:
+                ego = np.stack([p.joint[s][0] for s in range(t)]).reshape(t, self.action_sizes[0])
+                opponent = np.stack([p.joint[s][1] for s in range(t)]).reshape(t, self.action_sizes[1])
+            self.completed.append(Episode(np.stack([p.obs[s] for s in range(t + 1)]), ego, opponent,
+                                          p.label, episode, p.ret))
             del self.pending[episode]
             self.done.add(episode)
             self.counters["episodes_complete"] += 1

@@ -95,8 +95,13 @@ def find_namespace(topics: dict, namespace: str | None, where: Path) -> str:
 
 
 def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = None,
-             namespace: str | None = None) -> BagEpisodes:
-    """Complete, labelled episodes of one bag, or a BagError naming the bag and the problem."""
+             namespace: str | None = None, joint_action_labels: Sequence[str] | None = None,
+             action_sizes: tuple[int, int] | None = None) -> BagEpisodes:
+    """Complete, labelled episodes of one bag, or a BagError naming the bag and the problem.
+
+    joint_action_labels / action_sizes: continuous joint actions (the env description's joint_action_labels
+    and the (ego, opponent) value counts); None: the discrete ("ego_action", "opponent_action") pair.
+    """
     from mpr_ros.assembly import EpisodeAssembler
 
     reader = BagReader(path)
@@ -130,7 +135,9 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
             break
         else:
             raise BagError(f"{reader.path}: {ns}/observation holds no message")
-    assembler = EpisodeAssembler(len(expected))
+    assembler = EpisodeAssembler(len(expected), action_sizes=action_sizes)
+    joint_labels = JOINT_ACTION_LABELS if joint_action_labels is None else tuple(joint_action_labels)
+    split = 1 if action_sizes is None else action_sizes[0]
     counters: Counter = Counter()
     first_error: dict[str, str] = {}
 
@@ -176,8 +183,11 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
                 s = unpack_step_cdr(m.data, expected)
                 note(assembler.observation(s.episode, s.step, s.values))
             else:
-                s = unpack_step_cdr(m.data, JOINT_ACTION_LABELS)
-                note(assembler.joint_action(s.episode, s.step, s.values[0], s.values[1]))
+                s = unpack_step_cdr(m.data, joint_labels)
+                if action_sizes is None:
+                    note(assembler.joint_action(s.episode, s.step, s.values[0], s.values[1]))
+                else:
+                    note(assembler.joint_action(s.episode, s.step, s.values[:split], s.values[split:]))
         except ContractError as e:
             counters[f"rejected_{e.reason}"] += 1
             first_error.setdefault(e.reason, f"{role}: {e}")
@@ -204,12 +214,14 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
 
 
 def load_episodes(paths: Iterable, env: str | None = None, obs_labels: Sequence[str] | None = None,
-                  namespace: str | None = None) -> EpisodeSet:
-    """Episodes of every bag under paths; a bag that fails is listed in ``failures`` and the others load."""
+                  namespace: str | None = None, joint_action_labels: Sequence[str] | None = None,
+                  action_sizes: tuple[int, int] | None = None) -> EpisodeSet:
+    """Episodes of every bag under paths; a bag that fails is listed in ``failures`` and the others load.
+    joint_action_labels and action_sizes: continuous joint actions (read_bag)."""
     found = EpisodeSet()
     for path in expand(paths):
         try:
-            found.bags.append(read_bag(path, env, obs_labels, namespace))
+            found.bags.append(read_bag(path, env, obs_labels, namespace, joint_action_labels, action_sizes))
         except (BagError, OSError) as e:
             found.failures.append((path, str(e)))
     return found
