@@ -52,10 +52,8 @@ from msg_bridge import contract, qos
 from msg_bridge.errors import ContractError
 from mpr_ros.assembly import EpisodeAssembler
 from mpr_ros.checkpoint import CheckpointError, load_checkpoint
-from mpr_ros.envs.push import Defender
-from mpr_ros.fit import FitConfig, fit, nearest_labels, write_checkpoint
+from mpr_ros.fit import FitConfig, action_sizes, fit, nearest_labels, write_checkpoint
 from mpr_ros.nodes.common import CountedNode, declare, run
-from mpr_ros.policy import SHIPPED_CHECKPOINT
 from mpr_ros.simulation import env_spec
 
 NODE_NAME = "trainer_node"
@@ -73,11 +71,13 @@ def next_version(output: Path) -> int:
 
 
 def fit_labels(env: str, opponents: str, found: Sequence[str]) -> list[str]:
-    """'train' (the env's training opponents), 'all' (every label in the bags) or a comma list of labels."""
+    """'train' (the env's training opponents, labelled as its description labels them: Push's "d=0.1",
+    Keep's "(45,1,0.5)"), 'all' (every label in the bags) or a comma list of labels."""
     if opponents == "all":
         return sorted(found)
     if opponents == "train":
-        return [Defender(d).label for d in env_spec(env).train_opponents]
+        spec = env_spec(env)
+        return list(dict.fromkeys(spec.opponent_label(o) for o in spec.train_opponents))
     return [x.strip() for x in opponents.split(",") if x.strip()]
 
 
@@ -97,7 +97,8 @@ def fit_from_bags(paths: Sequence, output: Path, config: FitConfig, start=None, 
     for p in (output, report_path):
         if p.exists() and not overwrite:
             raise ValueError(f"{p} exists; nothing is written over (choose another --output, or --overwrite)")
-    found = load_episodes(paths, env=env, obs_labels=spec.obs_labels, namespace=namespace)
+    found = load_episodes(paths, env=env, obs_labels=spec.obs_labels, namespace=namespace,
+                          joint_action_labels=spec.joint_action_labels, action_sizes=action_sizes(spec))
     for bag in found.bags:
         log(f"bag {bag.describe()}")
     for path, problem in found.failures:
@@ -116,7 +117,7 @@ def fit_from_bags(paths: Sequence, output: Path, config: FitConfig, start=None, 
     def progress(epoch: int, loss: float, correlation: float) -> None:
         log(f"epoch {epoch}/{config.epochs}: loss {loss:.6f}, rank correlation with d2 {correlation:.3f}")
 
-    result = fit(train, config, start=start, progress=progress)
+    result = fit(train, config, start=start, progress=progress, spec=spec)
     log(f"rank correlation of embedding distances with d2: {result.correlations[0]:.3f} before, "
         f"{result.correlations[-1]:.3f} after ({result.wall_s:.1f} s)")
     readout = {}
@@ -194,7 +195,8 @@ class TrainerNode(CountedNode):
             self.get_logger().warning("no starting checkpoint: phi starts fresh and the output has no q.* "
                                       "weights (agent_node cannot act on it)")
 
-        self.assembler = EpisodeAssembler(len(self.spec.obs_labels))
+        self.action_sizes = action_sizes(self.spec)  # None: discrete joint actions
+        self.assembler = EpisodeAssembler(len(self.spec.obs_labels), action_sizes=self.action_sizes)
         self.buffer = deque(maxlen=self.max_episodes)
         self.since_refit = 0
         self.version = next_version(self.output)
@@ -243,7 +245,11 @@ class TrainerNode(CountedNode):
             s = contract.unpack_step(msg, self.spec.joint_action_labels)
         except ContractError as e:
             return self._rejected(e.reason, f"joint_action: {e}")
-        self._note(self.assembler.joint_action(s.episode, s.step, s.values[0], s.values[1]))
+        if self.action_sizes is None:
+            self._note(self.assembler.joint_action(s.episode, s.step, s.values[0], s.values[1]))
+        else:
+            split = self.action_sizes[0]
+            self._note(self.assembler.joint_action(s.episode, s.step, s.values[:split], s.values[split:]))
 
     def on_episode(self, msg: DiagnosticStatus) -> None:
         self.counters["episode_events_received"] += 1
@@ -285,7 +291,7 @@ class TrainerNode(CountedNode):
     def _refit(self, episodes, path: Path) -> None:
         log = self.get_logger()
         try:
-            result = fit(episodes, self.config, start=self.start)
+            result = fit(episodes, self.config, start=self.start, spec=self.spec)
             written = write_checkpoint(path, result, env=self.env, obs_labels=self.spec.obs_labels)
         except Exception as e:  # a failed fit must not stop the node; it is logged and counted
             self.counters["fit_failed"] += 1
@@ -355,11 +361,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bags", nargs="+", required=True, metavar="PATH",
                    help="bag directories, .mcap files, or folders searched for them")
     p.add_argument("--output", required=True, help="checkpoint to write (refused if it exists)")
-    p.add_argument("--checkpoint", default=str(SHIPPED_CHECKPOINT),
-                   help="starting checkpoint: its phi is the starting point, its q.* are kept (default: "
-                        "the shipped one)")
+    p.add_argument("--checkpoint", default=None,
+                   help="starting checkpoint: its phi is the starting point, its policy weights (q.*; PPO's "
+                        "policy.*, value.*) are kept (default: the env's shipped one; an env without one, "
+                        "such as keep, starts fresh)")
     p.add_argument("--fresh", action="store_true",
-                   help="start from a fresh phi and write no q.* (agent_node cannot act on the output)")
+                   help="start from a fresh phi and write no policy weights (agent_node cannot act on the "
+                        "output, nor encoder_node load it)")
     p.add_argument("--env", default="push")
     p.add_argument("--opponents", default="train",
                    help="labels to fit on: 'train' (default), 'all', or a comma list; the others are held "
@@ -379,7 +387,14 @@ def offline_main(argv: list[str]) -> int:
     config = FitConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.learning_rate,
                        seed=args.seed, loss_steps=args.loss_steps)
     try:
-        start = None if args.fresh else load_checkpoint(Path(args.checkpoint))
+        path = args.checkpoint
+        if path is None and not args.fresh:
+            path = env_spec(args.env).shipped_checkpoint
+            if path is None:
+                print(f"trainer_node: env {args.env!r} ships no checkpoint: phi starts fresh and the output "
+                      f"has no policy weights (give --checkpoint <a {args.env} study checkpoint> for one "
+                      f"that encoder_node and agent_node load)", flush=True)
+        start = None if args.fresh or path is None else load_checkpoint(Path(path))
         fit_from_bags(args.bags, Path(args.output), config, start, args.env, args.opponents, args.namespace,
                       args.overwrite, log=lambda line: print(line, flush=True))
     except (ValueError, CheckpointError, OSError) as e:
