@@ -242,9 +242,7 @@ KEEP = register(EnvDescription(
     simulator="mpr_ros.simulation:KeepSimulator",
     train_run="mpr_ros.study_keep:train_run", study_defaults=KEEP_DEFAULTS, study_presets=KEEP_PRESETS,
     validate_study=validate_keep_study, study_opponents_from_args=keep_study_opponents,
-    opponent_label=_keep_label, test_label=_keep_test_label, plots=("mds_keep",),
-    trainer_refusal="--train fits phi to d2 from discrete joint-action tables (Push); env 'keep' has "
-                    "continuous actions, for which the trainer has no d2 yet"))
+    opponent_label=_keep_label, test_label=_keep_test_label, plots=("mds_keep",)))
 
 FOOTBALL = register(EnvDescription(
     name="football", obs_labels=football.OBS_LABELS,
