@@ -513,8 +513,8 @@ def checkpoint_contents(result: FitResult, env: str | None = None, obs_labels: S
 def _ppo_checkpoint_contents(result: FitResult, env: str, obs_labels: list, seed: int | None
                              ) -> tuple[dict[str, torch.Tensor], dict]:
     """A PPO phi's checkpoint: the keys of the Keep study's checkpoint (env, method, seed, ppo, obs_labels,
-    action_labels, action_bound, opponents, d2, reference_representations) and the starting checkpoint's
-    policy.*, value.* and log_std tensors."""
+    action_labels, action_bound, opponents, d2, reference_representations), the starting checkpoint's other
+    keys (Football's pool) and its policy.*, value.* and log_std tensors."""
     meta0 = result.start_metadata
     ppo = dict(meta0.get("ppo", {}))
     if not ppo:
@@ -527,7 +527,9 @@ def _ppo_checkpoint_contents(result: FitResult, env: str, obs_labels: list, seed
         spec = env_spec(env)
     tensors = {k: v for k, v in result.start_tensors.items() if not k.startswith("phi.")}
     tensors.update({f"phi.{k}": v for k, v in result.phi.state_dict().items()})
+    carried = {k: v for k, v in meta0.items() if k != "fit"}  # e.g. Football's pool
     metadata = {
+        **carried,
         "env": env,
         "method": meta0.get("method", "ppo+mpr-nors"),
         "seed": int(seed if seed is not None else meta0.get("seed", result.config.seed)),

@@ -176,3 +176,35 @@ def test_trainer_fits_keep_from_a_bag(tmp_path):
     assert any("rank correlation of embedding distances with d2" in line for line in lines)
     learner, meta = load_learner(out, "keep")
     assert learner.phi is not None and meta["env"] == "keep" and meta["fit"]["epochs"] == 2
+
+
+def test_football_fits_offline_too(tmp_path):
+    """Discrete joint actions of other sizes and a PPO learner (Football: 12 goalkeeper x 11 shooter
+    actions, GRU phi): synthetic episodes, no gfootball."""
+    from mpr_ros.envs import football
+
+    spec = env_spec("football")
+    assert fit_labels("football", "train", ()) == ["pi_0", "pi_1", "pi_2"]
+    rng = np.random.default_rng(0)
+    horizon, obs_dim = 20, len(spec.obs_labels)
+    episodes = []
+    for k, label in enumerate(["pi_0", "pi_1", "pi_2"]):
+        for i in range(8):  # each shooter prefers its own actions
+            shooter = rng.choice(11, horizon, p=np.roll(np.r_[0.5, np.full(10, 0.05)], 3 * k))
+            episodes.append(Episode(rng.standard_normal((horizon + 1, obs_dim)).astype(np.float32),
+                                    rng.integers(0, 12, horizon), shooter, label, len(episodes)))
+    torch.manual_seed(0)
+    config = PPOConfig()
+    learner = PPO(obs_dim, 12, 11, None, get_method("ppo+mpr-nors"), config)
+    start = tmp_path / "gk.safetensors"
+    save_checkpoint(start, learner.state_dict(), {
+        "env": "football", "method": "ppo+mpr-nors", "seed": 0, "ppo": dataclasses.asdict(config),
+        "obs_labels": list(spec.obs_labels), "action_labels": list(football.GOALKEEPER_ACTION_LABELS),
+        "action_bound": None, "opponents": ["pi_0", "pi_1", "pi_2"], "d2": np.zeros((3, 3)).tolist(),
+        "reference_representations": np.zeros((3, 32)).tolist(), "pool": "somewhere"})
+    result = fit(episodes, FitConfig(epochs=1), start=start, spec=spec)
+    assert result.tables.shape == (3, 12, 11) and isinstance(result.phi, PhiGRU)
+    assert np.allclose(result.d2, result.d2.T) and np.all(result.d2[~np.eye(3, dtype=bool)] > 0)
+    out = write_checkpoint(tmp_path / "phi.safetensors", result, env="football", obs_labels=spec.obs_labels)
+    _, meta = load_learner(out, "football")
+    assert meta["pool"] == "somewhere" and meta["action_bound"] is None

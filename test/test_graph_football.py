@@ -164,7 +164,7 @@ def test_launcher_refuses_what_football_cannot_do(setup, tmp_path, capsys, monke
         return capsys.readouterr().err
 
     fb = ["--env", "football", "--checkpoint", str(ckpt)]
-    assert "--train is for Push only" in refused(*fb, "--train")
+    assert "--train is for Push and Keep only" in refused(*fb, "--train")
     assert "--env football needs --checkpoint" in refused("--env", "football")
     assert "--pool is the football shooter pool" in refused("--pool", str(pool))
     assert "is not a folder" in refused(*fb, "--pool", str(tmp_path / "missing"))
