@@ -460,8 +460,23 @@ def _readout_values() -> dict:
 PUSH, KEEP, FOOTBALL = "Results: Push", "Results: Keep", "Results: Football"
 BAGS, BENCH = "Sample bags and offline training", "Benchmarks"
 CHOICES, POOL = "Choices where the paper is silent", "The shooter pool"
+GRAPH = "The ROS 2 graph"
+
+
+def _keep_offline_values() -> dict:
+    rows = json.loads((RESULTS / "keep_offline" / "summary.json").read_text())["rows"]
+    before = np.array([r["correlation_before"] for r in rows])
+    after = np.array([r["correlation_after"] for r in rows])
+    return {"before": before.mean(), "before_std": before.std(ddof=1), "after": after.mean(),
+            "after_std": after.std(ddof=1), "n": len(rows), "rose": int(np.sum(after > before))}
+
 
 CHECKS = [
+    # ---- the graph: Keep's phi trained offline
+    Text("keep-offline-fit", GRAPH, "the rank correlation of representation distances with d2 is "
+         "{before:.2f} +- {before_std:.2f} before and {after:.2f} +- {after_std:.2f} after 100 epochs "
+         "(mean +- std over {n} seeds; it rises in {rose} of {n})", _keep_offline_values,
+         "results/keep_offline/summary.json"),
     # ---- Push
     Table("push-table", PUSH, ("method", "final test reward"),
           lambda: {**study_rows("push", ("final test reward",)),

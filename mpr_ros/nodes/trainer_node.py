@@ -17,6 +17,15 @@ without labels) is reported with its problem and the others are used. Nothing is
 output is refused (``--overwrite`` to replace it). As a node it announces the checkpoint on ``checkpoint``
 and exits.
 
+Every env is fitted from its description (``env_spec(env)``): Push's and Football's discrete joint actions
+through symmetric KL over joint-action tables, Keep's continuous forces (the joint_action message's
+ego_force_x, ego_force_y, opponent_force_x, opponent_force_y) through sliced Wasserstein over (a, a_o)
+samples; a DQN checkpoint's LSTM phi or a PPO checkpoint's GRU phi (fit.py). ``--checkpoint`` defaults to the
+env's shipped checkpoint; an env without one (Keep) starts a fresh phi unless given one:
+
+    trainer_node --env keep --bags BAG --output /tmp/keep_phi.safetensors --epochs 100 \
+        --checkpoint results/keep/runs/ppo+mpr-nors/seed_0/checkpoint.safetensors
+
 Online:
 
 Subscribes (relative names, remappable): observation, joint_action (Float64MultiArray, STEP_QOS), episode
