@@ -30,13 +30,10 @@ def parse_opponents(env: str, opponents: str | Sequence) -> tuple:
     return env_spec(env).parse_opponents(opponents)
 
 
-class PushSimulator:
-    """Push's core of a Simulation: a PushBatch(1) against defenders of thresholds d."""
+class _BatchSimulator:
+    """The part Push's and Keep's cores share: one episode of a batched numpy env of size 1 (``_batch``)."""
 
-    def __init__(self, spec, opponents, seed: int, config: push.PushConfig | None, pool):
-        self.spec = spec
-        self.opponents = tuple(push.Defender(d) for d in spec.parse_opponents(opponents))
-        self._batch = push.PushBatch(1, config or push.PushConfig(), seed=seed)
+    _batch: push.PushBatch | keep.KeepBatch
 
     @property
     def episode_length(self) -> int:
@@ -45,6 +42,18 @@ class PushSimulator:
     @property
     def dt(self) -> float:
         return self._batch.config.dt
+
+    def close(self) -> None:
+        pass
+
+
+class PushSimulator(_BatchSimulator):
+    """Push's core of a Simulation: a PushBatch(1) against defenders of thresholds d."""
+
+    def __init__(self, spec, opponents, seed: int, config: push.PushConfig | None, pool):
+        self.spec = spec
+        self.opponents = tuple(push.Defender(d) for d in spec.parse_opponents(opponents))
+        self._batch = push.PushBatch(1, config or push.PushConfig(), seed=seed)
 
     def reset(self, opponent) -> tuple[np.ndarray, np.ndarray]:
         ego, opp = self._batch.reset()
@@ -58,11 +67,8 @@ class PushSimulator:
         ego, opp, reward, done = self._batch.step(np.array([a]), np.array([b]))
         return ego[0].copy(), (a, b), float(reward[0]), bool(done), opp
 
-    def close(self) -> None:
-        pass
 
-
-class KeepSimulator:
+class KeepSimulator(_BatchSimulator):
     """Keep's core of a Simulation: a KeepBatch(1) against pullers; no opponents (Keep's test) is a new random
     puller per episode from the paper's test ranges."""
 
@@ -70,14 +76,6 @@ class KeepSimulator:
         self.spec = spec
         self.opponents = tuple(keep.Puller(*t) for t in spec.parse_opponents(opponents))
         self._batch = keep.KeepBatch(1, config or keep.KeepConfig(), seed=seed)
-
-    @property
-    def episode_length(self) -> int:
-        return self._batch.config.episode_length
-
-    @property
-    def dt(self) -> float:
-        return self._batch.config.dt
 
     def new_opponent(self, rng: np.random.Generator) -> keep.Puller:
         return keep.Puller(*keep.sample_test_opponents(1, rng)[0])
@@ -97,9 +95,6 @@ class KeepSimulator:
         b = opponent.act(opp_obs)
         obs, reward, done = self._batch.step(a[None], b)
         return obs[0].copy(), (*a.tolist(), *b[0].tolist()), float(reward[0]), bool(done), obs
-
-    def close(self) -> None:
-        pass
 
 
 class FootballSimulator:
