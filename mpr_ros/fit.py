@@ -62,6 +62,7 @@ from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
 from mpr_ros.distance import (DEFAULT_NUM_PROJECTIONS, DEFAULT_PSEUDO_COUNT, joint_action_table, kl_d2_matrix,
                               random_projections)
 from mpr_ros.encoder import Phi, PhiGRU, l2_distance, metric_loss
+from mpr_ros.envs import env_spec
 from mpr_ros.learners.dqn import DQNConfig
 from mpr_ros.learners.ppo import PPOConfig
 
@@ -477,7 +478,10 @@ def nearest_labels(result: FitResult, episodes: Sequence[Episode]) -> list[str]:
 
 def checkpoint_contents(result: FitResult, env: str | None = None, obs_labels: Sequence[str] | None = None,
                         seed: int | None = None) -> tuple[dict[str, torch.Tensor], dict]:
-    """(tensors, metadata) of the checkpoint for a fit: the study's keys, the starting q.*, the new phi.*.
+    """(tensors, metadata) of the checkpoint for a fit: the study's keys and the new phi.*, with the starting
+    checkpoint's learner. An LSTM phi (DQN) keeps the start's q.*; a GRU phi (PPO) keeps its policy.*,
+    value.* and log_std, its other metadata keys (Football's pool) and the Keep study checkpoint's
+    action_labels and action_bound.
 
     env, obs_labels and seed default to the starting checkpoint's (required when there is none).
     """
@@ -489,54 +493,29 @@ def checkpoint_contents(result: FitResult, env: str | None = None, obs_labels: S
     if len(obs_labels) != result.phi.obs_dim:
         raise ValueError(f"obs_labels {list(obs_labels)} do not match phi's obs_dim {result.phi.obs_dim}")
     if isinstance(result.phi, PhiGRU):
-        return _ppo_checkpoint_contents(result, env, obs_labels, seed)
-    dqn = dict(meta0.get("dqn", {}))
-    if not dqn:
-        dqn = dataclasses.asdict(DQNConfig(encoder_hidden_size=result.phi.lstm.hidden_size,
-                                           embedding_dim=result.phi.embedding_dim))
-    tensors = {k: v for k, v in result.start_tensors.items() if k.startswith("q.")}
+        kind, method = "ppo", "ppo+mpr-nors"
+        config = dict(meta0.get("ppo", {})) or dataclasses.asdict(PPOConfig(
+            encoder_hidden_size=result.phi.gru.hidden_size, embedding_dim=result.phi.embedding_dim))
+        spec = result.spec if result.spec is not None and result.spec.name == env else env_spec(env)
+        carried = {k: v for k, v in meta0.items() if k != "fit"}  # e.g. Football's pool
+        actions = {"action_labels": list(meta0.get("action_labels", spec.action_labels)),
+                   "action_bound": meta0.get("action_bound", spec.action_bound)}
+        tensors = {k: v for k, v in result.start_tensors.items() if not k.startswith("phi.")}
+    else:
+        kind, method = "dqn", "dqn+mpr-nors"
+        config = dict(meta0.get("dqn", {})) or dataclasses.asdict(DQNConfig(
+            encoder_hidden_size=result.phi.lstm.hidden_size, embedding_dim=result.phi.embedding_dim))
+        carried, actions = {}, {}
+        tensors = {k: v for k, v in result.start_tensors.items() if k.startswith("q.")}
     tensors.update({f"phi.{k}": v for k, v in result.phi.state_dict().items()})
-    metadata = {
-        "env": env,
-        "method": meta0.get("method", "dqn+mpr-nors"),
-        "seed": int(seed if seed is not None else meta0.get("seed", result.config.seed)),
-        "dqn": dqn,
-        "obs_labels": list(obs_labels),
-        "opponents": list(result.labels),
-        "d2": result.d2.tolist(),
-        "reference_representations": result.reference_representations.tolist(),
-        "fit": result.report(),
-    }
-    return tensors, metadata
-
-
-def _ppo_checkpoint_contents(result: FitResult, env: str, obs_labels: list, seed: int | None
-                             ) -> tuple[dict[str, torch.Tensor], dict]:
-    """A PPO phi's checkpoint: the keys of the Keep study's checkpoint (env, method, seed, ppo, obs_labels,
-    action_labels, action_bound, opponents, d2, reference_representations), the starting checkpoint's other
-    keys (Football's pool) and its policy.*, value.* and log_std tensors."""
-    meta0 = result.start_metadata
-    ppo = dict(meta0.get("ppo", {}))
-    if not ppo:
-        ppo = dataclasses.asdict(PPOConfig(encoder_hidden_size=result.phi.gru.hidden_size,
-                                           embedding_dim=result.phi.embedding_dim))
-    spec = result.spec
-    if spec is None or spec.name != env:
-        from mpr_ros.envs import env_spec
-
-        spec = env_spec(env)
-    tensors = {k: v for k, v in result.start_tensors.items() if not k.startswith("phi.")}
-    tensors.update({f"phi.{k}": v for k, v in result.phi.state_dict().items()})
-    carried = {k: v for k, v in meta0.items() if k != "fit"}  # e.g. Football's pool
     metadata = {
         **carried,
         "env": env,
-        "method": meta0.get("method", "ppo+mpr-nors"),
+        "method": meta0.get("method", method),
         "seed": int(seed if seed is not None else meta0.get("seed", result.config.seed)),
-        "ppo": ppo,
+        kind: config,
         "obs_labels": list(obs_labels),
-        "action_labels": list(meta0.get("action_labels", spec.action_labels)),
-        "action_bound": meta0.get("action_bound", spec.action_bound),
+        **actions,
         "opponents": list(result.labels),
         "d2": result.d2.tolist(),
         "reference_representations": result.reference_representations.tolist(),
