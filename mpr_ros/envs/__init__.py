@@ -18,6 +18,8 @@ import importlib
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class Discrete:
@@ -43,15 +45,33 @@ class Discrete:
 @dataclass(frozen=True)
 class Box:
     """Continuous actions: one float per label within [low, high] (gymnasium's
-    Box(low, high, (len(labels),)))."""
+    Box(low, high, (len(labels),))); low and high are one bound for every value, or one per label."""
 
     labels: tuple[str, ...]
-    low: float
-    high: float
+    low: float | tuple[float, ...]
+    high: float | tuple[float, ...]
+
+    def __post_init__(self):
+        for what, bound in (("low", self.low), ("high", self.high)):
+            if isinstance(bound, tuple) and len(bound) != len(self.labels):
+                raise ValueError(f"Box {what} has {len(bound)} bounds for {len(self.labels)} labels "
+                                 f"{self.labels}; expected one bound, or one per label")
 
     @property
     def discrete(self) -> bool:
         return False
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high), each one float64 per label."""
+        n = len(self.labels)
+        return (np.broadcast_to(np.asarray(self.low, np.float64), (n,)),
+                np.broadcast_to(np.asarray(self.high, np.float64), (n,)))
+
+    def bounds_text(self) -> str:
+        """'[-2, 2]' for one bound, '[0, 1] x [-1, 1]' per label."""
+        if not isinstance(self.low, tuple) and not isinstance(self.high, tuple):
+            return f"[{self.low:g}, {self.high:g}]"
+        return " x ".join(f"[{lo:g}, {hi:g}]" for lo, hi in zip(*self.bounds()))
 
     @property
     def size(self) -> int:

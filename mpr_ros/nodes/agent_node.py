@@ -1,5 +1,9 @@
 """agent_node: the ego. Pairs observation(e, t) with representation(e, t) and publishes action(e, t).
 
+With ``policy`` (an import path, mpr_ros.envs.parallel's policy or factory), a scripted or user planner
+(obs, z) -> action plays instead of a checkpoint, so a PettingZoo env runs in the lockstep graph before any
+learned policy exists; z is None and representations are not waited for.
+
 Acts greedily by default (``epsilon``), with the DQN of the checkpoint (Push), or the PPO's mean force
 (Keep) or most probable goalkeeper action (Football). It does not act on the final
 observation of an episode (t = episode_length, known from episode_start). A repeated observation (e, t) (the
@@ -18,7 +22,8 @@ from msg_bridge.contract import EPISODE_START, pack_step, unpack_step
 from msg_bridge.errors import ContractError
 from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
 from mpr_ros.checkpoint import CheckpointError
-from mpr_ros.nodes.common import EpisodeNode, declare, run
+from mpr_ros.envs.parallel import make_policy, register_parallel, resolve
+from mpr_ros.nodes.common import EpisodeNode, StartupError, declare, declare_parallel_setup, run
 from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
 from mpr_ros.simulation import env_spec, make_actor
 
@@ -31,19 +36,39 @@ class AgentNode(EpisodeNode):
         super().__init__("agent_node")
         path = declare(self, "checkpoint", "", "Checkpoint file (.safetensors); empty = the checkpoint "
                                                "shipped in the package.")
-        self.env = declare(self, "env", "push", "Env of the observations (push, keep or football); "
-                                                "checkpoints of another env are rejected.")
+        self.env = declare(self, "env", "push", "Env of the observations (push, keep, football, pettingzoo "
+                                                "with the bridge's factory, ego and opponent, or another "
+                                                "registered env); checkpoints of another env are rejected.")
+        setup = declare_parallel_setup(self, self.env)
+        policy = declare(self, "policy", "", "Import path 'pkg.mod:name' of a policy (obs, z) -> action that "
+                                             "plays instead of the checkpoint's (z is None: representations "
+                                             "are not used), or of its factory (a class, or a function of "
+                                             "seed and/or action_space), made anew each episode; empty = the "
+                                             "checkpoint's policy.")
         self.epsilon = declare(self, "epsilon", 0.0, "Probability of a uniformly random action (0 = greedy).")
-        seed = declare(self, "seed", 0, "Seed of the epsilon-greedy generator.")
+        seed = declare(self, "seed", 0, "Seed of the epsilon-greedy generator (and of the policy factory).")
         if not 0.0 <= self.epsilon <= 1.0:
             raise ValueError(f"epsilon must be in [0, 1], got {self.epsilon}")
-        self.spec = env_spec(self.env)
+        try:
+            if setup is not None:
+                self.env = register_parallel(setup).name
+            self.spec = env_spec(self.env)
+            self.policy = resolve(policy, "policy") if policy else None
+            self.policy_path = policy
+        except ValueError as err:
+            self.get_logger().error(f"cannot start with env {self.env} and policy {policy!r}: {err}")
+            raise StartupError(str(err)) from None
         self.rng = np.random.default_rng(seed)
-        self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
-        self.learner, _ = load_learner(self.checkpoint_path, self.env)
-        self.actor = make_actor(self.learner)
-        # fixed for the node's life: a checkpoint of another embedding size is rejected (load_checkpoint)
-        self.z_labels = tuple(f"z_{i}" for i in range(self.learner.config.embedding_dim))
+        self.play = None
+        if self.policy is not None:
+            self.checkpoint_path, self.learner, self.actor = f"policy {policy}", None, None
+            self.z_labels = ()
+        else:
+            self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
+            self.learner, _ = load_learner(self.checkpoint_path, self.env)
+            self.actor = make_actor(self.learner)
+            # fixed for the node's life: a checkpoint of another embedding size is rejected (load_checkpoint)
+            self.z_labels = tuple(f"z_{i}" for i in range(self.learner.config.embedding_dim))
 
         self.action_pub = self.create_publisher(Float64MultiArray, "action", EVENT_QOS)
         self.create_subscription(Float64MultiArray, "observation", self.on_observation, STEP_QOS)
@@ -60,10 +85,12 @@ class AgentNode(EpisodeNode):
 
     @property
     def uses_representation(self) -> bool:
-        return self.learner.phi is not None
+        return self.learner is not None and self.learner.phi is not None
 
     # --- checkpoints (EpisodeNode switches them at episode boundaries) ------------------------
     def load_checkpoint(self, path: str):
+        if self.policy is not None:
+            raise ValueError(f"agent_node plays the policy {self.policy_path}, not a checkpoint")
         learner, _ = load_learner(path, self.env)
         if learner.config.embedding_dim != self.learner.config.embedding_dim:
             raise CheckpointError(f"checkpoint {path} has {learner.config.embedding_dim}-d representations, "
@@ -78,6 +105,8 @@ class AgentNode(EpisodeNode):
         if self.follow_episode(msg) != EPISODE_START:
             return
         e = self.episode
+        if self.policy is not None:
+            self.play = make_policy(self.policy, int(self.rng.integers(2**31)), self.spec.action_space)
         self.lengths = {k: v for k, v in self.lengths.items() if k >= e - 1}
         self.lengths[e] = self.episode_length
         for store in (self.obs, self.reps):
@@ -147,8 +176,20 @@ class AgentNode(EpisodeNode):
             else:
                 self.reject("wrong_step", f"observation {key} beyond episode length {self.episode_length}")
             return
-        action = self.actor.act(obs, z, self.epsilon, self.rng)
-        msg = pack_step(e, t, self.spec.action_labels, [action])
+        if self.play is None:
+            action = self.actor.act(obs, z, self.epsilon, self.rng)
+        else:
+            try:
+                action = self.play(obs, None)
+            except (ValueError, TypeError, IndexError) as err:
+                self.reject("policy_failed", f"the policy on observation {key}: {err}")
+                return
+        try:
+            msg = pack_step(e, t, self.spec.action_labels, np.asarray(action, dtype=np.float64).reshape(-1))
+        except (ContractError, ValueError, TypeError) as err:
+            self.reject("policy_action", f"action {action!r} for {key}: expected "
+                                         f"{len(self.spec.action_labels)} finite values: {err}")
+            return
         self.action_pub.publish(msg)
         self.last = (key, msg)
         self.counters["actions_published"] += 1

@@ -18,6 +18,7 @@ from msg_bridge.contract import (EPISODE_END, EPISODE_START, counters_status, di
                                  parse_checkpoint_announcement, parse_episode_event)
 from msg_bridge.errors import ContractError
 from mpr_ros.checkpoint import CheckpointError
+from mpr_ros.envs.parallel import ParallelSetup
 from msg_bridge.qos import DIAGNOSTICS_QOS
 
 EXECUTORS = {"events": EventsExecutor, "single": SingleThreadedExecutor}
@@ -35,6 +36,33 @@ def declare(node: Node, name: str, default, description: str, dynamic_typing: bo
     """
     descriptor = ParameterDescriptor(description=description, dynamic_typing=dynamic_typing)
     return node.declare_parameter(name, default, descriptor).value
+
+
+PETTINGZOO = "pettingzoo"
+"""The env parameter's value for a PettingZoo ParallelEnv named by the factory parameters."""
+
+
+def declare_parallel_setup(node: Node, env: str) -> ParallelSetup | None:
+    """Declare the PettingZoo env's parameters (factory, env_kwargs, ego, opponent, obs_labels, name,
+    episode_length); their setup when ``env`` is 'pettingzoo', else None."""
+    factory = declare(node, "factory", "", "env pettingzoo: import path of the ParallelEnv's factory, "
+                                           "such as mpe2.simple_tag_v3:parallel_env.")
+    kwargs = declare(node, "env_kwargs", "{}", "env pettingzoo: the factory's keyword arguments, a JSON "
+                                               "object such as {\"continuous_actions\": true}.")
+    ego = declare(node, "ego", "", "env pettingzoo: the agent agent_node plays (e.g. agent_0).")
+    opponent = declare(node, "opponent", "", "env pettingzoo: the agent the opponents play (e.g. "
+                                             "adversary_0).")
+    labels = declare(node, "obs_labels", "", "env pettingzoo: comma list of the ego's observation labels; "
+                                             "empty = obs_0 .. obs_{n-1}.")
+    name = declare(node, "name", "", "env pettingzoo: the name it is registered under; empty = the "
+                                     "factory's module (simple_tag_v3).")
+    length = declare(node, "episode_length", 0, "env pettingzoo: steps per episode; 0 = the env's own "
+                                                "(max_cycles, max_steps or max_episode_steps).")
+    if env != PETTINGZOO:
+        return None
+    return ParallelSetup(factory=factory, ego=ego, opponent=opponent, env_kwargs=kwargs,
+                         obs_labels=tuple(x.strip() for x in labels.split(",") if x.strip()), name=name,
+                         episode_length=length)
 
 
 class CountedNode(Node):

@@ -20,6 +20,14 @@ missing football extra is logged as one error naming the id or file and what was
 exits with code 1 (no traceback). Actions are goalkeeper actions, integers 0..11; anything else is
 rejected, logged, counted and dropped as for Push.
 
+PettingZoo (``env:=pettingzoo``): any ParallelEnv, named by ``factory``, ``env_kwargs``, ``ego`` and
+``opponent`` (mpr_ros.envs.parallel): registered under ``name`` at startup, the opponents and the policies of
+the ``others`` import paths; a space the contract cannot carry, an agent the env lacks, an other agent
+without a policy or a name that does not import is one error line and exit code 1. Actions are checked
+against the ego's space (Discrete: an integer in range; Box: each value within its bounds). An episode the
+env ends before episode_length ends with its real steps; the agent's action for that final observation
+(it cannot know) is counted as ``actions_after_early_end`` and dropped.
+
 Exits (code 0) after ``episodes`` episodes (0 = run forever), so a launcher knows it is done.
 """
 from __future__ import annotations
@@ -36,7 +44,8 @@ from msg_bridge.contract import EPISODE_END, EPISODE_START, episode_event, pack_
 from msg_bridge.errors import ContractError
 from msg_bridge.qos import CLOCK_QOS, EVENT_QOS, STEP_QOS, describe
 from mpr_ros.envs.football import FootballNotInstalledError
-from mpr_ros.nodes.common import CountedNode, StartupError, declare, run
+from mpr_ros.envs.parallel import register_parallel
+from mpr_ros.nodes.common import CountedNode, StartupError, declare, declare_parallel_setup, run
 from mpr_ros.simulation import Simulation, env_spec
 from std_msgs.msg import Float64MultiArray
 
@@ -46,14 +55,22 @@ class SimulatorBridge(CountedNode):
     def __init__(self):
         super().__init__("simulator_bridge")
         env = declare(self, "env", "push", "Environment of the core to simulate: push (discrete actions), "
-                                           "keep (continuous forces) or football (1v1 Football, discrete "
-                                           "goalkeeper actions; needs the football extra).")
+                                           "keep (continuous forces), football (1v1 Football, discrete "
+                                           "goalkeeper actions; needs the football extra), pettingzoo (a "
+                                           "PettingZoo ParallelEnv named by factory, ego, opponent) or "
+                                           "another registered env.")
+        setup = declare_parallel_setup(self, env)
+        others = declare(self, "others", "", "env pettingzoo: the policies of the agents other than ego and "
+                                             "opponent: 'agent=pkg.mod:name,...', or one 'pkg.mod:name' for "
+                                             "every agent not named.")
         opponents = declare(self, "opponents", "test",
                             "Opponent set, one drawn uniformly per episode: 'train', 'test', or a list. "
                             "Push: thresholds d such as '0.5' or '0.1,0.3'; Keep: (angle, distance, force) "
                             "triples such as '(45,1,0.5)'; Keep's 'test': a new random opponent per episode; "
                             "Football: shooter ids of the pool such as '5' or '3,4' ('train' = 0,0,1,2, "
-                            "'test' = 3..9).",
+                            "'test' = 3..9); pettingzoo: import paths such as 'pkg.mod:policy_a,"
+                            "pkg.mod:policy_b' (policies obs -> action, or factories of seed and "
+                            "action_space).",
                             dynamic_typing=True)
         pool = declare(self, "pool", "", "Football: folder of the shooter pool; empty = the pool shipped in "
                                          "the package (mpr_ros/data/football_pool).")
@@ -82,15 +99,19 @@ class SimulatorBridge(CountedNode):
         if self.episodes < 0 or self.action_timeout <= 0 or self.max_retries < 0:
             raise ValueError("episodes >= 0, action_timeout > 0 and max_retries >= 0 are required")
         try:
+            if setup is not None:
+                env = register_parallel(setup).name
             threads = env_spec(env).torch_threads  # Football: 1, as in the in-process reference
             if threads is not None:
                 torch.set_num_threads(threads)
-            self.sim = Simulation(env, str(opponents), seed, pool=pool or None)
+            self.sim = Simulation(env, str(opponents), seed, config=others if setup else None,
+                                  pool=pool or None)
         except (ValueError, FootballNotInstalledError) as err:  # CheckpointError is a ValueError
             self.get_logger().error(f"cannot start env {env} with opponents {str(opponents)!r}"
                                     f"{f' and pool {pool}' if pool else ''}: {err}")
             raise StartupError(str(err)) from None
         self.env_name = env
+        self.ended_early: tuple[int, int] | None = None
 
         self.obs_pub = self.create_publisher(Float64MultiArray, "observation", STEP_QOS)
         self.joint_pub = self.create_publisher(Float64MultiArray, "joint_action", STEP_QOS)
@@ -167,6 +188,11 @@ class SimulatorBridge(CountedNode):
         except ContractError as err:
             self.reject(err.reason, f"action: {err}")
             return
+        if step.key == self.ended_early:
+            # the agent cannot know that the env ended the episode before episode_length: its action for
+            # the final observation is expected, counted and dropped, not a fault
+            self.counters["actions_after_early_end"] += 1
+            return
         if not self.awaiting or step.key != self.current:
             expected = (f"action for (episode, step) = {self.current}" if self.awaiting
                         else "no action (between steps)")
@@ -199,15 +225,17 @@ class SimulatorBridge(CountedNode):
                             f"expected an integer action in 0..{spec.num_actions - 1}, got {value}")
                 return None
             return int(value)
-        if abs(values).max() > spec.action_bound:
+        low, high = spec.action_space.bounds()
+        if (values < low).any() or (values > high).any():
             self.reject("action_out_of_range", f"expected each of {list(spec.action_labels)} within "
-                                               f"[-{spec.action_bound:g}, {spec.action_bound:g}], got "
-                                               f"{values.tolist()}")
+                                               f"{spec.action_space.bounds_text()}, got {values.tolist()}")
             return None
         return values.copy()
 
     def end_episode(self, status: str) -> None:
         e, t = self.current
+        if status == "complete" and t < self.sim.episode_length:
+            self.ended_early = (e, t)
         self.awaiting = False
         self.episode_pub.publish(episode_event(EPISODE_END, e, self.sim.opponent.label, self.env_name,
                                                self.sim.episode_length, ret=self.ret, steps=t, status=status))
