@@ -45,6 +45,9 @@ def test_description_from_the_envs_own_spaces():
     labels = tuple(f"action_{i}" for i in range(5))
     assert c.action_space == Box(labels, 0.0, 1.0) and c.opponent_action_space == Box(labels, 0.0, 1.0)
     assert (c.episode_length, c.learner, c.d2) == (12, "ppo", sw_d2_matrix)
+    pairs = tag_setup("continuous_actions=true, max_cycles=12", "tag_c")
+    assert pairs.kwargs == {"continuous_actions": True, "max_cycles": 12}
+    assert register_parallel(pairs) is c
     assert c.joint_action_labels == tuple(f"ego_action_{i}" for i in range(5)) + tuple(
         f"opponent_action_{i}" for i in range(5))
     assert register_parallel(tag_setup(json.dumps({"continuous_actions": True, "max_cycles": 12}),
@@ -110,6 +113,8 @@ def test_bad_names_are_refused_naming_what_was_expected():
         (ParallelSetup("parallel_envs:not_parallel", "a", "b"), "returned a object, expected a PettingZoo "
                                                                 "ParallelEnv"),
         (ParallelSetup(TAG, "agent_0", "adversary_0", "{continuous_actions: true}"), "is not JSON"),
+        (ParallelSetup(TAG, "agent_0", "adversary_0", "continuous_actions"), "'continuous_actions' is not "
+                                                                             "key=value"),
         (ParallelSetup(TAG, "agent_0", "adversary_0", '{"no_such_kwarg": 1}'), "no_such_kwarg"),
         (ParallelSetup(SPACES, "a", "b", '{"max_steps_attr": false}'), "give its episode length"),
     ]

@@ -25,7 +25,7 @@ from __future__ import annotations
 import importlib
 import inspect
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -178,7 +178,8 @@ class ParallelSetup:
     opponent: str
     """The agent the opponents (one drawn per episode) play."""
     env_kwargs: str = "{}"
-    """The factory's keyword arguments, a JSON object ('{"continuous_actions": true}')."""
+    """The factory's keyword arguments: a JSON object ('{"continuous_actions": true}') or pairs
+    ('continuous_actions=true,max_cycles=50')."""
     obs_labels: tuple[str, ...] = ()
     """Labels of the ego's observation values; () for obs_0 .. obs_{n-1}."""
     name: str = ""
@@ -188,8 +189,23 @@ class ParallelSetup:
 
     @property
     def kwargs(self) -> dict:
+        """env_kwargs parsed: a JSON object, or 'key=value,...' pairs whose values are JSON (true, 50, "x")
+        or else strings (rcl reads a bare '-p env_kwargs:={...}' as a YAML mapping and refuses it)."""
+        text = (self.env_kwargs or "").strip()
+        if not text.startswith("{"):
+            kwargs = {}
+            for item in (x.strip() for x in text.split(",") if x.strip()):
+                key, eq, value = item.partition("=")
+                if not eq or not key.strip():
+                    raise ValueError(f"env_kwargs {self.env_kwargs!r}: {item!r} is not key=value; expected a "
+                                     f"JSON object or pairs such as 'continuous_actions=true,max_cycles=50'")
+                try:
+                    kwargs[key.strip()] = json.loads(value)
+                except json.JSONDecodeError:
+                    kwargs[key.strip()] = value.strip()
+            return kwargs
         try:
-            kwargs = json.loads(self.env_kwargs or "{}")
+            kwargs = json.loads(text)
         except json.JSONDecodeError as e:
             raise ValueError(f"env_kwargs {self.env_kwargs!r} is not JSON ({e}); expected an object such as "
                              f"'{{\"continuous_actions\": true}}'") from None
@@ -269,7 +285,9 @@ def describe_parallel(setup: ParallelSetup) -> EnvDescription:
         name=setup.env_name, obs_labels=labels, action_space=action_space,
         opponent_action_space=opponent_space, episode_length=length, train_opponents=(), test_opponents=(),
         parse_opponents=parse_policies, d2=kl_d2_matrix if discrete else sw_d2_matrix,
-        learner="dqn" if action_space.discrete else "ppo", train_run=_no_study, simulator=setup,
+        learner="dqn" if action_space.discrete else "ppo", train_run=_no_study,
+        # the same env however its kwargs were written: one description (register compares them)
+        simulator=replace(setup, env_kwargs=json.dumps(setup.kwargs, sort_keys=True)),
         title=setup.env_name, ego_role=setup.ego)
 
 
