@@ -4,6 +4,9 @@
     python -m mpr_ros.launch --opponents train --train --refit-every 10 --train-output /tmp/m/phi.safetensors
     python -m mpr_ros.launch --opponents train --epsilon 1 --episodes 200 --record /tmp/m/sampling_bag
     mpr_graph --env football --checkpoint CKPT --opponents test --episodes 5    # pool shooters, pi_3..pi_9
+    mpr_graph --env pettingzoo --factory mpe2.simple_tag_v3:parallel_env --ego agent_0 \
+        --opponent adversary_0 --opponents mpr_ros.envs.tag_opponents:Chase,mpr_ros.envs.tag_opponents:Guard \
+        --others mpr_ros.envs.tag_opponents:Circle --policy mpr_ros.envs.tag_opponents:FleeEgo
     mpr_graph --help
 
 Starts encoder_node, agent_node (and trainer_node with --train, the recorder with --record BAG), then
@@ -39,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mpr_ros.envs import env_names, env_spec
+from mpr_ros.envs.parallel import ParallelSetup, register_parallel
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 NODES = ("encoder_node", "agent_node", "trainer_node", "recorder", "simulator_bridge")
@@ -50,6 +54,9 @@ PUBLISHES = {"encoder_node": ("representation", "nearest_opponent"), "agent_node
 RECORDER_READY = "recorder ready: publishers matched on"
 """The line the recorder logs once it has matched those publishers (the bridge starts after it)."""
 CLEAN_EXIT = (0, -signal.SIGINT, 128 + signal.SIGINT)
+PETTINGZOO = "pettingzoo"
+"""--env's value for a PettingZoo ParallelEnv (mpr_ros.envs.parallel), registered from the --factory
+options."""
 
 
 def default_params_file() -> Path:
@@ -178,27 +185,41 @@ def recorder_counts(args) -> bool:
     return bool(args.record) and (not topics or {"observation", "episode"} <= topics)
 
 
+def runs_encoder(args) -> bool:
+    """Whether the graph has an encoder: not for an agent_node --policy on an env without a checkpoint."""
+    env = getattr(args, "env_name", args.env)
+    return not (args.policy and not args.checkpoint and env_spec(env).shipped_checkpoint is None)
+
+
 def recorder_waits_for(args) -> list[str]:
     """The recorded topics that nodes started before the bridge publish."""
     topics = {t.strip() for t in args.record_topics.split(",") if t.strip()}
-    nodes = ["encoder_node", "agent_node"] + (["trainer_node"] if args.train else [])
+    nodes = (["encoder_node"] if runs_encoder(args) else []) + ["agent_node"] + (
+        ["trainer_node"] if args.train else [])
     return [t for n in nodes for t in PUBLISHES[n] if not topics or t in topics]
 
 
 def node_params(args, name: str, checkpoint: str) -> list[str]:
     p = {"env": args.env}
+    if args.env == PETTINGZOO and name in ("simulator_bridge", "agent_node", COMPOSED):
+        # quoted: rcl reads a -p value as YAML, and a JSON object would be a mapping, not a string
+        kwargs = "'" + args.env_kwargs.replace("'", "''") + "'" if args.env_kwargs else ""
+        p.update(factory=args.factory, env_kwargs=kwargs, ego=args.ego, opponent=args.opponent,
+                 obs_labels=args.obs_labels, name=args.name, episode_length=args.episode_length)
     if name != "recorder":  # the recorder always spins on the SingleThreadedExecutor (recorder.py)
         p["executor"] = args.executor
     if name == "simulator_bridge":
-        observers = args.min_subscribers or (2 + args.train + recorder_counts(args))
+        observers = args.min_subscribers or (1 + runs_encoder(args) + args.train + recorder_counts(args))
         p.update(opponents=args.opponents, seed=args.seed, episodes=args.episodes, min_subscribers=observers,
                  min_episode_subscribers=observers + (not args.no_monitor))
+        if args.env == PETTINGZOO:
+            p.update(others=args.others)
         if args.pool:
             p.update(pool=str(Path(args.pool).absolute()))
     elif name == "encoder_node":
         p.update(checkpoint=checkpoint)
     elif name in ("agent_node", COMPOSED):  # composed, each of the two nodes takes the ones it declares
-        p.update(checkpoint=checkpoint, seed=args.seed, epsilon=args.epsilon)
+        p.update(checkpoint=checkpoint, seed=args.seed, epsilon=args.epsilon, policy=args.policy)
     elif name == "trainer_node":
         p.update(checkpoint=checkpoint, output=str(Path(args.train_output).absolute()),
                  refit_every=args.refit_every, epochs=args.epochs, seed=args.seed)
@@ -217,10 +238,29 @@ def node_params(args, name: str, checkpoint: str) -> list[str]:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mpr_graph", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--env", default="push", choices=env_names(),
-                   help="push (DQN, discrete actions), keep (PPO, continuous forces; needs --checkpoint) or "
+    p.add_argument("--env", default="push", choices=env_names() + (PETTINGZOO,),
+                   help="push (DQN, discrete actions), keep (PPO, continuous forces; needs --checkpoint), "
                         "football (PPO goalkeeper against pool shooters; needs --checkpoint and the football "
-                        "extra)")
+                        "extra) or pettingzoo (a PettingZoo ParallelEnv: --factory, --ego, --opponent; needs "
+                        "--checkpoint or --policy)")
+    pz = p.add_argument_group("--env pettingzoo (docs/pettingzoo.md)")
+    pz.add_argument("--factory", default="", help="import path of the ParallelEnv's factory, such as "
+                                                  "mpe2.simple_tag_v3:parallel_env")
+    pz.add_argument("--env-kwargs", default="", help="the factory's keyword arguments: a JSON object or "
+                                                     "pairs such as continuous_actions=true,max_cycles=50")
+    pz.add_argument("--ego", default="", help="the agent agent_node plays")
+    pz.add_argument("--opponent", default="", help="the agent the --opponents play (import paths)")
+    pz.add_argument("--others", default="", help="policies of every other agent: agent=pkg.mod:name,... or "
+                                                 "one pkg.mod:name for all")
+    pz.add_argument("--obs-labels", default="", help="comma list of the ego's observation labels "
+                                                     "(default obs_0 ..)")
+    pz.add_argument("--name", default="", help="the name the env is registered under (default: the "
+                                               "factory's module)")
+    pz.add_argument("--episode-length", type=int, default=0,
+                    help="steps per episode (default: the env's max_cycles)")
+    p.add_argument("--policy", default="",
+                   help="agent_node plays this policy (import path of (obs, z) -> action or its factory) "
+                        "instead of the checkpoint's; without a checkpoint for the env no encoder_node runs")
     p.add_argument("--opponents", default="test",
                    help="'train', 'test' (Push: d = 0.5; Football: shooters 3..9) or a list: Push d such as "
                         "0.1,0.3, Football shooter ids such as 3,4 (default test)")
@@ -267,10 +307,25 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    description = env_spec(args.env)
+    args.env_name = args.env
+    if args.env == PETTINGZOO:
+        try:
+            args.env_name = register_parallel(ParallelSetup(
+                factory=args.factory, ego=args.ego, opponent=args.opponent,
+                env_kwargs=args.env_kwargs or "{}",
+                obs_labels=tuple(x.strip() for x in args.obs_labels.split(",") if x.strip()), name=args.name,
+                episode_length=args.episode_length)).name
+        except ValueError as e:
+            parser.error(f"--env pettingzoo: {e}")
+        if args.train:
+            parser.error("--train with --env pettingzoo: trainer_node does not build PettingZoo envs; record "
+                         "bags (--record BAG) and fit phi from them")
+    description = env_spec(args.env_name)
     if args.train and description.trainer_refusal:
         parser.error(description.trainer_refusal)
-    if description.shipped_checkpoint is None and not args.checkpoint:
+    if args.compose and not runs_encoder(args):
+        parser.error("--compose needs an encoder, and --policy without --checkpoint runs none")
+    if description.shipped_checkpoint is None and not args.checkpoint and not args.policy:
         parser.error(f"--env {args.env} needs --checkpoint: a {description.learner.upper()} checkpoint of "
                      f"the {args.env} study (the shipped checkpoint is Push's)")
     if args.pool and not description.takes_pool:
@@ -322,11 +377,13 @@ def main(argv: list[str] | None = None) -> int:
     names = [n for n in NODES if (n != "trainer_node" or args.train) and (n != "recorder" or args.record)]
     if args.compose:
         names = [COMPOSED] + [n for n in names if n not in ("encoder_node", "agent_node")]
+    if not runs_encoder(args):
+        names.remove("encoder_node")
     code = 0
     try:
         for name in names:
-            if name == "simulator_bridge" and monitor is not None and not monitor.wait_matched(
-                    args.record_timeout, stop):
+            if name == "simulator_bridge" and monitor is not None and runs_encoder(args) \
+                    and not monitor.wait_matched(args.record_timeout, stop):
                 # a short episode is over before a late match: its readouts would be lost, not late
                 launcher.say(f"[launch] the monitor did not match encoder_node's nearest_opponent within "
                              f"{args.record_timeout:.0f} s; readouts may be missing")

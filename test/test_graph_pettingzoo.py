@@ -4,6 +4,7 @@ arrives: observations with the env's labels, joint actions, episode start and en
 returns equal to an in-process run of the same seed. Discrete and continuous actions."""
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -17,6 +18,7 @@ from mpr_ros.envs import tag_opponents as tag
 from mpr_ros.envs.parallel import ParallelSetup, make_policy, register_parallel
 from mpr_ros.simulation import Simulation
 from test_graph import FAST, REPO, Listener, _env, _node, _stop
+from test_launch import launcher_env
 
 DOMAIN = 155  # 155..157: this module's graphs (test_graph draws 61..94, the recorder 1..60)
 TAG = "mpe2.simple_tag_v3:parallel_env"
@@ -147,3 +149,21 @@ def test_the_bridge_refuses_a_bad_setup_at_start_in_one_line(tmp_path):
         errors = [line for line in out.splitlines() if "[ERROR]" in line]
         assert len(errors) == 1 and text in errors[0], out
         assert "Traceback" not in out
+
+
+def test_mpr_graph_runs_a_pettingzoo_env_with_a_scripted_ego(tmp_path):
+    """mpr_graph --env pettingzoo passes the env's options to the bridge and agent_node; without a
+    checkpoint for the env it runs no encoder; its returns are the in-process run's."""
+    kwargs = {"continuous_actions": True}
+    cmd = [sys.executable, "-m", "mpr_ros.launch", "--env", "pettingzoo", "--factory", TAG,
+           "--env-kwargs", json.dumps(kwargs), "--ego", "agent_0", "--opponent", "adversary_0",
+           "--opponents", OPPONENTS, "--others", tag.OTHERS, "--policy", "mpr_ros.envs.tag_opponents:FleeEgo",
+           "--episodes", "2", "--seed", "5", "--ns", "/tag_launch"]
+    out = subprocess.run(cmd, cwd=tmp_path, env=launcher_env(DOMAIN + 2), capture_output=True, text=True,
+                         timeout=180)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "started encoder_node" not in out.stdout
+    lines = re.findall(r"\[monitor\] episode (\d) vs (\w+): return (-?[\d.]+)", out.stdout)
+    _, reference = in_process(kwargs, 5, tag.OTHERS, "tag_launch")
+    assert [(label, float(ret)) for _, label, ret in lines] == [
+        (label, round(ret, 3)) for label, _, ret in reference[:2]]  # the monitor prints 3 decimals

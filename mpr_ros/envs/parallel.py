@@ -123,7 +123,7 @@ def parse_others(spec) -> tuple[dict[str, str], str | None]:
 
 
 def _space_text(space) -> str:
-    return f"{type(space).__name__} {space}"
+    return str(space)  # gymnasium's spaces print their kind: Dict(...), MultiDiscrete([2 3])
 
 
 def _action_space(space, agent: str, labels_prefix: str = "action") -> Discrete | Box:

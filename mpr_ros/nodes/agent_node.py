@@ -80,7 +80,8 @@ class AgentNode(EpisodeNode):
         self.obs: dict[tuple[int, int], np.ndarray] = {}
         self.reps: dict[tuple[int, int], np.ndarray] = {}
         self.last: tuple[tuple[int, int], Float64MultiArray] | None = None
-        self.get_logger().info(f"checkpoint {self.checkpoint_path}, epsilon {self.epsilon}, seed {seed}; "
+        played = self.checkpoint_path if self.policy else f"checkpoint {self.checkpoint_path}"
+        self.get_logger().info(f"{played}, epsilon {self.epsilon}, seed {seed}; "
                                f"action QoS {describe(EVENT_QOS)}")
 
     @property
