@@ -161,6 +161,7 @@ class Simulation:
     three), which this class drives.
 
     ``config`` is the env's config (PushConfig, KeepConfig or FootballConfig); None takes the env's default.
+    A PettingZoo env's (mpr_ros.envs.parallel) is the policies of its other agents (``parse_others``).
     ``pool`` (Football only): the folder of the shooter pool; None is the shipped pool. Every shooter named
     in ``opponents`` is loaded here, so an id the pool lacks (ValueError) or a damaged file
     (CheckpointError) fails before any episode, and so does a missing football extra

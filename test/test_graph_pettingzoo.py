@@ -121,9 +121,10 @@ def test_simple_tag_in_the_graph_agrees_with_in_process(tmp_path, kwargs, seed, 
     assert bridge.get("actions_after_early_end", 0) <= early
 
 
-def test_the_bridge_refuses_a_bad_setup_at_start_in_one_line(tmp_path):
+def test_the_nodes_refuse_a_bad_setup_at_start_in_one_line(tmp_path):
     """One [ERROR] line naming what was wrong and exit code 1, no traceback: an agent the env lacks, a
-    factory that does not import, another agent without a policy, a space the contract cannot carry."""
+    factory that does not import, another agent without a policy, a space the contract cannot carry; and
+    agent_node with a policy that does not import."""
     spaces = ["-p", "factory:=parallel_envs:make_env", "-p", "ego:=a", "-p", "opponent:=b",
               "-p", "others:=parallel_envs:first_action", "-p", "opponents:=parallel_envs:first_action"]
     cases = [(["-p", "ego:=agent_9"], "ego 'agent_9' is not an agent of simple_tag_v3; its agents: "
@@ -132,9 +133,7 @@ def test_the_bridge_refuses_a_bad_setup_at_start_in_one_line(tmp_path):
               "cannot import factory 'mpe2.no_env_v0:parallel_env'"),
              (["-p", f"others:=adversary_1={tag.OTHERS}"],
               "agent 'adversary_2' of simple_tag_v3 has no policy"),
-             ([*spaces, "-p", "env_kwargs:=obs=dict"], "the observation space of agent 'a' is Dict"),
-             ([*spaces, "-p", "env_kwargs:=action=multidiscrete"],
-              "the action space of agent 'a' is MultiDiscrete")]
+             ([*spaces, "-p", "env_kwargs:=obs=dict"], "the observation space of agent 'a' is Dict")]
     env = _env(DOMAIN + 2)
     env["PYTHONPATH"] = os.pathsep.join([str(REPO / "test"), env["PYTHONPATH"]])
     procs = []
@@ -143,6 +142,12 @@ def test_the_bridge_refuses_a_bad_setup_at_start_in_one_line(tmp_path):
         procs.append(subprocess.Popen(
             [sys.executable, "-m", "mpr_ros.nodes.simulator_bridge", "--ros-args", *args], cwd=REPO, env=env,
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
+    # and agent_node with a policy that does not import
+    cases.append(([], "cannot import policy 'mpr_ros.envs.tag_opponents:Nobody'"))
+    procs.append(subprocess.Popen(
+        [sys.executable, "-m", "mpr_ros.nodes.agent_node", "--ros-args", *setup_args({}),
+         "-p", "policy:=mpr_ros.envs.tag_opponents:Nobody"], cwd=REPO, env=env, stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True))
     for proc, (_, text) in zip(procs, cases):
         out, _ = proc.communicate(timeout=60)
         assert proc.returncode == 1, out

@@ -55,11 +55,13 @@ class AgentNode(EpisodeNode):
             self.spec = env_spec(self.env)
             self.policy = resolve(policy, "policy") if policy else None
             self.policy_path = policy
-        except ValueError as err:
+            # a factory that cannot make a policy fails here, not at the first episode
+            self.play = None if self.policy is None else make_policy(self.policy, seed,
+                                                                     self.spec.action_space)
+        except (ValueError, TypeError) as err:
             self.get_logger().error(f"cannot start with env {self.env} and policy {policy!r}: {err}")
             raise StartupError(str(err)) from None
         self.rng = np.random.default_rng(seed)
-        self.play = None
         if self.policy is not None:
             self.checkpoint_path, self.learner, self.actor = f"policy {policy}", None, None
             self.z_labels = ()
