@@ -84,3 +84,13 @@ def not_parallel(**kwargs):
 def first_action(obs):
     """A policy obs -> action for a Discrete(3) agent: always 1."""
     return 1
+
+
+class NeedsGoal:
+    """A policy factory that cannot be made from a seed and an action space alone."""
+
+    def __init__(self, goal):
+        self.goal = goal
+
+    def __call__(self, obs):
+        return 0

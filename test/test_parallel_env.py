@@ -135,6 +135,12 @@ def test_every_other_agent_needs_a_named_policy():
         Simulation("simple_tag_v3", tag.TRAIN[0], 0, config=f"agent_0={tag.OTHERS},{tag.OTHERS}")
     with pytest.raises(ValueError, match="cannot import opponent 'mpr_ros.envs.tag_opponents:Nobody'"):
         Simulation("simple_tag_v3", "mpr_ros.envs.tag_opponents:Nobody", 0, config=tag.OTHERS)
+    with pytest.raises(ValueError, match="'mpr_ros.envs.tag_opponents:MODULE' .for agent 'adversary_0'. is "
+                                         "not callable"):
+        Simulation("simple_tag_v3", "mpr_ros.envs.tag_opponents:MODULE", 0, config=tag.OTHERS)
+    with pytest.raises(ValueError, match="'parallel_envs:NeedsGoal' .for agent 'adversary_1'. cannot make "
+                                         "its policy: .*missing 1 required positional argument: 'goal'"):
+        Simulation("simple_tag_v3", tag.TRAIN[0], 0, config="parallel_envs:NeedsGoal")
     with pytest.raises(ValueError, match="opponents: 'test' is not an import path"):
         Simulation("simple_tag_v3", "test", 0, config=tag.OTHERS)
     named = f"adversary_1={tag.OTHERS},adversary_2=mpr_ros.envs.tag_opponents:Chase"

@@ -310,9 +310,6 @@ class ScriptedOpponent:
     def __init__(self, label: str, path: str):
         self.label, self.path = label, path
         self.target = resolve(path, "opponent")
-        if not callable(self.target):
-            raise ValueError(f"opponent {path!r} is not callable; expected a policy obs -> action or a "
-                             f"factory")
 
 
 def _labels(paths: tuple[str, ...]) -> list[str]:
@@ -351,6 +348,16 @@ class ParallelSimulator:
                                  f"others:={agent}=package.module:name (or one default for every other "
                                  f"agent: others:=package.module:name)")
             self._others[agent] = resolve(path, f"policy of agent {agent!r}")
+        # a factory that cannot make its policy fails here, before any episode
+        for agent, target, path in [(setup.opponent, o.target, o.path) for o in self.opponents] + [
+                (a, t, named.get(a, default)) for a, t in self._others.items()]:
+            if not callable(target):
+                raise ValueError(f"{path!r} (for agent {agent!r}) is not callable; expected a policy "
+                                 f"obs -> action or a factory")
+            try:
+                make_policy(target, 0, self._env.action_space(agent))
+            except (TypeError, ValueError) as e:
+                raise ValueError(f"{path!r} (for agent {agent!r}) cannot make its policy: {e}") from None
         self._rng = np.random.default_rng(seed)
         self._policies: dict[str, Callable] = {}
         self._obs: dict | None = None
