@@ -27,6 +27,9 @@
        (std_msgs/Header and rosgraph_msgs/Clock hold builtin_interfaces/Time) and parses them with rosidl_adapter -->
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rosidl_adapter</exec_depend>
+  <!-- the typed robot topics of config/push_robot.yaml, whose classes adapter_node imports by name -->
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-sklearn</exec_depend>

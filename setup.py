@@ -44,6 +44,7 @@ setup(
             'agent_node = mpr_ros.nodes.agent_node:main',
             'encoder_agent = mpr_ros.nodes.encoder_agent:main',
             'recorder = mpr_ros.nodes.recorder:main',
+            'adapter_node = mpr_ros.nodes.adapter_node:main',
         ],
     },
 )

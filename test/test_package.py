@@ -78,6 +78,15 @@ def schema_packages():
         text = message_definition(type_name)
         for pkg in {type_name.split('/')[0], *re.findall(r'^MSG: (\w+)/', text, re.MULTILINE)}:
             out.setdefault(pkg, set()).add(f'msg_bridge/bag/schema.py (schema of {type_name})')
+    # the typed topics of the adapter configs the package installs: adapter_node imports their classes by name
+    import yaml
+    for path in sorted((REPO / 'config').glob('*.yaml')):
+        data = yaml.safe_load(path.read_text(encoding='utf-8'))
+        for type_name in sorted(set((data or {}).get('topics', {}).values()) if 'observation' in (data or {})
+                                else ()):
+            text = message_definition(type_name)
+            for pkg in {type_name.split('/')[0], *re.findall(r'^MSG: (\w+)/', text, re.MULTILINE)}:
+                out.setdefault(pkg, set()).add(f'config/{path.name} (adapter topic type {type_name})')
     return out
 
 

@@ -1,0 +1,110 @@
+"""adapter_node in real processes: tools/push_robot.py publishes Push as Odometry/Twist/Bool topics ->
+adapter_node -> a listener in this process checks the contract it publishes, and that an input gone silent
+gives no message for that time, a counted drop and an aborted episode."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
+
+from msg_bridge.contract import parse_counters, parse_episode_event, unpack_step
+from msg_bridge.qos import DIAGNOSTICS_QOS, EVENT_QOS, STEP_QOS
+from mpr_ros.envs.push import EGO_OBS_LABELS
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tools"))
+import push_robot  # noqa: E402
+
+DOMAIN = 199  # the other graph tests use 1..96
+RATE_HZ = 20
+
+
+def _env():
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(DOMAIN), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONPATH=os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]).rstrip(os.pathsep))
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    return env
+
+
+def test_typed_topics_through_adapter_node(tmp_path):
+    config = yaml.safe_load((REPO / "config" / "push_robot.yaml").read_text())
+    config["rate_hz"] = RATE_HZ
+    (tmp_path / "map.yaml").write_text(yaml.safe_dump(config))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN)
+    node = Node("adapter_listener", namespace="/mpr", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    got = {"observation": [], "joint_action": [], "episode": [], "diag": {}}
+    node.create_subscription(Float64MultiArray, "observation",
+                             lambda m: got["observation"].append(unpack_step(m, EGO_OBS_LABELS)), STEP_QOS)
+    node.create_subscription(Float64MultiArray, "joint_action", lambda m: got["joint_action"].append(
+        unpack_step(m, ("ego_action", "opponent_action"))), STEP_QOS)
+    node.create_subscription(DiagnosticStatus, "episode",
+                             lambda m: got["episode"].append(parse_episode_event(m)), EVENT_QOS)
+
+    def on_diag(msg):
+        for s in msg.status:
+            got["diag"][s.name] = parse_counters(s)
+    node.create_subscription(DiagnosticArray, "diagnostics", on_diag, DIAGNOSTICS_QOS)
+    log = open(tmp_path / "adapter.log", "w")
+    adapter = subprocess.Popen([sys.executable, "-m", "mpr_ros.nodes.adapter_node", "--ros-args", "-r",
+                                "__ns:=/mpr", "-p", f"config:={tmp_path / 'map.yaml'}"], cwd=REPO, env=_env(),
+                               stdout=log, stderr=subprocess.STDOUT)
+    robot = None
+    try:
+        deadline = time.monotonic() + 60
+        while node.count_publishers("/mpr/observation") < 1:
+            assert time.monotonic() < deadline, "adapter_node did not come up"
+            executor.spin_once(timeout_sec=0.05)
+        robot = subprocess.Popen([sys.executable, str(REPO / "tools" / "push_robot.py"), "live", "--episodes",
+                                  "3", "--seed", "1", "--rate-hz", str(RATE_HZ), "--stall", "1"], cwd=REPO,
+                                 env=_env(), stdout=log, stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 90
+        while robot.poll() is None or len([e for e in got["episode"] if e["kind"] == "episode_end"]) < 3:
+            assert time.monotonic() < deadline, f"episodes seen: {got['episode']}"
+            executor.spin_once(timeout_sec=0.05)
+        since = time.monotonic()
+        while time.monotonic() - since < 1.5:  # one more diagnostics status
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        for p in (robot, adapter):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                p.wait(timeout=10)
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        log.close()
+    print((tmp_path / "adapter.log").read_text())
+    played = push_robot.play(3, seed=1)
+    ends = {e["episode"]: e for e in got["episode"] if e["kind"] == "episode_end"}
+    starts = {e["episode"]: e for e in got["episode"] if e["kind"] == "episode_start"}
+    assert sorted(ends) == sorted(starts) == [0, 1, 2]
+    for e in (0, 2):
+        assert ends[e]["status"] == "complete" and ends[e]["steps"] == 25
+        assert starts[e]["opponent"] == played[e].label and starts[e]["env"] == "push"
+        obs = sorted((s for s in got["observation"] if s.episode == e), key=lambda s: s.step)
+        assert [s.step for s in obs] == list(range(26))
+        np.testing.assert_allclose(np.stack([s.values for s in obs]), played[e].ego_obs, atol=1e-6)
+        joint = sorted((s for s in got["joint_action"] if s.episode == e), key=lambda s: s.step)
+        assert [s.step for s in joint] == list(range(25))
+        assert [tuple(map(int, s.values)) for s in joint] == list(zip(played[e].ego_actions,
+                                                                      played[e].opponent_actions))
+        assert abs(ends[e]["return"] - played[e].rewards.sum()) < 1e-9
+    # episode 1: /other/odom silent for samples 5..8: the sample at step 6 is the first without it within
+    # 2 periods; nothing after it is published for the episode, which ends aborted
+    assert ends[1]["status"] == "aborted"
+    assert sorted(s.step for s in got["observation"] if s.episode == 1) == list(range(6))
+    counters = got["diag"]["/mpr/adapter_node"]
+    assert counters["rejected_stale"] == 1 and counters["episodes_aborted"] == 1
+    assert counters["episodes_complete"] == 2
