@@ -684,7 +684,6 @@ class Sampler:
 
     def _begin(self, tau: int) -> None:
         self.episode = _Episode(self.next_episode, self.label)
-        self.next_episode += 1
 
     def _end(self, tau: int, out: list[Output], status: str) -> None:
         ep, self.episode = self.episode, None
@@ -757,8 +756,9 @@ class Sampler:
                 self._drop(out, tau, reason, f"{where}: {problem}; the episode does not start")
                 self.episode = None
             return
-        if not ep.started:
+        if not ep.started:  # an episode's id is taken by its first sample, so ids have no holes
             ep.started = True
+            self.next_episode += 1
             out.append(Output("episode", tau, contract.episode_event(
                 contract.EPISODE_START, ep.id, ep.label, self.config.env, self.config.episodes.episode_length)))
             self.counters["episodes_started"] += 1
