@@ -202,11 +202,11 @@ def test_convert_bag_gives_pushs_own_episodes(tmp_path):
     assert report["drops"] == {} and report["counters"]["episodes_complete"] == 6
     found = load_episodes([tmp_path / "contract"], env="push", obs_labels=spec.obs_labels)
     assert not found.failures
-    episodes = sorted(found.episodes, key=lambda e: e.episode)
+    episodes = sorted(found.episodes, key=lambda e: e.episode_id)
     for e, p in zip(episodes, played):
         assert e.label == p.label
         np.testing.assert_allclose(e.obs, p.ego_obs, atol=1e-6)
-        assert e.ego_actions.tolist() == p.ego_actions.tolist()
+        assert e.actions.tolist() == p.ego_actions.tolist()
         assert e.opponent_actions.tolist() == p.opponent_actions.tolist()
 
 
