@@ -272,6 +272,14 @@ class ActionMap:
         return {ref.topic for ref in self.refs}
 
     @property
+    def rows(self) -> list[tuple[float, ...]]:
+        return [] if self.values is None else self._rows
+
+    def __post_init__(self):
+        rows = [] if self.values is None else [tuple(map(float, row)) for row in self.values]
+        object.__setattr__(self, "_rows", rows)
+
+    @property
     def size(self) -> int:
         return 1 if self.discrete else len(self.refs)
 
@@ -289,12 +297,10 @@ class ActionMap:
                 return None, f"{what}: outside [{self.low:g}, {self.high:g}]"
             return raw, ""
         if self.values is not None:
-            gap = np.abs(self.values - np.asarray(raw)).max(axis=1)
-            best = int(np.argmin(gap))
-            if gap[best] > self.tolerance:
-                return None, (f"{what}: equals no row of values {self.values.tolist()} (within "
-                              f"{self.tolerance:g})")
-            return [float(best)], ""
+            for i, row in enumerate(self.rows):  # a handful of rows: plain Python beats numpy's call overhead
+                if all(abs(v - r) <= self.tolerance for v, r in zip(raw, row)):
+                    return [float(i)], ""
+            return None, f"{what}: equals no row of values {self.values.tolist()} (within {self.tolerance:g})"
         value = raw[0]
         if value != int(value) or not 0 <= value < self.n:
             return None, f"{what}: expected an integer in 0..{self.n - 1}"
@@ -326,8 +332,8 @@ def parse_action(entry, role: str, types: dict[str, str], spec) -> ActionMap:
     if "values" in entry:
         values = np.asarray(entry["values"], dtype=np.float64)
         if values.ndim != 2 or values.shape[1] != len(refs) or values.shape[0] < 1:
-            raise AdapterConfigError(f"{where}: values must be a list of rows of {len(refs)} numbers (one per "
-                                     f"field of {entry['source']!r}), got {entry['values']!r}")
+            raise AdapterConfigError(f"{where}: values must be a list of rows of {len(refs)} numbers (one "
+                                     f"per field of {entry['source']!r}), got {entry['values']!r}")
         n = values.shape[0]
         action = ActionMap(role, refs, True, n, values, float(entry.get("tolerance", 1e-6)))
     elif len(refs) == 1 and refs[0].integer and "low" not in entry:
@@ -341,10 +347,11 @@ def parse_action(entry, role: str, types: dict[str, str], spec) -> ActionMap:
         low = entry.get("low", box.low if box else None)
         high = entry.get("high", box.high if box else None)
         if not isinstance(low, (int, float)) or not isinstance(high, (int, float)) or not low < high:
-            raise AdapterConfigError(f"{where}: continuous fields {entry['source']!r} need bounds low < high, "
-                                     f"got low {low!r}, high {high!r} (or use 'values' for discrete actions)")
-        labels = entry.get("labels", list(box.labels) if box else [p.replace(".", "_").replace("[", "_")
-                                                                     .replace("]", "") for p in paths])
+            raise AdapterConfigError(f"{where}: continuous fields {entry['source']!r} need bounds low < "
+                                     f"high, got low {low!r}, high {high!r} (or use 'values' for discrete "
+                                     f"actions)")
+        default = list(box.labels) if box else [re.sub(r"\W+", "_", p).strip("_") for p in paths]
+        labels = entry.get("labels", default)
         labels = tuple(str(x) for x in labels)
         if len(labels) != len(refs):
             raise AdapterConfigError(f"{where}: {len(refs)} fields but {len(labels)} labels {list(labels)}")
@@ -594,6 +601,10 @@ class Sampler:
         self.counters: Counter = Counter()
         self._obs_labels = config.obs_labels
         self._joint_labels = config.joint_action_labels
+        self._inputs = config.inputs
+        self._obs_topics = set().union(*(e.topics for e in config.observation))
+        self._action_topics = config.ego_action.topics | config.opponent_action.topics
+        self._reward_topics = config.reward.topics if config.reward is not None else set()
 
     # --- input ---------------------------------------------------------------------------------
     def receive(self, topic: str, msg, stamp: int) -> list[Output]:
@@ -709,22 +720,20 @@ class Sampler:
         t = ep.samples
         final = t >= self.config.episodes.episode_length
         latest, stale = {}, []
-        for topic in self.config.inputs:
+        for topic in self._inputs:
             got = self._latest(topic, tau)
             if got is None or tau - got[0] > self.stale_ns:
                 stale.append((topic, None if got is None else (tau - got[0]) / 1e9))
             else:
                 latest[topic] = got[1]
-        needed = set().union(*(e.topics for e in self.config.observation))
-        if not final:
-            needed |= self.config.ego_action.topics | self.config.opponent_action.topics
-        if t >= 1 and self.config.reward is not None:
-            needed |= self.config.reward.topics
-        stale = [(topic, age) for topic, age in stale if topic in needed]
+        if stale:
+            needed = self._obs_topics | (set() if final else self._action_topics) \
+                | (self._reward_topics if t >= 1 else set())
+            stale = [(topic, age) for topic, age in stale if topic in needed]
         problem, reason = "", "stale"
         if stale:
-            problem = "; ".join(f"{topic}: " + ("no message yet" if age is None else f"last message {age:.3f} s "
-                                               f"old") for topic, age in stale)
+            problem = "; ".join(f"{topic}: " + ("no message yet" if age is None
+                                                else f"last message {age:.3f} s old") for topic, age in stale)
             problem += f" (expected one within {STALE_PERIODS} periods, {self.stale_ns / 1e9:g} s)"
         try:
             if not problem:
@@ -760,7 +769,8 @@ class Sampler:
             ep.started = True
             self.next_episode += 1
             out.append(Output("episode", tau, contract.episode_event(
-                contract.EPISODE_START, ep.id, ep.label, self.config.env, self.config.episodes.episode_length)))
+                contract.EPISODE_START, ep.id, ep.label, self.config.env,
+                self.config.episodes.episode_length)))
             self.counters["episodes_started"] += 1
         out.append(Output("observation", tau, contract.pack_step(ep.id, t, self._obs_labels, obs)))
         if t >= 1:
@@ -836,4 +846,3 @@ def describe(config: AdapterConfig) -> str:
     return (f"env {config.env}: {len(config.observation)} observation values {list(config.obs_labels)} from "
             f"{', '.join(config.inputs)} {sampling}; joint action {list(config.joint_action_labels)}; "
             f"episodes {episodes}; reward {'from ' + config.reward.text if config.reward else 'not mapped'}")
-

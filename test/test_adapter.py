@@ -115,8 +115,8 @@ def test_a_config_error_is_one_line_from_the_node_loader(tmp_path):
 
 
 def test_expressions():
-    c = load_config(base(observation=[{"label": "d", "value": "2*/odom:pose.pose.position.x - "
-                                                             "/odom:twist.twist.linear.x + 0.5"}]))
+    value = "2*/odom:pose.pose.position.x - /odom:twist.twist.linear.x + 0.5"
+    c = load_config(base(observation=[{"label": "d", "value": value}]))
     assert c.observation[0].evaluate({"/odom": odom(3.0, 1.0)}) == 2 * 3.0 - 1.0 + 0.5
     with pytest.raises(AdapterConfigError, match="expected ' \\+ ' or ' - ' between terms"):
         load_config(base(observation=["/odom:pose.pose.position.x /odom:twist.twist.linear.x"]))

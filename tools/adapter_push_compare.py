@@ -1,7 +1,12 @@
-"""phi fitted from Push played through robot topics (Odometry/Twist, adapter) against phi fitted from the native
-Push bag, over fit seeds (issue 12, part 6).
+"""phi fitted from Push played through robot topics (Odometry/Twist, adapter) against phi fitted from the
+native Push bag, over fit seeds (issue 12, part 6).
 
     python tools/adapter_push_compare.py --seeds 0-9          # writes results/adapter_push/, resumes
+
+Sources (one row per source and fit seed): ``native``, ``robot``, and two controls: ``direct`` (the robot's
+episodes written straight in the contract layout, no typed topics: what the adapter changes) and
+``robot_resampled`` (robot data of another seed, 100 + the fit seed: how much 200 other episodes move the
+figures, the margin a different recording brings).
 
 Robot data: tools/push_robot.py plays 200 episodes (seed 1, the training defenders drawn uniformly,
 uniformly random ego: what bags/push_sampling holds) as typed topics into a bag; ``adapter_node convert
@@ -32,6 +37,7 @@ sys.path[:0] = [str(REPO), str(REPO / "test")]
 OUT = REPO / "results" / "adapter_push"
 NATIVE = REPO / "bags" / "push_sampling"
 CONFIG = REPO / "config" / "push_robot.yaml"
+RESAMPLED_SEED = 100
 FIELDS = ["source", "seed", "episodes", "epochs", "correlation_before", "correlation_after",
           "balanced_accuracy", "neighbour_readouts", "readout_episodes", "fit_s"]
 
@@ -45,12 +51,44 @@ def robot_bag(work: Path, episodes: int, data_seed: int) -> tuple[Path, dict]:
     from msg_bridge.adapter import convert_bag
     from mpr_ros.nodes.adapter_node import load
 
+    work.mkdir(parents=True, exist_ok=True)
     typed = work / "typed"
     subprocess.run([sys.executable, str(REPO / "tools" / "push_robot.py"), "bag", "--episodes", str(episodes),
                     "--seed", str(data_seed), "--out", str(typed)], check=True, stdout=subprocess.DEVNULL)
     config, _ = load(str(CONFIG))
     report = convert_bag(config, typed, work / "contract")
     return work / "contract", report
+
+
+def direct_bag(work: Path, episodes: int, data_seed: int) -> Path:
+    """The same played episodes written straight in the contract layout, as simulator_bridge publishes them
+    (no typed topics, no adapter): the control that isolates what the adapter changes."""
+    from msg_bridge.bag import BagWriter
+    from msg_bridge.contract import EPISODE_END, EPISODE_START, TOPIC_TYPES, episode_event, pack_step
+    from mpr_ros.envs import env_spec
+    from push_robot import play
+
+    spec = env_spec("push")
+    out = work / "direct"
+    stamp = 1
+    with BagWriter(out) as w:
+        ch = {r: w.add_topic(f"/mpr/{r}", TOPIC_TYPES[r]) for r in ("observation", "joint_action", "reward",
+                                                                    "episode")}
+        for e, ep in enumerate(play(episodes, data_seed)):
+            T = len(ep.ego_actions)
+            msgs = [("episode", episode_event(EPISODE_START, e, ep.label, "push", T)),
+                    ("observation", pack_step(e, 0, spec.obs_labels, ep.ego_obs[0]))]
+            for t in range(T):
+                msgs += [("observation", pack_step(e, t + 1, spec.obs_labels, ep.ego_obs[t + 1])),
+                         ("joint_action", pack_step(e, t, spec.joint_action_labels,
+                                                    [ep.ego_actions[t], ep.opponent_actions[t]])),
+                         ("reward", pack_step(e, t, ("reward",), [ep.rewards[t]]))]
+            msgs.append(("episode", episode_event(EPISODE_END, e, ep.label, "push", T,
+                                                  ret=float(ep.rewards.sum()), steps=T)))
+            for role, msg in msgs:
+                w.write_message(ch[role], msg, log_time=stamp, publish_time=stamp)
+                stamp += 1
+    return out
 
 
 def one(source: str, bag: Path, seed: int, epochs: int, readout_episodes: int, work: Path) -> dict:
@@ -83,9 +121,8 @@ def summarize(rows: list[dict]) -> dict:
         out[source] = {"seeds": sorted(int(r["seed"]) for r in mine)}
         for key in ("correlation_before", "correlation_after", "balanced_accuracy", "neighbour_readouts"):
             values = np.array([float(r[key]) for r in mine])
-            out[source][key] = {"mean": round(float(values.mean()), 4), "std": round(float(values.std(ddof=1))
-                                                                                     if len(values) > 1 else 0.0,
-                                                                                     4)}
+            std = float(values.std(ddof=1)) if len(values) > 1 else 0.0
+            out[source][key] = {"mean": round(float(values.mean()), 4), "std": round(std, 4)}
     return out
 
 
@@ -106,15 +143,21 @@ def main(argv=None) -> int:
         work = Path(tmp)
         bag, conversion = robot_bag(work, args.episodes, args.data_seed)
         config = {"command": " ".join(["python", "tools/adapter_push_compare.py", *(argv or sys.argv[1:])]),
-                  "native_bag": str(NATIVE.relative_to(REPO)), "adapter_config": str(CONFIG.relative_to(REPO)),
+                  "native_bag": str(NATIVE.relative_to(REPO)),
+                  "adapter_config": str(CONFIG.relative_to(REPO)),
                   "robot_episodes": args.episodes, "robot_data_seed": args.data_seed, "epochs": args.epochs,
                   "readout_episodes": args.readout_episodes, "start": "the shipped checkpoint",
                   "conversion": {k: v for k, v in conversion.items() if k in ("counters", "drops")}}
         (args.out / "config.json").write_text(json.dumps(config, indent=1) + "\n")
+        direct = direct_bag(work, args.episodes, args.data_seed)
         for seed in seeds_of(args.seeds):
-            for source, path in (("native", NATIVE), ("robot", bag)):
+            for source in ("native", "robot", "direct", "robot_resampled"):
                 if (source, seed) in done:
                     continue
+                if source == "robot_resampled":  # other episodes (data seed 100 + seed): the data's spread
+                    path, _ = robot_bag(work / f"resampled_{seed}", args.episodes, RESAMPLED_SEED + seed)
+                else:
+                    path = {"native": NATIVE, "robot": bag, "direct": direct}[source]
                 row = one(source, path, seed, args.epochs, args.readout_episodes, work)
                 rows.append(row)
                 print(json.dumps(row), flush=True)

@@ -128,7 +128,8 @@ def typed_messages(played: list[Played], period_ns: int, start_ns: int, stall: i
         for t in range(steps + 1):
             stamp = (k + t) * period_ns - half
             if t == 0:
-                out += [(stamp, "/robot/opponent", String(data=ep.label)), (stamp, "/robot/episode", Bool(data=True))]
+                out += [(stamp, "/robot/opponent", String(data=ep.label)),
+                        (stamp, "/robot/episode", Bool(data=True))]
             robot, other = _odom(ep.pos[t, 0], ep.vel[t, 0]), _odom(ep.pos[t, 1], ep.vel[t, 1])
             if stamp_header:
                 for msg in (robot, other):

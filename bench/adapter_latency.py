@@ -1,0 +1,152 @@
+"""Latency adapter_node adds per sample: typed topics -> adapter_node -> subscriber, against the same
+publisher publishing the contract's observation message directly -> subscriber, in one run.
+
+    python bench/adapter_latency.py [--samples 1000] [--rate-hz 100]   # appends to bench/adapter_latency.csv
+
+One process holds the publisher and the subscriber (two rclpy contexts, so two DDS participants, as two
+processes would be); adapter_node runs in its own process with config/push_robot.yaml's mapping, sampling at
+each /other/cmd_vel message (``trigger``: the last typed message of a sample, so no clock tick is waited for)
+in windows of 26 samples. The two paths alternate, half a period apart. Per sample the clock starts before
+the publisher publishes (the 4 typed messages, or the packed observation) and stops when the subscriber's
+callback has the observation. Reports p50 / p99 of both, their difference and ratio (the issue's bound: at
+most 0.3 ms added at p50), and the machine's 1-minute load average.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(REPO), str(REPO / "bench"), str(REPO / "tools")]
+
+from results_csv import append_rows  # noqa: E402
+
+DOMAIN = 198
+WARMUP = 50
+
+
+def main(argv=None) -> int:
+    import rclpy
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Float64MultiArray
+
+    from msg_bridge.contract import pack_step
+    from msg_bridge.qos import STEP_QOS
+    from mpr_ros.envs.push import EGO_OBS_LABELS
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--samples", type=int, default=1000)
+    ap.add_argument("--rate-hz", type=float, default=100.0)
+    ap.add_argument("--out", type=Path, default=REPO / "bench" / "adapter_latency.csv")
+    args = ap.parse_args(argv)
+    config = yaml.safe_load((REPO / "config" / "push_robot.yaml").read_text())
+    config.update(trigger="/other/cmd_vel", rate_hz=args.rate_hz, reward=None,
+                  episodes={"window": 26, "label": "bench"})
+    for t in ("/robot/reward", "/robot/episode", "/robot/opponent"):
+        config["topics"].pop(t)
+    tmp = Path(tempfile.mkdtemp())
+    (tmp / "map.yaml").write_text(yaml.safe_dump(config))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    adapter = subprocess.Popen([sys.executable, "-m", "mpr_ros.nodes.adapter_node", "--ros-args", "-r",
+                                "__ns:=/bench", "-p", f"config:={tmp / 'map.yaml'}"], cwd=REPO, env=env,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    contexts = []
+    try:
+        def context():
+            ctx = rclpy.Context()
+            rclpy.init(context=ctx, domain_id=DOMAIN)
+            contexts.append(ctx)
+            return ctx
+        pub_node = rclpy.create_node("bench_publisher", context=context())
+        sub_node = rclpy.create_node("bench_subscriber", context=context())
+        qos = STEP_QOS
+        typed = {t: pub_node.create_publisher(Odometry if "odom" in t else Twist, t, qos)
+                 for t in ("/robot/odom", "/other/odom", "/robot/cmd_vel", "/other/cmd_vel")}
+        direct = pub_node.create_publisher(Float64MultiArray, "/direct/observation", qos)
+        received: dict[str, dict[int, int]] = {"adapter": {}, "direct": {}}
+
+        def on_adapter(msg):
+            received["adapter"][int(msg.data[0]) * 26 + int(msg.data[1])] = time.perf_counter_ns()
+
+        def on_direct(msg):
+            received["direct"][int(msg.data[1])] = time.perf_counter_ns()
+        sub_node.create_subscription(Float64MultiArray, "/bench/observation", on_adapter, qos)
+        sub_node.create_subscription(Float64MultiArray, "/direct/observation", on_direct, qos)
+        executor = SingleThreadedExecutor(context=contexts[1])
+        executor.add_node(sub_node)
+        stop = threading.Event()
+        spinner = threading.Thread(target=lambda: [executor.spin_once(timeout_sec=0.05)
+                                                   for _ in iter(stop.is_set, True)], daemon=True)
+        spinner.start()
+        deadline = time.monotonic() + 60
+        while not (all(p.get_subscription_count() for p in typed.values())
+                   and sub_node.count_publishers("/bench/observation") and direct.get_subscription_count()):
+            if time.monotonic() > deadline:
+                raise SystemExit("adapter_node did not come up within 60 s")
+            time.sleep(0.05)
+        time.sleep(0.5)
+        period = 1.0 / args.rate_hz
+        rng = np.random.default_rng(0)
+        sent: dict[str, dict[int, int]] = {"adapter": {}, "direct": {}}
+        twist = Twist()
+        twist.linear.x = 1.0
+        # the two paths alternate, half a period apart, so that both see the same load on the machine
+        for i in range(args.samples):
+            for path in ("direct", "adapter"):
+                robot, other = Odometry(), Odometry()
+                robot.pose.pose.position.x, other.pose.pose.position.x = rng.normal(size=2)
+                t0 = time.perf_counter_ns()
+                if path == "direct":
+                    direct.publish(pack_step(0, i, EGO_OBS_LABELS, [-robot.pose.pose.position.x, 0.0,
+                                                                    other.pose.pose.position.x
+                                                                    - robot.pose.pose.position.x, 0.0, 0.0,
+                                                                    0.0]))
+                else:
+                    typed["/robot/odom"].publish(robot)
+                    typed["/other/odom"].publish(other)
+                    typed["/robot/cmd_vel"].publish(twist)
+                    typed["/other/cmd_vel"].publish(twist)
+                sent[path][i] = t0
+                time.sleep(max(0.0, period / 2 - (time.perf_counter_ns() - t0) / 1e9))
+        time.sleep(0.5)
+        stop.set()
+        spinner.join()
+    finally:
+        adapter.send_signal(signal.SIGINT)
+        adapter.wait(timeout=10)
+        for ctx in contexts:
+            rclpy.try_shutdown(context=ctx)
+    stats = {}
+    load = os.getloadavg()[0]
+    for path in ("direct", "adapter"):
+        lat = np.array([received[path][i] - sent[path][i] for i in range(WARMUP, args.samples)
+                        if i in received[path]]) / 1e6
+        stats[path] = (float(np.percentile(lat, 50)), float(np.percentile(lat, 99)), len(lat))
+    row = {"date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "samples": args.samples - WARMUP,
+           "rate_hz": args.rate_hz, "direct_received": stats["direct"][2],
+           "adapter_received": stats["adapter"][2],
+           "direct_p50_ms": round(stats["direct"][0], 4), "direct_p99_ms": round(stats["direct"][1], 4),
+           "adapter_p50_ms": round(stats["adapter"][0], 4), "adapter_p99_ms": round(stats["adapter"][1], 4),
+           "added_p50_ms": round(stats["adapter"][0] - stats["direct"][0], 4),
+           "ratio_p50": round(stats["adapter"][0] / stats["direct"][0], 3),
+           "cpus": os.cpu_count(), "load_1min": round(load, 2)}
+    append_rows(args.out, [row])
+    print(row)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
