@@ -761,9 +761,8 @@ class Sampler:
             if ep.started:
                 self._drop(out, tau, reason, f"{where}: {problem}; the episode is aborted")
                 self._end(tau, out, "aborted")
-            else:
-                self._drop(out, tau, reason, f"{where}: {problem}; the episode does not start")
-                self.episode = None
+            else:  # nothing published yet: the episode starts at its first complete sample
+                self.counters[f"waiting_{reason}"] += 1
             return
         if not ep.started:  # an episode's id is taken by its first sample, so ids have no holes
             ep.started = True

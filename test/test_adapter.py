@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
-from rclpy.serialization import serialize_message
 from std_msgs.msg import Bool, Int32, String
 
 from msg_bridge.adapter import AdapterConfigError, Sampler, convert_bag, load_config, sample_messages
@@ -64,7 +63,8 @@ def stream(steps, start=10, gap=None, topic_gap="/odom"):
 
 
 def contract(outputs):
-    return [(o.role, o.stamp, serialize_message(o.msg)) for o in outputs if o.role != "drop"]
+    # messages compared as messages: their CDR bytes carry uninitialized alignment padding
+    return [(o.role, o.stamp, o.msg) for o in outputs if o.role != "drop"]
 
 
 # --- config checks ----------------------------------------------------------------------------

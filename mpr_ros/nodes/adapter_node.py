@@ -23,6 +23,7 @@ import argparse
 import json
 import sys
 from functools import partial
+from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -44,7 +45,7 @@ def load(path: str):
     import yaml
 
     try:
-        env = (yaml.safe_load(open(path, encoding="utf-8")) or {}).get("env")
+        env = (yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}).get("env")
     except (OSError, yaml.YAMLError, AttributeError):
         env = None  # load_config names the problem
     try:
