@@ -25,7 +25,7 @@ sys.path.insert(0, str(REPO / "tools"))
 import push_robot  # noqa: E402
 
 DOMAIN = 199  # the other graph tests use 1..96
-RATE_HZ = 20
+RATE_HZ = 10  # Push's dt; a message may come up to 0.9 periods late (push_robot.py)
 
 
 def _env():

@@ -13,8 +13,9 @@ a robot would publish them:
     /robot/episode                std_msgs/Bool: true as an episode begins, false one period after it ends
 
 Time line at ``rate_hz`` (period P): sample t of an episode (state o_t, then the commands a_t taken at o_t,
-and the reward of step t-1) is published at (k0 + t) P - P / 2, half a period before the adapter's tick
-(k0 + t) P; an episode of T steps takes T + 2 periods (T + 1 samples and a period for its end event).
+and the reward of step t-1) is published at (k0 + t - 0.9) P, a tenth of a period after the adapter's tick
+before its own tick (k0 + t) P, so that live it may be up to 0.9 periods late; an episode of T steps takes
+T + 2 periods (T + 1 samples and a period for its end event).
 config/push_robot.yaml maps these topics back to Push's observation and joint actions.
 
     python tools/push_robot.py bag --episodes 200 --seed 1 --out /tmp/push_typed       # a typed bag
@@ -122,11 +123,13 @@ def typed_messages(played: list[Played], period_ns: int, start_ns: int, stall: i
 
     out = []
     k = start_ns // period_ns
-    half = period_ns // 2
+    # a tenth of a period after the previous tick: live, a message may be up to 0.9 periods late and still
+    # be the latest one at its own tick
+    lead = period_ns - period_ns // 10
     for i, ep in enumerate(played):
         steps = len(ep.ego_actions)
         for t in range(steps + 1):
-            stamp = (k + t) * period_ns - half
+            stamp = (k + t) * period_ns - lead
             if t == 0:
                 out += [(stamp, "/robot/opponent", String(data=ep.label)),
                         (stamp, "/robot/episode", Bool(data=True))]
@@ -142,7 +145,7 @@ def typed_messages(played: list[Played], period_ns: int, start_ns: int, stall: i
             if t < steps:
                 out += [(stamp, "/robot/cmd_vel", _twist(ep.ego_actions[t])),
                         (stamp, "/other/cmd_vel", _twist(ep.opponent_actions[t]))]
-        out.append(((k + steps + 1) * period_ns - half, "/robot/episode", Bool(data=False)))
+        out.append(((k + steps + 1) * period_ns - lead, "/robot/episode", Bool(data=False)))
         k += steps + 2
     return out
 
@@ -159,8 +162,8 @@ def write_bag(messages, out: Path) -> Path:
 
 def publish_live(played: list[Played], period_ns: int, stall: int | None, lead_s: float,
                  wait_s: float) -> None:
-    """Publish the episodes on a time line of the system clock's grid (each message mid-period), starting
-    ``lead_s`` after every topic has a subscriber (or ``wait_s`` passed)."""
+    """Publish the episodes on a time line of the system clock's grid (each message just after a tick),
+    starting ``lead_s`` after every topic has a subscriber (or ``wait_s`` passed)."""
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
