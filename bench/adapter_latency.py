@@ -9,7 +9,9 @@ each /other/cmd_vel message (``trigger``: the last typed message of a sample, so
 in windows of 26 samples. The two paths alternate, half a period apart. Per sample the clock starts before
 the publisher publishes (the 4 typed messages, or the packed observation) and stops when the subscriber's
 callback has the observation. Reports p50 / p99 of both, their difference and ratio (the issue's bound: at
-most 0.3 ms added at p50), and the machine's 1-minute load average.
+most 0.3 ms added at p50), the machine's 1-minute load average, and, measured in this process without DDS,
+the CPU time per sample of each path (``cpu_per_sample``): what the adapter's work costs, apart from the
+extra hop and the wake-ups of its process, which a loaded machine stretches.
 """
 from __future__ import annotations
 
@@ -34,6 +36,36 @@ from results_csv import append_rows  # noqa: E402
 
 DOMAIN = 198
 WARMUP = 50
+
+
+def cpu_per_sample(config_path: Path, samples: int) -> tuple[float, float]:
+    """In this process, no DDS: (adapter, direct) microseconds of CPU per sample. Adapter: the Sampler on the
+    4 typed messages' CDR bytes (as adapter_node's raw subscriptions hand them over), serializing what it
+    publishes. Direct: packing and serializing the observation."""
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import serialize_message
+
+    from msg_bridge.adapter import Sampler
+    from msg_bridge.contract import pack_step
+    from mpr_ros.envs.push import EGO_OBS_LABELS
+    from mpr_ros.nodes.adapter_node import load
+
+    config, _ = load(str(config_path))
+    sampler = Sampler(config)
+    raw = [(t, serialize_message(Odometry() if "odom" in t else Twist()))
+           for t in ("/robot/odom", "/other/odom", "/robot/cmd_vel", "/other/cmd_vel")]
+    t0 = time.perf_counter_ns()
+    for i in range(samples):
+        for topic, data in raw:
+            for o in sampler.receive_raw(topic, data, i * 10_000_000 + 1):
+                if o.role != "drop":
+                    serialize_message(o.msg)
+    adapter = (time.perf_counter_ns() - t0) / samples / 1e3
+    t0 = time.perf_counter_ns()
+    for i in range(samples):
+        serialize_message(pack_step(0, i, EGO_OBS_LABELS, [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]))
+    return adapter, (time.perf_counter_ns() - t0) / samples / 1e3
 
 
 def main(argv=None) -> int:
@@ -129,6 +161,7 @@ def main(argv=None) -> int:
         adapter.wait(timeout=10)
         for ctx in contexts:
             rclpy.try_shutdown(context=ctx)
+    adapter_cpu, direct_cpu = cpu_per_sample(tmp / "map.yaml", args.samples)
     stats = {}
     load = os.getloadavg()[0]
     for path in ("direct", "adapter"):
@@ -142,6 +175,8 @@ def main(argv=None) -> int:
            "adapter_p50_ms": round(stats["adapter"][0], 4), "adapter_p99_ms": round(stats["adapter"][1], 4),
            "added_p50_ms": round(stats["adapter"][0] - stats["direct"][0], 4),
            "ratio_p50": round(stats["adapter"][0] / stats["direct"][0], 3),
+           "adapter_cpu_us": round(adapter_cpu, 1), "direct_cpu_us": round(direct_cpu, 1),
+           "added_cpu_us": round(adapter_cpu - direct_cpu, 1),
            "cpus": os.cpu_count(), "load_1min": round(load, 2)}
     append_rows(args.out, [row])
     print(row)

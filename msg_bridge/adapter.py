@@ -28,13 +28,15 @@ No rclpy node here (messages are plain classes), so everything is tested with pl
 """
 from __future__ import annotations
 
+import functools
 import math
 import operator
 import re
+import struct
 from collections import Counter, deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 
@@ -63,7 +65,8 @@ class AdapterConfigError(ValueError):
 
 
 class MissingValue(Exception):
-    """A field that cannot be read from one message (a sequence shorter than the index asked)."""
+    """A field that cannot be read from one message (a sequence shorter than the index asked, bytes that are
+    not a message of the type)."""
 
 
 # --- field paths --------------------------------------------------------------------------------
@@ -82,8 +85,17 @@ class FieldRef:
     def integer(self) -> bool:
         return self.type in INT_TYPES or self.type == "boolean"
 
-    def read(self, msg) -> float:
-        return float(self.get(msg))
+    def read(self, values: dict) -> float:
+        """The field's value from the values one message gave (``extract`` / ``CdrFields``), or the
+        MissingValue the message gave instead."""
+        if isinstance(values, MissingValue):
+            raise values
+        return float(values[self.path])
+
+
+def extract(refs: Sequence[FieldRef], msg) -> dict:
+    """{path: value} of the fields of an rclpy message; MissingValue when one is not there."""
+    return {ref.path: ref.get(msg) for ref in refs}
 
 
 def _fields(cls) -> dict[str, str]:
@@ -178,6 +190,166 @@ def split_source(text: str, what: str) -> tuple[str, list[str]]:
         raise AdapterConfigError(f"{what}: expected 'topic:field.path[,field.path...]' with an absolute "
                                  f"topic, got {text!r}")
     return topic, paths
+
+
+# --- fields straight from CDR bytes ---------------------------------------------------------------
+
+_PRIMITIVES = {"boolean": ("?", 1), "octet": ("B", 1), "byte": ("B", 1), "char": ("B", 1), "uint8": ("B", 1),
+               "int8": ("b", 1), "int16": ("h", 2), "uint16": ("H", 2), "int32": ("i", 4), "uint32": ("I", 4),
+               "int64": ("q", 8), "uint64": ("Q", 8), "float": ("f", 4), "double": ("d", 8)}
+_U32 = struct.Struct("<I")
+
+
+def _kind(ftype: str):
+    """A field type as the walker reads it: ('p', struct, size), ('s',), ('m', layout), ('a', elem, n)
+    with n None for a sequence."""
+    element = _array_element(ftype)
+    if element is not None:
+        return ("a", _kind(element[0]), element[1])
+    base = ftype.split("<=")[0]
+    if base in _PRIMITIVES:
+        fmt, size = _PRIMITIVES[base]
+        return ("p", struct.Struct("<" + fmt), size)
+    if base == "string":
+        return ("s",)
+    if "/" in base:
+        return ("m", _layout(full_type(base)))
+    raise AdapterConfigError(f"field type {ftype} cannot be read from CDR bytes (wstring and the like)")
+
+
+@functools.lru_cache(maxsize=None)
+def _layout(type_name: str) -> tuple:
+    return tuple((name, _kind(ftype)) for name, ftype in _fields(message_class(type_name)).items())
+
+
+class _Done(Exception):
+    pass
+
+
+class CdrFields:
+    """The numeric fields a config reads from one type, parsed straight from the message's CDR bytes (as
+    rclpy and rosbag2 hand them over: little-endian, XCDR1 alignment) without building the rclpy message:
+    a nav_msgs/Odometry costs rclpy's deserialization most of a sample otherwise. test_adapter holds it to
+    rclpy's deserialization + the attribute getters."""
+
+    def __init__(self, type_name: str, paths: Sequence[str]):
+        self.layout = _layout(full_type(type_name))
+        self.paths = tuple(paths)
+        self.want = set(self.paths)
+        # nested messages flattened into one list of steps, each path joined once here, not per message
+        self.ops = self._flatten(self.layout, "")
+
+    def _flatten(self, layout, prefix: str) -> list:
+        ops = []
+        for name, kind in layout:
+            path = prefix + name
+            if kind[0] == "p":
+                ops.append((0, kind[2], kind[1], path))
+            elif kind[0] == "s":
+                ops.append((1, 4, None, path))
+            elif kind[0] == "m":
+                ops += self._flatten(kind[1], path + ".")
+            elif kind[1][0] == "p":  # an array of numbers: only the indices asked are read
+                picks = tuple((int(p[len(path) + 1:-1]), p) for p in self.paths
+                              if re.fullmatch(re.escape(path) + r"\[\d+\]", p))
+                ops.append((3, kind[1][2], (kind[1][1], kind[2], picks), path))
+            else:  # arrays and sequences of strings or messages: walked by _value
+                ops.append((2, 0, kind, path))
+        return ops
+
+    def __call__(self, data: bytes) -> dict:
+        view = memoryview(data)
+        if bytes(view[:4]) != b"\x00\x01\x00\x00":
+            raise MissingValue(f"bytes that are not little-endian CDR (header {bytes(view[:4]).hex(' ')})")
+        out: dict = {}
+        want, total, pos = self.want, len(self.want), 4
+        try:
+            for op, size, how, path in self.ops:
+                if op == 0:
+                    pos += (-(pos - 4)) % size
+                    if path in want:
+                        out[path] = how.unpack_from(view, pos)[0]
+                        if len(out) == total:
+                            break
+                    pos += size
+                elif op == 1:
+                    pos += (-(pos - 4)) % 4
+                    (length,) = _U32.unpack_from(view, pos)
+                    pos += 4 + length
+                    if pos > len(view):
+                        raise ValueError(f"a string of {length} bytes ends past the message")
+                elif op == 3:
+                    unpack, n, picks = how
+                    if n is None:
+                        pos += (-(pos - 4)) % 4
+                        (n,) = _U32.unpack_from(view, pos)
+                        pos += 4
+                    if n:
+                        pos += (-(pos - 4)) % size
+                    if pos + n * size > len(view):
+                        raise ValueError(f"{n} values of {size} bytes at byte {pos}")
+                    for i, key in picks:
+                        if i < n:
+                            out[key] = unpack.unpack_from(view, pos + i * size)[0]
+                    pos += n * size
+                    if len(out) == total:
+                        break
+                else:
+                    pos = self._value(how, view, pos, path, out, want)
+        except _Done:
+            pass
+        except (struct.error, IndexError, ValueError) as e:
+            raise MissingValue(f"{len(data)} bytes do not hold the message's fields: {e}") from None
+        missing = [p for p in self.paths if p not in out]
+        if missing:
+            raise MissingValue(f"the message holds no {', '.join(missing)} (a sequence shorter than the "
+                               f"index)")
+        return out
+
+    def _walk(self, layout, view, pos: int, prefix: str, out: dict, want: set) -> int:
+        for name, kind in layout:
+            pos = self._value(kind, view, pos, prefix + name, out, want)
+        return pos
+
+    def _value(self, kind, view, pos: int, path: str, out: dict, want: set) -> int:
+        tag = kind[0]
+        if tag == "p":
+            size = kind[2]
+            pos += (-(pos - 4)) % size
+            if path in want:
+                out[path] = kind[1].unpack_from(view, pos)[0]
+                if len(out) == len(want):
+                    raise _Done
+            return pos + size
+        if tag == "s":
+            pos += (-(pos - 4)) % 4
+            (length,) = _U32.unpack_from(view, pos)
+            if pos + 4 + length > len(view):
+                raise ValueError(f"a string of {length} bytes at byte {pos}")
+            return pos + 4 + length
+        if tag == "m":
+            return self._walk(kind[1], view, pos, path + ".", out, want)
+        elem, n = kind[1], kind[2]
+        if n is None:
+            pos += (-(pos - 4)) % 4
+            (n,) = _U32.unpack_from(view, pos)
+            pos += 4
+        if elem[0] == "p":  # a block of primitives: only the indices asked are read
+            size = elem[2]
+            if n:
+                pos += (-(pos - 4)) % size
+            if pos + n * size > len(view):
+                raise ValueError(f"{n} values of {size} bytes at byte {pos}")
+            for i in range(n):
+                key = f"{path}[{i}]"
+                if key in want:
+                    out[key] = elem[1].unpack_from(view, pos + i * size)[0]
+                    if len(out) == len(want):
+                        raise _Done
+            return pos + n * size
+        for i in range(n):
+            pos = self._value(elem, view, pos, f"{path}[{i}]", out, want)
+        return pos
 
 
 # --- values: linear expressions over fields -------------------------------------------------------
@@ -460,6 +632,13 @@ class AdapterConfig:
         return tuple(t for t in self.topics if t in used)
 
     @property
+    def field_refs(self) -> list[FieldRef]:
+        """Every field the config reads."""
+        refs = [ref for e in self.observation for _, ref in e.terms]
+        refs += list(self.ego_action.refs) + list(self.opponent_action.refs)
+        return refs + ([ref for _, ref in self.reward.terms] if self.reward else [])
+
+    @property
     def event_topics(self) -> tuple[str, ...]:
         return tuple(t for t in (self.episodes.topic, self.episodes.label_topic) if t)
 
@@ -593,6 +772,11 @@ class Sampler:
         self.period = config.period_ns
         self.stale_ns = STALE_PERIODS * self.period
         self.history: dict[str, deque] = {t: deque(maxlen=self.HISTORY) for t in config.inputs}
+        refs: dict[str, dict[str, FieldRef]] = {t: {} for t in config.inputs}
+        for ref in config.field_refs:
+            refs[ref.topic][ref.path] = ref
+        self._refs = {t: tuple(r.values()) for t, r in refs.items()}
+        self._cdr = {t: CdrFields(config.topics[t], [r.path for r in self._refs[t]]) for t in config.inputs}
         self.events: deque = deque()
         self.label = config.episodes.label
         self.next_episode = first_episode
@@ -608,11 +792,29 @@ class Sampler:
 
     # --- input ---------------------------------------------------------------------------------
     def receive(self, topic: str, msg, stamp: int) -> list[Output]:
+        """An rclpy message of a config topic, stamped ``stamp`` (ns)."""
+        values = None
+        if topic in self.history:
+            try:
+                values = extract(self._refs[topic], msg)
+            except MissingValue as e:
+                values = MissingValue(f"{topic}: {e}")
+        return self._receive(topic, msg, values, stamp)
+
+    def receive_raw(self, topic: str, data: bytes, stamp: int) -> list[Output]:
+        """The CDR bytes of a sampled topic's message (a raw subscription, a bag), stamped ``stamp`` (ns)."""
+        try:
+            values = self._cdr[topic](data)
+        except MissingValue as e:
+            values = MissingValue(f"{topic}: {e}")
+        return self._receive(topic, None, values, stamp)
+
+    def _receive(self, topic: str, msg, values, stamp: int) -> list[Output]:
         out: list[Output] = []
         if self.config.trigger is None:
             out += self.advance(stamp - 1)
         if topic in self.history:
-            self.history[topic].append((stamp, msg))
+            self.history[topic].append((stamp, values))
             self.counters["messages_received"] += 1
         elif topic in self.config.event_topics:
             self.events.append((stamp, topic, msg))
@@ -789,13 +991,15 @@ class Sampler:
 
 def sample_messages(config: AdapterConfig, messages: Iterable[tuple[int, str, Any]],
                     first_episode: int = 0) -> tuple[list[Output], Counter]:
-    """The Outputs of (stamp ns, topic, rclpy message) triples, sampled as the live node samples them:
-    in stamp order (stable), the clock advanced to each stamp, and one period past the last one."""
+    """The Outputs of (stamp ns, topic, message) triples, sampled as the live node samples them: in stamp
+    order (stable), the clock advanced to each stamp, and one period past the last one. A message is an rclpy
+    message, or the CDR bytes of a sampled topic's message."""
     sampler = Sampler(config, first_episode)
     out: list[Output] = []
     last = None
     for stamp, topic, msg in sorted(messages, key=lambda m: m[0]):
-        out += sampler.receive(topic, msg, stamp)
+        raw = isinstance(msg, (bytes, bytearray, memoryview))
+        out += sampler.receive_raw(topic, msg, stamp) if raw else sampler.receive(topic, msg, stamp)
         last = stamp
     if last is not None:
         out += sampler.advance(last + sampler.period)
@@ -818,8 +1022,22 @@ def convert_bag(config: AdapterConfig, in_bag, out_bag, namespace: str = "/mpr")
                            + ", ".join(f"{t} ({i.type})" for t, i in sorted(topics.items())))
         if full_type(info.type) != kind:
             raise BagError(f"{reader.path}: topic {topic} has type {info.type}, the config expects {kind}")
-    decoded = ((m.log_time, m.topic, msg) for m, msg in reader.decoded(list(config.topics)))
-    outputs, counters = sample_messages(config, decoded)
+    from rclpy.serialization import deserialize_message
+
+    classes = {topic: reader.message_class(topic) for topic in config.topics}  # schemas checked
+    inputs = set(config.inputs)
+
+    def messages():
+        for m in reader.messages(list(config.topics)):
+            if m.topic in inputs:
+                yield m.log_time, m.topic, m.data
+                continue
+            try:
+                yield m.log_time, m.topic, deserialize_message(m.data, classes[m.topic])
+            except Exception as e:  # rclpy raises a bare RuntimeError on bad CDR
+                raise BagError(f"{reader.path}: a message on {m.topic} (log_time {m.log_time}) does not "
+                               f"deserialize as {m.type}: {e}") from None
+    outputs, counters = sample_messages(config, messages())
     ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
     drops: Counter = Counter()
     with BagWriter(out_bag) as writer:

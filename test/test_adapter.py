@@ -10,7 +10,8 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from std_msgs.msg import Bool, Int32, String
 
-from msg_bridge.adapter import AdapterConfigError, Sampler, convert_bag, load_config, sample_messages
+from msg_bridge.adapter import (AdapterConfigError, CdrFields, MissingValue, Sampler, convert_bag, extract,
+                                load_config, resolve_field, sample_messages)
 from msg_bridge.bag import BagWriter, load_episodes
 from msg_bridge.contract import parse_episode_event, unpack_step
 from msg_bridge.errors import BagError
@@ -85,7 +86,7 @@ def test_non_numeric_field_and_arrays_are_refused_with_what_is_expected():
     c = load_config(base(observation=["/odom:pose.covariance[35]"]))
     m = odom(0)
     m.pose.covariance[35] = 7.0
-    assert c.observation[0].evaluate({"/odom": m}) == 7.0
+    assert c.observation[0].evaluate({"/odom": extract([c.observation[0].terms[0][1]], m)}) == 7.0
 
 
 def test_unknown_type_and_unlisted_topic():
@@ -117,9 +118,46 @@ def test_a_config_error_is_one_line_from_the_node_loader(tmp_path):
 def test_expressions():
     value = "2*/odom:pose.pose.position.x - /odom:twist.twist.linear.x + 0.5"
     c = load_config(base(observation=[{"label": "d", "value": value}]))
-    assert c.observation[0].evaluate({"/odom": odom(3.0, 1.0)}) == 2 * 3.0 - 1.0 + 0.5
+    refs = [ref for _, ref in c.observation[0].terms]
+    assert c.observation[0].evaluate({"/odom": extract(refs, odom(3.0, 1.0))}) == 2 * 3.0 - 1.0 + 0.5
     with pytest.raises(AdapterConfigError, match="expected ' \\+ ' or ' - ' between terms"):
         load_config(base(observation=["/odom:pose.pose.position.x /odom:twist.twist.linear.x"]))
+
+
+def test_fields_from_cdr_bytes_equal_rclpys_deserialization():
+    """CdrFields against rclpy's own (de)serialization, on types with strings, fixed arrays, sequences of
+    numbers and of messages before and around the fields read."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState, LaserScan
+    from geometry_msgs.msg import Point32, PolygonStamped
+
+    rng = np.random.default_rng(0)
+    cases = []
+    for n in range(4):
+        m = odom(rng.normal(), rng.normal())
+        m.header.frame_id, m.child_frame_id = "f" * n, "child" * (3 - n)
+        m.pose.covariance = rng.normal(size=36).tolist()
+        m.twist.twist.angular.z = rng.normal()
+        paths = ["pose.pose.position.x", "pose.covariance[7]", "twist.twist.linear.x",
+                 "twist.twist.angular.z"]
+        cases.append(("nav_msgs/msg/Odometry", m, paths))
+        scan = LaserScan(ranges=rng.normal(size=5 + n).astype(np.float32).tolist(), angle_min=0.5)
+        scan.header.frame_id = "laser" * n
+        cases.append(("sensor_msgs/msg/LaserScan", scan, ["angle_min", "ranges[4]", "range_max"]))
+        names = ["a" * (i + 1) for i in range(n + 1)]
+        joints = JointState(name=names, position=rng.normal(size=n + 1).tolist(),
+                            velocity=rng.normal(size=n + 1).tolist())
+        cases.append(("sensor_msgs/msg/JointState", joints, [f"velocity[{n}]", "position[0]"]))
+        poly = PolygonStamped()
+        poly.polygon.points = [Point32(x=float(i), y=float(rng.normal())) for i in range(n + 1)]
+        cases.append(("geometry_msgs/msg/PolygonStamped", poly, [f"polygon.points[{n}].y"]))
+    for kind, msg, paths in cases:
+        refs = [resolve_field("/t", kind, p) for p in paths]
+        data = serialize_message(msg)
+        expected = extract(refs, deserialize_message(data, type(msg)))
+        assert CdrFields(kind, paths)(data) == expected, (kind, paths)
+    with pytest.raises(MissingValue, match="a sequence shorter than the index"):
+        CdrFields("sensor_msgs/msg/LaserScan", ["ranges[9]"])(serialize_message(LaserScan(ranges=[1.0])))
 
 
 # --- sampling ---------------------------------------------------------------------------------

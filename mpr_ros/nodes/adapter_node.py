@@ -7,7 +7,8 @@ Subscribes to the config's typed topics (absolute names, their types from the co
 namespace, what simulator_bridge publishes: observation, joint_action, reward (when the config maps one;
 Float64MultiArray, STEP_QOS) and episode (DiagnosticStatus, EVENT_QOS), with the env's labels, so
 encoder_node, trainer_node and the recorder run on it unchanged; diagnostics (1 Hz counters). The mapping and
-the sampling are msg_bridge.adapter's (docs/adapter.md): samples on the clock's grid of ``rate_hz`` (or at
+the sampling are msg_bridge.adapter's (docs/adapter.md; the sampled topics are subscribed raw and their
+fields read from the CDR bytes): samples on the clock's grid of ``rate_hz`` (or at
 each message of the config's ``trigger`` topic) from the latest message of every input; an input silent for
 2 periods makes that sample a logged, counted drop (``rejected_stale``) and aborts the episode.
 
@@ -86,8 +87,14 @@ class AdapterNode(CountedNode):
             self.pubs["reward"] = self.create_publisher(Float64MultiArray, "reward", qos.STEP_QOS)
         input_qos = QoSProfile(depth=INPUT_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
                                else ReliabilityPolicy.RELIABLE)
-        self.subs = [self.create_subscription(message_class(kind), topic, partial(self.on_message, topic),
-                                              input_qos) for topic, kind in self.config.topics.items()]
+        # sampled topics arrive as CDR bytes, whose fields msg_bridge.adapter.CdrFields reads without building
+        # the rclpy message (most of a sample's cost otherwise); episode events as messages
+        self.subs = []
+        for topic, kind in self.config.topics.items():
+            raw = topic in self.config.inputs
+            callback = partial(self.on_raw if raw else self.on_message, topic)
+            self.subs.append(self.create_subscription(message_class(kind), topic, callback, input_qos,
+                                                      raw=raw))
         self.reported_types: set[str] = set()
         self.type_timer = self.create_timer(1.0, self.check_types)
         self.tick_timer = None
@@ -125,6 +132,9 @@ class AdapterNode(CountedNode):
 
     def on_message(self, topic: str, msg) -> None:
         self.emit(self.sampler.receive(topic, msg, self.get_clock().now().nanoseconds))
+
+    def on_raw(self, topic: str, data: bytes) -> None:
+        self.emit(self.sampler.receive_raw(topic, data, self.get_clock().now().nanoseconds))
 
     def emit(self, outputs) -> None:
         for o in outputs:
