@@ -22,7 +22,7 @@ clock at receipt, ticks from its timer) and ``convert_bag`` (messages stamped wi
 samples are taken on the absolute grid ``k / rate_hz`` (or at each message of a ``trigger`` topic) from the
 latest message of every input stamped at or before the tick, so the two give the same episodes for the same
 stamped input whatever the timer's jitter. An input with nothing in the last 2 periods makes the sample a
-counted drop and aborts the episode; no value is ever invented or repeated.
+counted drop and aborts the episode: no value is invented, and none older than 2 periods is used.
 
 No rclpy node here (messages are plain classes), so everything is tested with plain pytest.
 """
@@ -223,7 +223,7 @@ def _layout(type_name: str) -> tuple:
 
 
 class _Done(Exception):
-    pass
+    """Every wanted field is read: the rest of the message need not be walked."""
 
 
 class CdrFields:
@@ -761,8 +761,9 @@ class _Episode:
 
 
 class Sampler:
-    """Typed messages in, contract messages out: ``receive`` each message with its stamp (ns), ``advance``
-    the clock; both return the Outputs of the ticks they processed, in order."""
+    """Typed messages in, contract messages out: ``receive`` each message (or ``receive_raw`` its CDR bytes)
+    with its stamp (ns), ``advance`` the clock; each returns the Outputs of the ticks it processed, in
+    order."""
 
     HISTORY = 64
     """Messages kept per input, to take at each tick the latest one stamped at or before it."""
