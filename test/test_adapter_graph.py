@@ -1,6 +1,7 @@
 """adapter_node in real processes: tools/push_robot.py publishes Push as Odometry/Twist/Bool topics ->
 adapter_node -> a listener in this process checks the contract it publishes, and that an input gone silent
-gives no message for that time, a counted drop and an aborted episode."""
+gives no message for that time, a counted drop and an aborted episode; encoder_node, unchanged, encodes
+every observation the adapter publishes."""
 import os
 import signal
 import subprocess
@@ -45,11 +46,13 @@ def test_typed_topics_through_adapter_node(tmp_path):
     node = Node("adapter_listener", namespace="/mpr", context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
-    got = {"observation": [], "joint_action": [], "episode": [], "diag": {}}
+    got = {"observation": [], "joint_action": [], "episode": [], "diag": {}, "representation": []}
     node.create_subscription(Float64MultiArray, "observation",
                              lambda m: got["observation"].append(unpack_step(m, EGO_OBS_LABELS)), STEP_QOS)
     node.create_subscription(Float64MultiArray, "joint_action", lambda m: got["joint_action"].append(
         unpack_step(m, ("ego_action", "opponent_action"))), STEP_QOS)
+    node.create_subscription(Float64MultiArray, "representation",
+                             lambda m: got["representation"].append(unpack_step(m).key), STEP_QOS)
     node.create_subscription(DiagnosticStatus, "episode",
                              lambda m: got["episode"].append(parse_episode_event(m)), EVENT_QOS)
 
@@ -61,11 +64,14 @@ def test_typed_topics_through_adapter_node(tmp_path):
     adapter = subprocess.Popen([sys.executable, "-m", "mpr_ros.nodes.adapter_node", "--ros-args", "-r",
                                 "__ns:=/mpr", "-p", f"config:={tmp_path / 'map.yaml'}"], cwd=REPO, env=_env(),
                                stdout=log, stderr=subprocess.STDOUT)
+    encoder = subprocess.Popen([sys.executable, "-m", "mpr_ros.nodes.encoder_node", "--ros-args", "-r",
+                                "__ns:=/mpr"], cwd=REPO, env=_env(), stdout=log, stderr=subprocess.STDOUT)
     robot = None
     try:
         deadline = time.monotonic() + 60
-        while node.count_publishers("/mpr/observation") < 1:
-            assert time.monotonic() < deadline, "adapter_node did not come up"
+        while (node.count_publishers("/mpr/observation") < 1 or node.count_subscribers("/mpr/observation") < 2
+               or node.count_publishers("/mpr/representation") < 1):
+            assert time.monotonic() < deadline, "adapter_node and encoder_node did not come up"
             executor.spin_once(timeout_sec=0.05)
         robot = subprocess.Popen([sys.executable, str(REPO / "tools" / "push_robot.py"), "live", "--episodes",
                                   "3", "--seed", "1", "--rate-hz", str(RATE_HZ), "--stall", "1"], cwd=REPO,
@@ -78,7 +84,7 @@ def test_typed_topics_through_adapter_node(tmp_path):
         while time.monotonic() - since < 1.5:  # one more diagnostics status
             executor.spin_once(timeout_sec=0.05)
     finally:
-        for p in (robot, adapter):
+        for p in (robot, adapter, encoder):
             if p is not None and p.poll() is None:
                 p.send_signal(signal.SIGINT)
                 p.wait(timeout=10)
@@ -105,6 +111,8 @@ def test_typed_topics_through_adapter_node(tmp_path):
     # 2 periods; nothing after it is published for the episode, which ends aborted
     assert ends[1]["status"] == "aborted"
     assert sorted(s.step for s in got["observation"] if s.episode == 1) == list(range(6))
+    # encoder_node read the adapter's stream as the bridge's: one representation per observation
+    assert sorted(got["representation"]) == sorted(s.key for s in got["observation"])
     counters = got["diag"]["/mpr/adapter_node"]
     assert counters["rejected_stale"] == 1 and counters["episodes_aborted"] == 1
     assert counters["episodes_complete"] == 2
