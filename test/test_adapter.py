@@ -255,3 +255,19 @@ def test_convert_refuses_a_topic_of_another_type(tmp_path):
     with pytest.raises(BagError, match=r"topic /odom has type geometry_msgs/msg/Twist, the config expects "
                                        r"nav_msgs/msg/Odometry"):
         convert_bag(load_config(base()), tmp_path / "typed", tmp_path / "out")
+
+
+def test_convert_command_and_its_one_line_error(tmp_path, capsys):
+    from mpr_ros.nodes.adapter_node import main
+
+    played = push_robot.play(2, seed=5)
+    push_robot.write_bag(push_robot.typed_messages(played, P, push_robot.BAG_START_NS), tmp_path / "typed")
+    config = str(REPO / "config" / "push_robot.yaml")
+    assert main(["convert", "--config", config, str(tmp_path / "typed"), str(tmp_path / "out")]) == 0
+    assert '"episodes_complete": 2' in capsys.readouterr().out
+    bad = tmp_path / "bad.yaml"
+    text = (REPO / "config" / "push_robot.yaml").read_text()
+    bad.write_text(text.replace("twist.twist.linear.y", "twist.twist.linear.w"))
+    assert main(["convert", "--config", str(bad), str(tmp_path / "typed"), str(tmp_path / "out2")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "geometry_msgs/msg/Vector3 has no field 'w'; its fields are x (double)" in err[0]
