@@ -435,8 +435,9 @@ class ActionMap:
     n: int = 0
     values: np.ndarray | None = field(default=None, compare=False)
     tolerance: float = 1e-6
-    low: float = -math.inf
-    high: float = math.inf
+    low: tuple[float, ...] = ()
+    """Continuous: the lowest value of each field."""
+    high: tuple[float, ...] = ()
     labels: tuple[str, ...] = ()
 
     @property
@@ -455,6 +456,13 @@ class ActionMap:
     def size(self) -> int:
         return 1 if self.discrete else len(self.refs)
 
+    def bounds_text(self) -> str:
+        """'[-1, 1]' for one bound on every value, '[0, 1] x [-1, 1]' per value."""
+        pairs = sorted(set(zip(self.low, self.high)))
+        if len(pairs) == 1:
+            return f"[{pairs[0][0]:g}, {pairs[0][1]:g}]"
+        return " x ".join(f"[{lo:g}, {hi:g}]" for lo, hi in zip(self.low, self.high))
+
     def message_labels(self) -> tuple[str, ...]:
         return (f"{self.role}_action",) if self.discrete else tuple(f"{self.role}_{x}" for x in self.labels)
 
@@ -465,8 +473,8 @@ class ActionMap:
         if not all(map(math.isfinite, raw)):
             return None, f"{what}: not finite"
         if not self.discrete:
-            if any(v < self.low or v > self.high for v in raw):
-                return None, f"{what}: outside [{self.low:g}, {self.high:g}]"
+            if any(v < lo or v > hi for v, lo, hi in zip(raw, self.low, self.high)):
+                return None, f"{what}: outside {self.bounds_text()}"
             return raw, ""
         if self.values is not None:
             for i, row in enumerate(self.rows):  # a handful of rows: plain Python beats numpy's call overhead
@@ -483,6 +491,14 @@ def _space(spec, role: str):
     if spec is None:
         return None
     return spec.action_space if role == "ego" else spec.opponent_action_space
+
+
+def _bounds(value, n: int) -> tuple[float, ...] | None:
+    """One bound for every field, or one per field, as n floats; None when it is neither."""
+    values = tuple(value) if isinstance(value, (list, tuple)) else (value,) * n
+    if len(values) != n or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+        return None
+    return tuple(float(v) for v in values)
 
 
 def parse_action(entry, role: str, types: dict[str, str], spec) -> ActionMap:
@@ -516,18 +532,19 @@ def parse_action(entry, role: str, types: dict[str, str], spec) -> ActionMap:
         action = ActionMap(role, refs, True, n)
     else:
         box = space if space is not None and not space.discrete else None
-        low = entry.get("low", box.low if box else None)
-        high = entry.get("high", box.high if box else None)
-        if not isinstance(low, (int, float)) or not isinstance(high, (int, float)) or not low < high:
+        low = _bounds(entry.get("low", box.low if box else None), len(refs))
+        high = _bounds(entry.get("high", box.high if box else None), len(refs))
+        if low is None or high is None or not all(lo < hi for lo, hi in zip(low, high)):
             raise AdapterConfigError(f"{where}: continuous fields {entry['source']!r} need bounds low < "
-                                     f"high, got low {low!r}, high {high!r} (or use 'values' for discrete "
-                                     f"actions)")
+                                     f"high, each one number or a list of one per field ({len(refs)}), got "
+                                     f"low {entry.get('low')!r}, high {entry.get('high')!r} (or use 'values' "
+                                     f"for discrete actions)")
         default = list(box.labels) if box else [re.sub(r"\W+", "_", p).strip("_") for p in paths]
         labels = entry.get("labels", default)
         labels = tuple(str(x) for x in labels)
         if len(labels) != len(refs):
             raise AdapterConfigError(f"{where}: {len(refs)} fields but {len(labels)} labels {list(labels)}")
-        action = ActionMap(role, refs, False, low=float(low), high=float(high), labels=labels)
+        action = ActionMap(role, refs, False, low=low, high=high, labels=labels)
     if space is not None:
         if space.discrete != action.discrete:
             kinds = ["continuous", "discrete"]

@@ -199,6 +199,17 @@ def test_a_bad_action_is_a_drop():
     assert [o.text for o in out if o.role == "drop"][0].endswith("outside [-1, 1]; the episode is aborted")
 
 
+def test_continuous_bounds_per_field():
+    c = load_config(base(opponent_action={"source": "/cmd:linear.x,angular.z", "low": [0.0, -1.0],
+                                          "high": [0.5, 1.0]}))
+    assert c.opponent_action.bounds_text() == "[0, 0.5] x [-1, 1]"
+    values, why = c.opponent_action.read({"/cmd": extract(c.opponent_action.refs, twist(0.8, 0.0))})
+    assert values is None and why.endswith("outside [0, 0.5] x [-1, 1]")
+    with pytest.raises(AdapterConfigError, match=r"need bounds low < high, each one number or a list of one "
+                                                 r"per field \(2\)"):
+        load_config(base(opponent_action={"source": "/cmd:linear.x,angular.z", "low": [0.0], "high": 1.0}))
+
+
 def test_string_episodes_with_labels_and_windows():
     c = load_config(base(topics={**base()["topics"], "/ep": "std_msgs/msg/String"}))
     msgs = [(s, t, String(data="start:fast") if (t == "/ep" and m.data) else String(data="end")
