@@ -41,10 +41,12 @@ Steps (paper, "Policy Distance Estimation" and Algorithm 1, lines 2-8 and the ph
 
 ``write_checkpoint`` writes a checkpoint that encoder_node and agent_node load unchanged: the metadata keys of
 the study's checkpoint (env, method, seed, dqn, obs_labels, opponents, d2, reference_representations), the
-fitted ``phi.*`` tensors and the starting checkpoint's ``q.*`` tensors, plus a ``fit`` entry with the report.
+fitted ``phi.*`` tensors and the starting checkpoint's ``q.*`` tensors, plus a ``fit`` entry with the report
+and ``spec``, the env's spec dict.
 For a PPO phi (Keep) the keys of the Keep study's checkpoint: ppo instead of dqn, action_labels and
 action_bound, and the starting checkpoint's policy.*, value.* and log_std tensors. Without a starting
-checkpoint the output has no policy weights (q.* or policy.*): agent_node and load_learner cannot load it.
+checkpoint (or with ``representation_only``) the output is representation-only: no policy weights, marked
+``representation_only`` in its metadata; encoder_node loads it, agent_node refuses it.
 """
 from __future__ import annotations
 
@@ -62,7 +64,7 @@ from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
 from mpr_ros.distance import (DEFAULT_NUM_PROJECTIONS, DEFAULT_PSEUDO_COUNT, joint_action_table, kl_d2_matrix,
                               random_projections)
 from mpr_ros.encoder import Phi, PhiGRU, l2_distance, metric_loss
-from mpr_ros.envs import env_spec
+from mpr_ros.envs import env_spec, spec_dict
 from mpr_ros.learners.dqn import DQNConfig
 from mpr_ros.learners.ppo import PPOConfig
 
@@ -477,11 +479,17 @@ def nearest_labels(result: FitResult, episodes: Sequence[Episode]) -> list[str]:
 # --- the checkpoint -------------------------------------------------------------------------
 
 def checkpoint_contents(result: FitResult, env: str | None = None, obs_labels: Sequence[str] | None = None,
-                        seed: int | None = None) -> tuple[dict[str, torch.Tensor], dict]:
+                        seed: int | None = None, representation_only: bool = False
+                        ) -> tuple[dict[str, torch.Tensor], dict]:
     """(tensors, metadata) of the checkpoint for a fit: the study's keys and the new phi.*, with the starting
     checkpoint's learner. An LSTM phi (DQN) keeps the start's q.*; a GRU phi (PPO) keeps its policy.*,
     value.* and log_std, its other metadata keys (Football's pool) and the Keep study checkpoint's
-    action_labels and action_bound.
+    action_labels and action_bound. ``spec`` holds the env's spec dict (mpr_ros.envs.spec_dict, the fit's
+    opponent labels), so that readers need no env code.
+
+    representation_only (or a start without policy weights, e.g. a fresh phi): no policy tensors, and
+    ``representation_only: true`` in the metadata: phi, references, d2, labels and spec, which encoder_node
+    loads and agent_node refuses.
 
     env, obs_labels and seed default to the starting checkpoint's (required when there is none).
     """
@@ -492,12 +500,14 @@ def checkpoint_contents(result: FitResult, env: str | None = None, obs_labels: S
         raise ValueError("without a starting checkpoint, write_checkpoint needs env and obs_labels")
     if len(obs_labels) != result.phi.obs_dim:
         raise ValueError(f"obs_labels {list(obs_labels)} do not match phi's obs_dim {result.phi.obs_dim}")
+    spec = result.spec if result.spec is not None and result.spec.name == env else env_spec(env)
+    if tuple(obs_labels) != spec.obs_labels:
+        raise ValueError(f"obs_labels {list(obs_labels)} are not env {env!r}'s {list(spec.obs_labels)}")
     if isinstance(result.phi, PhiGRU):
         kind, method = "ppo", "ppo+mpr-nors"
         config = dict(meta0.get("ppo", {})) or dataclasses.asdict(PPOConfig(
             encoder_hidden_size=result.phi.gru.hidden_size, embedding_dim=result.phi.embedding_dim))
-        spec = result.spec if result.spec is not None and result.spec.name == env else env_spec(env)
-        carried = {k: v for k, v in meta0.items() if k != "fit"}  # e.g. Football's pool
+        carried = {k: v for k, v in meta0.items() if k not in ("fit", "spec", "representation_only")}
         actions = {"action_labels": list(meta0.get("action_labels", spec.action_labels)),
                    "action_bound": meta0.get("action_bound", spec.action_bound)}
         tensors = {k: v for k, v in result.start_tensors.items() if not k.startswith("phi.")}
@@ -507,6 +517,9 @@ def checkpoint_contents(result: FitResult, env: str | None = None, obs_labels: S
             encoder_hidden_size=result.phi.lstm.hidden_size, embedding_dim=result.phi.embedding_dim))
         carried, actions = {}, {}
         tensors = {k: v for k, v in result.start_tensors.items() if k.startswith("q.")}
+    representation_only = representation_only or not tensors
+    if representation_only:
+        tensors = {}
     tensors.update({f"phi.{k}": v for k, v in result.phi.state_dict().items()})
     metadata = {
         **carried,
@@ -520,14 +533,18 @@ def checkpoint_contents(result: FitResult, env: str | None = None, obs_labels: S
         "d2": result.d2.tolist(),
         "reference_representations": result.reference_representations.tolist(),
         "fit": result.report(),
+        "spec": spec_dict(spec, result.labels),
     }
+    if representation_only:
+        metadata["representation_only"] = True
     return tensors, metadata
 
 
 def write_checkpoint(path: Path | str, result: FitResult, env: str | None = None,
-                     obs_labels: Sequence[str] | None = None, seed: int | None = None) -> Path:
+                     obs_labels: Sequence[str] | None = None, seed: int | None = None,
+                     representation_only: bool = False) -> Path:
     """Write the fit's checkpoint atomically (checkpoint.save_checkpoint); returns the absolute path."""
-    tensors, metadata = checkpoint_contents(result, env, obs_labels, seed)
+    tensors, metadata = checkpoint_contents(result, env, obs_labels, seed, representation_only)
     path = Path(path).absolute()
     save_checkpoint(path, tensors, metadata)
     return path

@@ -12,7 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from mpr_ros.checkpoint import CheckpointError, load_checkpoint
-from mpr_ros.encoder import make_stepper
+from mpr_ros.encoder import Phi, PhiGRU, make_stepper
+from mpr_ros.envs import SpecError, checkpoint_spec, describe_spec, env_names, spec_dict, spec_identity
+from mpr_ros.fit import phi_from_checkpoint
 from mpr_ros.learners.dqn import DQN, DQNConfig
 from mpr_ros.learners.ppo import PPO, PPOConfig
 from mpr_ros.methods import get_method
@@ -21,6 +23,8 @@ from mpr_ros.simulation import Simulation, env_spec, evaluate_in_process
 SHIPPED_CHECKPOINT: Path = env_spec("push").shipped_checkpoint
 """The small checkpoint the package ships (mpr_ros/data/README.md says how it was made)."""
 REQUIRED_METADATA = ("env", "method", "obs_labels", "opponents")
+REPRESENTATION_ONLY = ("representation-only checkpoint: no policy; agent_node needs a full checkpoint (phi "
+                       "and the learner's policy weights), encoder_node reads this one")
 
 
 def learner_metadata(spec) -> tuple[str, ...]:
@@ -31,9 +35,11 @@ def learner_metadata(spec) -> tuple[str, ...]:
 
 def load_learner(path: str | Path, env: str = "push") -> tuple[DQN | PPO, dict]:
     """(DQN (Push) or PPO (Keep, Football) with the checkpoint's weights, its metadata). CheckpointError for
-    a damaged file, a checkpoint of another env or with other observation or action labels, or weights that
-    do not fit the method's networks."""
+    a damaged file, a representation-only checkpoint (no policy), a checkpoint of another env or with other
+    observation or action labels, or weights that do not fit the method's networks."""
     tensors, metadata = load_checkpoint(Path(path))
+    if metadata.get("representation_only"):
+        raise CheckpointError(f"checkpoint {path}: {REPRESENTATION_ONLY}")
     spec = env_spec(env)
     missing = [k for k in REQUIRED_METADATA if k not in metadata]
     if missing:
@@ -83,6 +89,46 @@ def load_learner(path: str | Path, env: str = "push") -> tuple[DQN | PPO, dict]:
     return learner, metadata
 
 
+def load_encoder(path: str | Path, env: str | None = None, novelty_threshold: float | None = None
+                 ) -> tuple["EpisodeEncoder", dict]:
+    """(an EpisodeEncoder of the checkpoint's phi, the checkpoint's spec dict) from the checkpoint alone: no
+    env code, any spec, a full or a representation-only checkpoint. The spec is the checkpoint's ``spec``
+    (or, for a checkpoint written before specs travelled, its registered env's). ``env``, when given, must
+    be the spec's name and, when registered, have its identity. CheckpointError naming what is wrong (a
+    damaged file, a malformed spec, another env, observation labels other than the spec's, no phi, no or
+    misshapen references)."""
+    tensors, metadata = load_checkpoint(Path(path))
+    try:
+        spec = checkpoint_spec(metadata, f"checkpoint {path}")
+    except SpecError as e:
+        raise CheckpointError(str(e)) from None
+    missing = [k for k in REQUIRED_METADATA if k not in metadata]
+    if missing:
+        raise CheckpointError(f"checkpoint {path} lacks metadata {missing}")
+    if env:
+        if env != spec["name"]:
+            raise CheckpointError(f"checkpoint {path} is of env spec {describe_spec(spec)}, not of env "
+                                  f"{env!r}")
+        if env in env_names():
+            registered = spec_dict(env_spec(env))
+            if spec_identity(registered) != spec_identity(spec):
+                raise CheckpointError(f"checkpoint {path} is of env spec {describe_spec(spec)}, the "
+                                      f"registered env {env!r} is {describe_spec(registered)}")
+    if list(metadata["obs_labels"]) != list(spec["obs_labels"]):
+        raise CheckpointError(f"checkpoint {path} has observation labels {metadata['obs_labels']}, its spec "
+                              f"{describe_spec(spec)} has {spec['obs_labels']}")
+    try:
+        phi = phi_from_checkpoint(tensors, metadata, len(spec["obs_labels"]))
+    except (ValueError, TypeError, KeyError) as e:
+        raise CheckpointError(f"checkpoint {path} has no phi that encoder_node can run: {e}") from None
+    refs = np.asarray(metadata.get("reference_representations") or [], dtype=np.float64)
+    if refs.shape != (len(metadata["opponents"]), phi.embedding_dim) or not np.all(np.isfinite(refs)):
+        raise CheckpointError(f"checkpoint {path}: reference_representations of shape {refs.shape}, expected "
+                              f"({len(metadata['opponents'])}, {phi.embedding_dim}) finite values (one per "
+                              f"opponent label)")
+    return EpisodeEncoder(phi.eval(), metadata, novelty_threshold), spec
+
+
 def default_novelty_threshold(metadata: dict) -> float:
     """The largest d2 between training opponents: farther than the two most different known opponents
     are from each other counts as 'nothing seen before'. phi is trained so that L2 distances equal d2."""
@@ -114,11 +160,11 @@ class Reading:
 class EpisodeEncoder:
     """phi, one step per observation, with the recurrent state of the current episode."""
 
-    def __init__(self, learner: DQN | PPO, metadata: dict, novelty_threshold: float | None = None):
-        if learner.phi is None:
+    def __init__(self, phi: Phi | PhiGRU | None, metadata: dict, novelty_threshold: float | None = None):
+        if phi is None:
             raise CheckpointError(f"method {metadata.get('method')!r} has no phi: nothing to encode")
-        self.learner = learner
-        self.stepper = make_stepper(learner.phi)
+        self.phi = phi
+        self.stepper = make_stepper(phi)
         self.metadata = metadata
         refs = metadata.get("reference_representations")
         self.references = None if refs is None else np.asarray(refs, dtype=np.float64)
@@ -129,7 +175,7 @@ class EpisodeEncoder:
 
     @property
     def embedding_dim(self) -> int:
-        return self.learner.config.embedding_dim
+        return self.phi.embedding_dim
 
     def reset(self) -> None:
         self.state = None
@@ -166,7 +212,7 @@ def readings_in_process(learner: DQN | PPO, metadata: dict, sim: Simulation, epi
     """(each episode's opponent label, its {step: Reading}) for ``episodes`` episodes in ``sim``: the
     encoder_node's nearest_opponent stream, computed as evaluate_in_process plays (the graph publishes
     the same)."""
-    encoder = EpisodeEncoder(learner, metadata, novelty_threshold)
+    encoder = EpisodeEncoder(learner.phi, metadata, novelty_threshold)
     opponents: list[str] = []
     readings: list[dict[int, Reading]] = []
 

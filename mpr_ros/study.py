@@ -48,7 +48,7 @@ from mpr_ros import plots
 from mpr_ros.buffer import EpisodeBatch, EpisodeBuffer
 from mpr_ros.checkpoint import atomic_write, save_checkpoint
 from mpr_ros.distance import joint_action_table, kl_d2_matrix
-from mpr_ros.envs import env_names, env_spec, push
+from mpr_ros.envs import env_names, env_spec, push, spec_dict
 from mpr_ros.learners.dqn import DQN, DQNConfig, linear_schedule
 from mpr_ros.learners.ppo import PPOConfig
 from mpr_ros.methods import METHODS, get_method
@@ -324,7 +324,8 @@ def train_push_run(cfg: StudyConfig, method_name: str, seed: int, out: Path, pro
     save_checkpoint(folder / "checkpoint.safetensors", learner.state_dict(), {
         "env": cfg.env, "method": method_name, "seed": seed, "dqn": dataclasses.asdict(cfg.dqn),
         "obs_labels": list(push.EGO_OBS_LABELS), "opponents": [push.Defender(d).label for d in train_d],
-        "d2": d2.tolist(), "reference_representations": reference})
+        "d2": d2.tolist(), "reference_representations": reference,
+        "spec": spec_dict(env_spec(cfg.env), [push.Defender(d).label for d in train_d])})
     atomic_write(folder / "analysis.npz", lambda tmp: save_npz(tmp, analysis))
     write_csv(folder / "metrics.csv", rows)
     result = {"method": method_name, "seed": seed, "final_test_return": rows[-1]["test_return_ma"],

@@ -31,7 +31,7 @@ from mpr_ros import football_pool, study
 from mpr_ros.buffer import EpisodeBatch, EpisodeBuffer
 from mpr_ros.checkpoint import atomic_write, save_checkpoint
 from mpr_ros.distance import joint_action_table
-from mpr_ros.envs import football
+from mpr_ros.envs import env_spec, football, spec_dict
 from mpr_ros.learners.ppo import PPO, Collection
 from mpr_ros.methods import get_method
 
@@ -180,7 +180,8 @@ def train_run(cfg, method_name: str, seed: int, out: Path, progress=None) -> dic
         "env": cfg.env, "method": method_name, "seed": seed, "ppo": dataclasses.asdict(pcfg),
         "obs_labels": list(football.OBS_LABELS), "action_labels": list(football.GOALKEEPER_ACTION_LABELS),
         "action_bound": None, "opponents": [f"pi_{i}" for i in train_ids], "d2": d2.tolist(),
-        "reference_representations": reference, "pool": str(pool)})
+        "reference_representations": reference, "pool": str(pool),
+        "spec": spec_dict(env_spec(cfg.env), [f"pi_{i}" for i in train_ids])})
     atomic_write(folder / "analysis.npz", lambda tmp: study.save_npz(tmp, analysis))
     study.write_csv(folder / "metrics.csv", rows)
     result = {"method": method_name, "seed": seed, "final_test_return": rows[-1]["test_return_ma"],

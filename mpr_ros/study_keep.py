@@ -29,7 +29,7 @@ from mpr_ros import study
 from mpr_ros.buffer import EpisodeBatch, EpisodeBuffer
 from mpr_ros.checkpoint import atomic_write, save_checkpoint
 from mpr_ros.distance import random_projections, sw_d2_matrix
-from mpr_ros.envs import keep
+from mpr_ros.envs import env_spec, keep, spec_dict
 from mpr_ros.learners.ppo import PPO, Collection
 from mpr_ros.methods import get_method
 
@@ -186,7 +186,8 @@ def train_run(cfg, method_name: str, seed: int, out: Path, progress=None) -> dic
         "obs_labels": list(keep.EGO_OBS_LABELS), "action_labels": list(keep.ACTION_LABELS),
         "action_bound": train_env.config.max_force,
         "opponents": [keep.Puller.of(t).label for t in train], "d2": d2.tolist(),
-        "reference_representations": reference})
+        "reference_representations": reference,
+        "spec": spec_dict(env_spec(cfg.env), [keep.Puller.of(t).label for t in train])})
     atomic_write(folder / "analysis.npz", lambda tmp: study.save_npz(tmp, analysis))
     study.write_csv(folder / "metrics.csv", rows)
     result = {"method": method_name, "seed": seed, "final_test_return": rows[-1]["test_return_ma"],

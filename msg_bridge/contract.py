@@ -10,11 +10,17 @@ float64 holds integer ids exactly up to 2**53.
 
 Events (episode_start/episode_end, nearest_opponent) are ``diagnostic_msgs/DiagnosticStatus`` with
 KeyValue values; floats are written with ``repr`` so they parse back bit for bit.
+
+The env's spec (``env_spec``, latched) is a ``std_msgs/String`` holding one JSON object: the fields of
+``mpr_ros.envs.spec_dict`` (version, name, labels, action spaces, episode length, learner, opponents). Here it
+is checked as JSON with a version only; its fields are checked by ``mpr_ros.envs.check_spec``, which the
+readers call.
 """
 from __future__ import annotations
 
 import array
 import functools
+import json
 import math
 import struct
 from dataclasses import dataclass, field
@@ -39,6 +45,7 @@ TOPIC_TYPES = {
     "reward": "std_msgs/msg/Float64MultiArray", "episode": "diagnostic_msgs/msg/DiagnosticStatus",
     "nearest_opponent": "diagnostic_msgs/msg/DiagnosticStatus", "checkpoint": "std_msgs/msg/String",
     "diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/clock": "rosgraph_msgs/msg/Clock",
+    "env_spec": "std_msgs/msg/String",
 }
 """Every topic of the graph (relative name, as the nodes create it) -> its message type (README table)."""
 
@@ -355,6 +362,29 @@ def parse_checkpoint_announcement(msg: String) -> str:
     if not path.startswith("/"):
         raise ContractError("bad_event", f"checkpoint announcement must be an absolute path, got {path!r}")
     return path
+
+
+def env_spec_message(spec: dict) -> String:
+    """The env's spec dict as the latched env_spec message (JSON, keys sorted: equal specs, equal bytes)."""
+    if not isinstance(spec, dict) or "version" not in spec:
+        raise ContractError("bad_spec", f"an env spec must be a dict with a 'version', got {spec!r}")
+    try:
+        return String(data=json.dumps(spec, sort_keys=True, allow_nan=False))
+    except (TypeError, ValueError) as e:
+        raise ContractError("bad_spec", f"the env spec is not JSON-able: {e}") from None
+
+
+def parse_env_spec(text: str) -> dict:
+    """The spec dict of an env_spec message's JSON text; ContractError('bad_spec') naming what is wrong."""
+    try:
+        spec = json.loads(text)
+    except (json.JSONDecodeError, TypeError) as e:
+        raise ContractError("bad_spec", f"env_spec must hold a JSON object, got {str(text)[:80]!r}: "
+                                        f"{e}") from None
+    if not isinstance(spec, dict) or not isinstance(spec.get("version"), int):
+        raise ContractError("bad_spec", f"env_spec must hold a JSON object with an integer 'version', got "
+                                        f"{str(text)[:80]!r}")
+    return spec
 
 
 def counters_status(name: str, counters: dict, message: str = "", level: bytes = DiagnosticStatus.OK,

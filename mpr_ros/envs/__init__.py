@@ -15,6 +15,7 @@ shooter pool and the study among them); the built-in descriptions are loaded on 
 from __future__ import annotations
 
 import importlib
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
@@ -236,4 +237,231 @@ def env_spec(env: str) -> EnvDescription:
         raise ValueError(f"unknown env {env!r}; expected one of {', '.join(registry)}") from None
 
 
-__all__ = ["Box", "Discrete", "EnvDescription", "env_names", "env_spec", "register"]
+# --- the spec: a description as data ---------------------------------------------------------------
+
+SPEC_VERSION = 1
+"""Version of the spec dict; a spec of another version is refused (its fields may mean other things)."""
+SPEC_FIELDS = ("version", "name", "obs_labels", "action_space", "opponent_action_space", "episode_length",
+               "learner", "opponents")
+IDENTITY_FIELDS = ("name", "obs_labels", "action_space", "opponent_action_space", "learner")
+"""What makes two specs the same env for phi: what it reads, the joint actions d2 is estimated from and
+the learner whose phi it is. A run's opponents and its episode length may differ between bags of one env."""
+
+
+class SpecError(ValueError):
+    """A spec dict that is not one: names the field and what was expected."""
+
+
+def _space_dict(space: Discrete | Box) -> dict:
+    if space.discrete:
+        return {"kind": "discrete", "n": int(space.n), "names": list(space.names)}
+    return {"kind": "box", "labels": list(space.labels), "low": float(space.low), "high": float(space.high)}
+
+
+def spec_dict(description: EnvDescription, opponents: Sequence[str] | None = None) -> dict:
+    """The contract of ``description`` as a JSON-able dict (SPEC_FIELDS): what a bag, a checkpoint or the
+    ``env_spec`` topic carries so that readers need no env code. ``opponents``: the labels of the run's
+    opponents, each once (default: the description's training opponents, labelled as it labels them)."""
+    if opponents is None:
+        opponents = [description.opponent_label(o) for o in description.train_opponents]
+    return {"version": SPEC_VERSION, "name": description.name, "obs_labels": list(description.obs_labels),
+            "action_space": _space_dict(description.action_space),
+            "opponent_action_space": _space_dict(description.opponent_action_space),
+            "episode_length": None if description.episode_length is None else int(description.episode_length),
+            "learner": description.learner, "opponents": list(dict.fromkeys(map(str, opponents)))}
+
+
+def spec_identity(spec: Mapping) -> dict:
+    """The IDENTITY_FIELDS of a spec dict: equal for two specs of the same env."""
+    return {k: spec[k] for k in IDENTITY_FIELDS}
+
+
+def _space_text(space: Mapping) -> str:
+    if space["kind"] == "discrete":
+        return f"Discrete({space['n']})"
+    return f"Box({', '.join(space['labels'])} in [{space['low']:g}, {space['high']:g}])"
+
+
+def describe_spec(spec: Mapping) -> str:
+    """One line naming a spec for messages: name, observation labels, the two action spaces, learner."""
+    return (f"{spec['name']!r} (obs {', '.join(spec['obs_labels'])}; ego {_space_text(spec['action_space'])}"
+            f", opponent {_space_text(spec['opponent_action_space'])}; {spec['learner']})")
+
+
+def _fail(field_name: str, expected: str, got) -> SpecError:
+    return SpecError(f"env spec: {field_name} must be {expected}, got {got!r}")
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_number(x) -> bool:
+    return (_is_int(x) or isinstance(x, float)) and math.isfinite(x)
+
+
+def _labels(value, field_name: str, allow_empty: bool = False) -> tuple[str, ...]:
+    """Labels as the topic contract carries them: unique non-empty strings without commas or surrounding
+    spaces, none of them 'episode' or 'step' (the per-step messages' id labels)."""
+    expected = ("a list of unique non-empty strings without commas or surrounding spaces (not 'episode' "
+                "or 'step')")
+    if not isinstance(value, (list, tuple)) or (not value and not allow_empty):
+        raise _fail(field_name, expected, value)
+    for label in value:
+        if (not isinstance(label, str) or not label or "," in label or label != label.strip()
+                or label in ("episode", "step")):
+            raise _fail(f"{field_name}[{list(value).index(label)}]", expected, label)
+    if len(set(value)) != len(value):
+        raise _fail(field_name, "unique labels", value)
+    return tuple(value)
+
+
+def _bound(value, field_name: str, size: int) -> float:
+    """A Box bound: a number, or a list of one number per label (equal: Box holds one bound per side)."""
+    if _is_number(value):
+        return float(value)
+    if isinstance(value, (list, tuple)) and len(value) == size and all(map(_is_number, value)):
+        if len(set(map(float, value))) != 1:
+            raise _fail(field_name, "one bound for every label (a number, or a list of equal numbers: "
+                                    "per-dimension bounds are not supported by Box)", value)
+        return float(value[0])
+    raise _fail(field_name, f"a finite number or a list of {size} finite numbers", value)
+
+
+def _space(value, field_name: str) -> Discrete | Box:
+    if not isinstance(value, Mapping) or value.get("kind") not in ("discrete", "box"):
+        raise _fail(field_name, "an object with kind 'discrete' (n, names) or 'box' (labels, low, high)",
+                    value)
+    keys = {"kind", "n", "names"} if value["kind"] == "discrete" else {"kind", "labels", "low", "high"}
+    _exact_keys(value, keys, field_name)
+    if value["kind"] == "discrete":
+        n = value["n"]
+        if not _is_int(n) or n < 1:
+            raise _fail(f"{field_name}.n", "an integer >= 1", n)
+        names = _labels(value["names"], f"{field_name}.names", allow_empty=True)
+        if names and len(names) != n:
+            raise _fail(f"{field_name}.names", f"empty or {n} names (one per action)", value["names"])
+        return Discrete(n, names)
+    labels = _labels(value["labels"], f"{field_name}.labels")
+    low = _bound(value["low"], f"{field_name}.low", len(labels))
+    high = _bound(value["high"], f"{field_name}.high", len(labels))
+    if not low < high:
+        raise _fail(f"{field_name}.low/high", "low < high", [low, high])
+    return Box(labels, low, high)
+
+
+def _exact_keys(value: Mapping, keys: set, where: str) -> None:
+    missing, unknown = sorted(keys - set(value)), sorted(set(value) - keys)
+    if missing:
+        raise SpecError(f"env spec: {where} lacks field(s) {missing}; expected {sorted(keys)}")
+    if unknown:
+        raise SpecError(f"env spec: {where} has unknown field(s) {unknown}; expected {sorted(keys)}")
+
+
+def check_spec(spec) -> dict:
+    """The spec dict, checked field by field (SpecError naming the field and what was expected), with
+    tuples as lists and a Box's bounds as numbers: what spec_dict would write for it."""
+    if not isinstance(spec, Mapping):
+        raise SpecError(f"env spec must be a JSON object of the fields {list(SPEC_FIELDS)}, got "
+                        f"{type(spec).__name__}")
+    if "version" in spec and spec["version"] != SPEC_VERSION:
+        raise _fail("version", f"{SPEC_VERSION} (this mpr_ros reads spec version {SPEC_VERSION})",
+                    spec["version"])
+    _exact_keys(spec, set(SPEC_FIELDS), "the spec")
+    name = spec["name"]
+    if not isinstance(name, str) or not name.strip() or name != name.strip():
+        raise _fail("name", "a non-empty string without surrounding spaces", name)
+    obs_labels = _labels(spec["obs_labels"], "obs_labels")
+    ego = _space(spec["action_space"], "action_space")
+    opponent = _space(spec["opponent_action_space"], "opponent_action_space")
+    length = spec["episode_length"]
+    if length is not None and (not _is_int(length) or length < 1):
+        raise _fail("episode_length", "an integer >= 1 or null (episodes of no fixed length)", length)
+    learner = spec["learner"]
+    if learner not in ("dqn", "ppo"):
+        raise _fail("learner", "'dqn' or 'ppo'", learner)
+    if learner == "dqn" and not ego.discrete:
+        raise _fail("learner", "'ppo' for continuous ego actions (a DQN picks among discrete actions)",
+                    learner)
+    opponents = spec["opponents"]
+    # opponent labels travel as event values, not as layout labels: commas are theirs (Keep's triples)
+    if (not isinstance(opponents, (list, tuple)) or len(set(map(str, opponents))) != len(opponents)
+            or not all(isinstance(o, str) and o.strip() == o and o for o in opponents)):
+        raise _fail("opponents", "a list of unique non-empty strings without surrounding spaces (the "
+                                 "run's opponent labels)", opponents)
+    return {"version": SPEC_VERSION, "name": name, "obs_labels": list(obs_labels),
+            "action_space": _space_dict(ego), "opponent_action_space": _space_dict(opponent),
+            "episode_length": length, "learner": learner, "opponents": list(opponents)}
+
+
+def _spec_opponent_parser(labels: tuple[str, ...]) -> Callable[[str | Sequence], tuple]:
+    def parse(opponents: str | Sequence) -> tuple:
+        if isinstance(opponents, str):
+            if opponents.strip() == "train":
+                return labels
+            opponents = [x.strip() for x in opponents.split(",") if x.strip()]
+        out = tuple(str(x) for x in opponents)
+        if not out:
+            raise ValueError("opponents must name at least one opponent label")
+        return out
+    return parse
+
+
+def _no_study(name: str) -> Callable:
+    def train_run(*args, **kwargs):
+        raise ValueError(f"env {name!r} is known from its spec only (a bag's or a checkpoint's): it has no "
+                         f"simulator and no study; register its EnvDescription to run one")
+    return train_run
+
+
+def description_from_spec(spec) -> EnvDescription:
+    """An EnvDescription built from a spec dict alone, with no env code: its labels, spaces, episode length
+    and learner; the spec's opponents as its training opponents (labelled by themselves); the d2 estimator
+    of its action type (kl_d2_matrix over joint-action tables when both agents act discretely,
+    sw_d2_matrix over (a, a_o) samples otherwise). No simulator, no study. SpecError for a malformed spec."""
+    # imported here, not at the top: this module imports nothing of mpr_ros at load (module docstring)
+    from mpr_ros.distance import kl_d2_matrix, sw_d2_matrix
+
+    spec = check_spec(spec)
+    ego = _space(spec["action_space"], "action_space")
+    opponent = _space(spec["opponent_action_space"], "opponent_action_space")
+    labels = tuple(spec["opponents"])
+    return EnvDescription(
+        name=spec["name"], obs_labels=tuple(spec["obs_labels"]), action_space=ego,
+        opponent_action_space=opponent, episode_length=spec["episode_length"], train_opponents=labels,
+        test_opponents=(), parse_opponents=_spec_opponent_parser(labels),
+        d2=kl_d2_matrix if ego.discrete and opponent.discrete else sw_d2_matrix, learner=spec["learner"],
+        train_run=_no_study(spec["name"]), title=spec["name"])
+
+
+def resolve_spec(spec) -> EnvDescription:
+    """The description of a spec dict: the registered one of its name when that has the same identity
+    (spec_identity: its study, opponents and shipped checkpoint come with it), otherwise
+    description_from_spec(spec)."""
+    spec = check_spec(spec)
+    held = _registry().get(spec["name"])
+    if held is not None and spec_identity(spec_dict(held)) == spec_identity(spec):
+        return held
+    return description_from_spec(spec)
+
+
+def checkpoint_spec(metadata: Mapping, where: str = "checkpoint") -> dict:
+    """The spec dict a checkpoint's metadata carries ('spec'), or, for a checkpoint written before specs
+    travelled (the shipped Push one), its registered env's with the checkpoint's opponent labels."""
+    if metadata.get("spec") is not None:
+        try:
+            return check_spec(metadata["spec"])
+        except SpecError as e:
+            raise SpecError(f"{where}: {e}") from None
+    if "env" not in metadata:
+        raise SpecError(f"{where} carries neither a spec nor an env name")
+    try:
+        description = env_spec(metadata["env"])
+    except ValueError as e:
+        raise SpecError(f"{where} carries no spec and its env is not registered: {e}") from None
+    return spec_dict(description, metadata.get("opponents"))
+
+
+__all__ = ["Box", "Discrete", "EnvDescription", "SPEC_VERSION", "SpecError", "check_spec", "checkpoint_spec",
+           "describe_spec", "description_from_spec", "env_names", "env_spec", "register", "resolve_spec",
+           "spec_dict", "spec_identity"]

@@ -8,10 +8,16 @@ Each observation (e, t) is processed exactly once, in step order. A repeated (e,
 after an action timeout) is answered from the cache without stepping phi again. Observations of the next
 episode that arrive before its episode_start (separate topics are not ordered) wait for it.
 
+The checkpoint is all it needs: the observation labels and the opponent labels come from the spec the
+checkpoint carries (mpr_ros.policy.load_encoder; a checkpoint written before specs travelled: its registered
+env's), so ``-p checkpoint:=phi.safetensors`` runs for any env, with no env code, on a full or a
+representation-only checkpoint. ``env``, when given, is a check against the checkpoint's spec.
+
 Checkpoint reload: a new checkpoint is loaded and validated as soon as it is announced (a damaged file or one
 for another env is rejected there and the old one stays), and it is switched in at the next episode_start
 (at once when no episode is running), so one episode is encoded by one phi from start to end and no
-observation is dropped or processed twice. ``observations_processed`` and ``checkpoint_loads`` in diagnostics
+observation is dropped or processed twice. A checkpoint of another spec (labels, spaces) is rejected
+naming both. ``observations_processed`` and ``checkpoint_loads`` in diagnostics
 count it.
 """
 from __future__ import annotations
@@ -25,8 +31,8 @@ from msg_bridge.errors import ContractError
 from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
 from mpr_ros.checkpoint import CheckpointError
 from mpr_ros.nodes.common import EpisodeNode, declare, run
-from mpr_ros.policy import SHIPPED_CHECKPOINT, EpisodeEncoder, load_learner
-from mpr_ros.simulation import env_spec
+from mpr_ros.envs import describe_spec, spec_identity
+from mpr_ros.policy import SHIPPED_CHECKPOINT, EpisodeEncoder, load_encoder
 
 MAX_PENDING = 1000
 
@@ -38,15 +44,17 @@ class EncoderNode(EpisodeNode):
         path = declare(self, "checkpoint", "",
                        "Checkpoint file (.safetensors); empty = the checkpoint shipped in the package "
                        "(mpr_ros/data/push_mpr_nors.safetensors).")
-        self.env = declare(self, "env", "push", "Env the observations come from (push, keep or football); "
-                                                "checkpoints of another env are rejected.")
+        self.env = declare(self, "env", "", "Optional check: the env the observations come from; a "
+                                            "checkpoint whose spec is of another env (or, for a registered "
+                                            "env, of other labels or spaces) is refused. Empty: the "
+                                            "checkpoint's spec alone decides.")
         self.novelty_threshold = declare(self, "novelty_threshold", 0.0,
                                          "Distance to the nearest reference beyond which the opponent is "
                                          "'unknown'; 0 = the checkpoint's largest d2 between training "
                                          "opponents.")
-        self.spec = env_spec(self.env)
         self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
-        self.encoder = self.load(self.checkpoint_path)
+        self.encoder, self.spec = self.load(self.checkpoint_path)
+        self.obs_labels = tuple(self.spec["obs_labels"])
         self.z_labels = tuple(f"z_{i}" for i in range(self.encoder.embedding_dim))
 
         self.rep_pub = self.create_publisher(Float64MultiArray, "representation", STEP_QOS)
@@ -59,19 +67,24 @@ class EncoderNode(EpisodeNode):
         self.last: tuple[tuple[int, int], list] | None = None
         self.pending: dict[tuple[int, int], StepData] = {}
         self.get_logger().info(
-            f"checkpoint {self.checkpoint_path} ({self.encoder.metadata['method']}), novelty threshold "
+            f"checkpoint {self.checkpoint_path} ({self.encoder.metadata['method']}"
+            f"{', representation only' if self.encoder.metadata.get('representation_only') else ''}), env "
+            f"spec {describe_spec(self.spec)}, novelty threshold "
             f"{self.encoder.novelty_threshold:.4g}; observation/representation QoS {describe(STEP_QOS)}, "
             f"checkpoint {describe(LATCHED_QOS)}")
 
-    def load(self, path: str) -> EpisodeEncoder:
-        learner, metadata = load_learner(path, self.env)
-        if len(metadata.get("reference_representations") or []) == 0:
+    def load(self, path: str) -> tuple[EpisodeEncoder, dict]:
+        encoder, spec = load_encoder(path, self.env or None, self.novelty_threshold)
+        if len(encoder.labels) == 0:
             raise CheckpointError(f"checkpoint {path} has no reference representations")
-        return EpisodeEncoder(learner, metadata, self.novelty_threshold)
+        return encoder, spec
 
     # --- checkpoints (EpisodeNode switches them at episode boundaries) ------------------------
     def load_checkpoint(self, path: str) -> EpisodeEncoder:
-        encoder = self.load(path)
+        encoder, spec = self.load(path)
+        if spec_identity(spec) != spec_identity(self.spec):
+            raise CheckpointError(f"checkpoint {path} is of env spec {describe_spec(spec)}, this encoder "
+                                  f"reads {describe_spec(self.spec)}")
         if encoder.embedding_dim != self.encoder.embedding_dim:
             raise CheckpointError(f"checkpoint {path} has {encoder.embedding_dim}-d representations, "
                                   f"expected {self.encoder.embedding_dim}")
@@ -99,7 +112,7 @@ class EncoderNode(EpisodeNode):
     def on_observation(self, msg: Float64MultiArray) -> None:
         self.counters["observations_received"] += 1
         try:
-            step = unpack_step(msg, self.spec.obs_labels)
+            step = unpack_step(msg, self.obs_labels)
         except ContractError as err:
             self.reject(err.reason, f"observation: {err}")
             return

@@ -20,6 +20,10 @@ missing football extra is logged as one error naming the id or file and what was
 exits with code 1 (no traceback). Actions are goalkeeper actions, integers 0..11; anything else is
 rejected, logged, counted and dropped as for Push.
 
+At start it publishes the env's spec on ``env_spec`` (std_msgs/String, JSON of mpr_ros.envs.spec_dict with
+the run's opponent labels; latched: reliable, transient_local, depth 1), so a recorder writes it into the
+bag and online listeners learn the labels and spaces without env code.
+
 Exits (code 0) after ``episodes`` episodes (0 = run forever), so a launcher knows it is done.
 """
 from __future__ import annotations
@@ -32,13 +36,15 @@ from rclpy.duration import Duration
 from rclpy.time import Time
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from msg_bridge.contract import EPISODE_END, EPISODE_START, episode_event, pack_step, unpack_step
+from msg_bridge.contract import (EPISODE_END, EPISODE_START, env_spec_message, episode_event, pack_step,
+                                 unpack_step)
 from msg_bridge.errors import ContractError
-from msg_bridge.qos import CLOCK_QOS, EVENT_QOS, STEP_QOS, describe
+from msg_bridge.qos import CLOCK_QOS, EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
+from mpr_ros.envs import spec_dict
 from mpr_ros.envs.football import FootballNotInstalledError
 from mpr_ros.nodes.common import CountedNode, StartupError, declare, run
 from mpr_ros.simulation import Simulation, env_spec
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 
 
 class SimulatorBridge(CountedNode):
@@ -98,6 +104,10 @@ class SimulatorBridge(CountedNode):
         self.episode_pub = self.create_publisher(DiagnosticStatus, "episode", EVENT_QOS)
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS) if self.publish_clock else None
         self.action_sub = self.create_subscription(Float64MultiArray, "action", self.on_action, EVENT_QOS)
+        # latched, so that a recorder writes it into the bag and a listener joining late still learns it
+        self.spec_pub = self.create_publisher(String, "env_spec", LATCHED_QOS)
+        self.spec = spec_dict(self.sim.spec, [o.label for o in self.sim.opponents])
+        self.spec_pub.publish(env_spec_message(self.spec))
 
         self.current: tuple[int, int] | None = None
         self.awaiting = False

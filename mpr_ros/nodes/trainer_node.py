@@ -50,6 +50,7 @@ import sys
 import threading
 import time
 from collections import Counter, deque
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -58,12 +59,13 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from std_msgs.msg import Float64MultiArray, String
 
 from msg_bridge import contract, qos
-from msg_bridge.errors import ContractError
+from msg_bridge.errors import BagError, ContractError
 from mpr_ros.assembly import EpisodeAssembler
 from mpr_ros.checkpoint import CheckpointError, load_checkpoint
 from mpr_ros.fit import FitConfig, action_sizes, fit, nearest_labels, write_checkpoint
 from mpr_ros.nodes.common import CountedNode, declare, run
-from mpr_ros.simulation import env_spec
+from mpr_ros.envs import (SpecError, check_spec, checkpoint_spec, describe_spec, env_spec, resolve_spec,
+                          spec_dict, spec_identity)
 
 NODE_NAME = "trainer_node"
 
@@ -79,47 +81,138 @@ def next_version(output: Path) -> int:
     return max(found, default=0) + 1
 
 
-def fit_labels(env: str, opponents: str, found: Sequence[str]) -> list[str]:
+def fit_labels(env, opponents: str, found: Sequence[str]) -> list[str]:
     """'train' (the env's training opponents, labelled as its description labels them: Push's "d=0.1",
-    Keep's "(45,1,0.5)"), 'all' (every label in the bags) or a comma list of labels."""
+    Keep's "(45,1,0.5)"; an env known from its spec only: the spec's opponents, those of the bags' runs),
+    'all' (every label in the bags) or a comma list of labels. env: a name or an EnvDescription."""
     if opponents == "all":
         return sorted(found)
     if opponents == "train":
-        spec = env_spec(env)
+        spec = env_spec(env) if isinstance(env, str) else env
         return list(dict.fromkeys(spec.opponent_label(o) for o in spec.train_opponents))
     return [x.strip() for x in opponents.split(",") if x.strip()]
 
 
-def fit_from_bags(paths: Sequence, output: Path, config: FitConfig, start=None, env: str = "push",
-                  opponents: str = "train", namespace: str | None = None, overwrite: bool = False,
-                  log: Callable[[str], None] = print) -> dict:
-    """Offline training (module docstring): bags -> episodes -> fit.fit -> checkpoint + JSON report.
+@dataclass
+class SpecGroup:
+    """Bags of one spec identity (spec_identity): one env that phi can be fitted on."""
 
-    start: a checkpoint path, (tensors, metadata), or None (a fresh phi). Returns the report; ValueError
+    spec: dict
+    """The spec, its opponents the union of the bags'."""
+    bags: list[Path]
+
+    def describe(self) -> str:
+        return f"{describe_spec(self.spec)} in {len(self.bags)} bag(s): {', '.join(map(str, self.bags))}"
+
+
+def bag_specs(paths: Sequence, namespace: str | None = None
+              ) -> tuple[list[SpecGroup], list[tuple[Path, str]]]:
+    """The bags under paths grouped by spec, and the bags that could not be read ([(path, problem)]).
+
+    A bag's spec is its env_spec topic's; a bag without one (recorded before the topic existed) takes the
+    registered description of its episode events' env."""
+    from msg_bridge.bag import expand, read_spec
+
+    groups: dict[str, SpecGroup] = {}
+    failures = []
+    for path in expand(paths):
+        try:
+            found = read_spec(path, namespace)
+            if found.spec is not None:
+                spec = check_spec(found.spec)
+            elif found.env is not None:
+                spec = spec_dict(env_spec(found.env), [])
+            else:
+                raise ValueError(f"{path}: no env_spec and no episode event: nothing says which env it holds")
+        except (BagError, OSError, ValueError) as e:  # SpecError is a ValueError
+            failures.append((path, str(e)))
+            continue
+        key = json.dumps(spec_identity(spec), sort_keys=True)
+        group = groups.setdefault(key, SpecGroup({**spec, "opponents": []}, []))
+        group.spec["opponents"] = list(dict.fromkeys(group.spec["opponents"] + spec["opponents"]))
+        group.bags.append(path)
+    return list(groups.values()), failures
+
+
+def choose_spec(groups: list[SpecGroup], name: str | None) -> tuple[SpecGroup, list[SpecGroup]]:
+    """(the group to fit, the groups left out): the only one, or the one named ``name``; ValueError naming
+    each spec and its bags when that does not pick exactly one."""
+    listing = "".join(f"\n  spec {g.describe()}" for g in groups)
+    if not groups:
+        raise ValueError("no bag could be read (each is listed with its problem above)")
+    chosen = [g for g in groups if name is None or g.spec["name"] == name]
+    if not chosen:
+        raise ValueError(f"no bag holds env {name!r}; the bags hold:{listing}")
+    if len(chosen) > 1:
+        how = ("choose one with --spec NAME (-p spec:=NAME)" if name is None else
+               f"several specs are named {name!r}: choose their bags by --namespace or by path")
+        raise ValueError(f"the bags hold {len(chosen)} env specs; phi fits one:"
+                         + "".join(f"\n  spec {g.describe()}" for g in chosen) + f"\n{how}")
+    return chosen[0], [g for g in groups if g is not chosen[0]]
+
+
+def fit_from_bags(paths: Sequence, output: Path, config: FitConfig, start=None, env: str | None = None,
+                  opponents: str = "train", namespace: str | None = None, overwrite: bool = False,
+                  log: Callable[[str], None] = print, spec_name: str | None = None,
+                  default_start: bool = False, representation_only: bool = False) -> dict:
+    """Offline training (module docstring): bags -> spec -> episodes -> fit.fit -> checkpoint + JSON report.
+
+    The env is the one the bags' specs describe (bag_specs, choose_spec): ``spec_name`` (or ``env``) picks
+    one when they hold several. start: a checkpoint path, (tensors, metadata), or None (a fresh phi; with
+    default_start, the env's shipped checkpoint when it has one); a start of another spec is refused naming
+    both. representation_only: write no policy weights (write_checkpoint). Returns the report; ValueError
     when no bag gives episodes of at least two of the requested labels, or when output exists.
     """
     from msg_bridge.bag import load_episodes
 
-    spec = env_spec(env)
+    if env is not None and spec_name is not None and env != spec_name:
+        raise ValueError(f"env {env!r} and spec {spec_name!r} name different envs; give one")
     output = Path(output).absolute()
     report_path = output.with_suffix(".json")
     for p in (output, report_path):
         if p.exists() and not overwrite:
             raise ValueError(f"{p} exists; nothing is written over (choose another --output, or --overwrite)")
-    found = load_episodes(paths, env=env, obs_labels=spec.obs_labels, namespace=namespace,
+    groups, unreadable = bag_specs(paths, namespace)
+    for path, problem in unreadable:
+        log(f"skipped bag {path}: {problem}")
+    group, others = choose_spec(groups, spec_name or env)
+    for other in others:
+        for path in other.bags:
+            log(f"skipped bag {path}: of env spec {describe_spec(other.spec)}, not the chosen "
+                f"{group.spec['name']!r}")
+    spec = resolve_spec(group.spec)
+    log(f"env spec {describe_spec(group.spec)}"
+        f"{'' if spec.simulator is not None else ' (known from the bags only)'}")
+    if start is None and default_start:
+        start = spec.shipped_checkpoint
+        if start is None:
+            log(f"env {spec.name!r} ships no checkpoint: phi starts fresh and the output is "
+                f"representation-only (give --checkpoint <a {spec.name} checkpoint> for one that agent_node "
+                f"loads)")
+    if isinstance(start, (str, Path)):
+        start = load_checkpoint(Path(start))
+    if start is not None:
+        start_spec = checkpoint_spec(start[1], "the starting checkpoint")
+        if spec_identity(start_spec) != spec_identity(group.spec):
+            raise ValueError(f"the starting checkpoint is of env spec {describe_spec(start_spec)}, the bags "
+                             f"are of {describe_spec(group.spec)}; start from a checkpoint of the bags' env "
+                             f"(or --fresh)")
+    found = load_episodes(group.bags, env=spec.name, obs_labels=spec.obs_labels, namespace=namespace,
                           joint_action_labels=spec.joint_action_labels, action_sizes=action_sizes(spec))
     for bag in found.bags:
         log(f"bag {bag.describe()}")
     for path, problem in found.failures:
         log(f"skipped bag {path}: {problem}")
+    skipped = unreadable + found.failures + [(p, f"of env spec {describe_spec(g.spec)}") for g in others
+                                             for p in g.bags]
     episodes = found.episodes
-    labels = fit_labels(env, opponents, {e.label for e in episodes})
+    labels = fit_labels(spec, opponents, {e.label for e in episodes})
     train = [e for e in episodes if e.label in labels]
     held_out = [e for e in episodes if e.label not in labels]
     if len({e.label for e in train}) < 2:
         raise ValueError(f"the bags give {len(train)} episodes of the labels {labels} "
                          f"({dict(Counter(e.label for e in episodes))} in all); fitting needs two or more "
-                         f"labels" + "".join(f"\n  skipped {p}: {m}" for p, m in found.failures))
+                         f"labels" + "".join(f"\n  skipped {p}: {m}" for p, m in skipped))
     log(f"fitting phi on {len(train)} episodes {dict(sorted(Counter(e.label for e in train).items()))} "
         f"for {config.epochs} epochs; {len(held_out)} episodes of other labels held out")
 
@@ -136,13 +229,17 @@ def fit_from_bags(paths: Sequence, output: Path, config: FitConfig, start=None, 
         log(f"held-out episodes vs {label}: nearest known opponent {readout[label]}")
     if output.exists() and not overwrite:  # appeared while fitting
         raise ValueError(f"{output} appeared while fitting; nothing is written over")
-    written = write_checkpoint(output, result, env=env, obs_labels=spec.obs_labels)
+    written = write_checkpoint(output, result, env=spec.name, obs_labels=spec.obs_labels,
+                               representation_only=representation_only)
+    metadata = load_checkpoint(written)[1]
     report = {
-        "checkpoint": str(written), "env": env, "opponents": labels, "config": result.report()["config"],
+        "checkpoint": str(written), "env": spec.name, "spec": metadata["spec"],
+        "representation_only": bool(metadata.get("representation_only")), "opponents": labels,
+        "config": result.report()["config"],
         "bags": [{"path": str(b.path), "episodes": len(b.episodes), "namespace": b.namespace,
                   "labels": dict(Counter(e.label for e in b.episodes)), "counters": b.counters,
                   "warnings": b.warnings} for b in found.bags],
-        "skipped": [{"path": str(p), "problem": m} for p, m in found.failures],
+        "skipped": [{"path": str(p), "problem": m} for p, m in skipped],
         "d2": {"labels": result.labels, "matrix": result.d2.tolist()},
         "losses": result.losses, "eval_losses": result.eval_losses, "correlations": result.correlations,
         "held_out_nearest": readout, "fit_s": result.wall_s,
@@ -150,7 +247,8 @@ def fit_from_bags(paths: Sequence, output: Path, config: FitConfig, start=None, 
     tmp = report_path.with_name(f".{report_path.name}.tmp")
     tmp.write_text(json.dumps(report, indent=1) + "\n")
     tmp.replace(report_path)
-    log(f"wrote {written} and {report_path}")
+    log(f"wrote {written}{' (representation-only)' if report['representation_only'] else ''} and "
+        f"{report_path}")
     return report
 
 
@@ -164,12 +262,19 @@ class TrainerNode(CountedNode):
         def param(name, default, description):
             return declare(self, name, default, description)
 
-        self.env = param("env", "push", "Environment of the graph; the starting checkpoint must be for it.")
+        self.env = param("env", "", "Environment of the graph; empty: the starting checkpoint's spec, or the "
+                                    "bridge's env_spec topic. A checkpoint or an env_spec of another env "
+                                    "is refused.")
         start = param("checkpoint", "", "Starting checkpoint (absolute path): its phi is the first fit's "
                                         "starting point and its q.* weights are kept in every output.")
         output = param("output", "", "Output path; versions are written as <stem>_<n>.safetensors beside it.")
         bags = param("bags", "", "Comma list of bags or folders of bags: train once from them (offline) "
                                  "instead of the live topics, announce the checkpoint and exit.")
+        self.spec_name = param("spec", "", "Offline: the env to fit when the bags hold several specs (its "
+                                           "name); empty: the bags' only one.")
+        self.representation_only = param("representation_only", False,
+                                         "Write representation-only checkpoints (phi, references, d2, spec; "
+                                         "no policy weights).")
         self.opponents = param("opponents", "train", "Offline: labels to fit on: 'train' (the env's training "
                                                      "opponents), 'all', or a comma list; others are held "
                                                      "out and reported.")
@@ -189,23 +294,24 @@ class TrainerNode(CountedNode):
         if not output:
             raise ValueError("parameter 'output' (where checkpoints are written) is required")
         self.output = Path(output).absolute()
-        self.spec = env_spec(self.env)
+        self.spec = env_spec(self.env) if self.env else None
         self.start = None
         if start:
             tensors, metadata = load_checkpoint(Path(start))
-            if metadata.get("env") != self.env:
-                raise CheckpointError(f"checkpoint {start} is for env {metadata.get('env')!r}, "
-                                      f"not {self.env!r}")
-            if tuple(metadata.get("obs_labels", ())) != self.spec.obs_labels:
-                raise CheckpointError(f"checkpoint {start} reads {metadata.get('obs_labels')}, the env "
-                                      f"publishes {list(self.spec.obs_labels)}")
+            spec = checkpoint_spec(metadata, f"checkpoint {start}")
+            if self.spec is None:
+                self.spec = resolve_spec(spec)
+            elif spec_identity(spec) != spec_identity(spec_dict(self.spec)):
+                raise CheckpointError(f"checkpoint {start} is of env spec {describe_spec(spec)}, not of env "
+                                      f"{describe_spec(spec_dict(self.spec))}")
             self.start = (tensors, metadata)
         else:
-            self.get_logger().warning("no starting checkpoint: phi starts fresh and the output has no q.* "
-                                      "weights (agent_node cannot act on it)")
+            self.get_logger().warning("no starting checkpoint: phi starts fresh and the outputs are "
+                                      "representation-only (agent_node cannot act on them)")
 
-        self.action_sizes = action_sizes(self.spec)  # None: discrete joint actions
-        self.assembler = EpisodeAssembler(len(self.spec.obs_labels), action_sizes=self.action_sizes)
+        self.assembler = None
+        if self.spec is not None:
+            self.use_spec(self.spec)
         self.buffer = deque(maxlen=self.max_episodes)
         self.since_refit = 0
         self.version = next_version(self.output)
@@ -219,6 +325,7 @@ class TrainerNode(CountedNode):
             self._worker = threading.Thread(target=self._offline, daemon=True, name="trainer-offline")
             self._worker.start()
             return
+        self.sub_spec = self.create_subscription(String, "env_spec", self.on_env_spec, qos.LATCHED_QOS)
         self.sub_obs = self.create_subscription(Float64MultiArray, "observation", self.on_observation,
                                                 qos.STEP_QOS)
         self.sub_joint = self.create_subscription(Float64MultiArray, "joint_action", self.on_joint_action,
@@ -232,6 +339,25 @@ class TrainerNode(CountedNode):
 
     # --- input ----------------------------------------------------------------------------
 
+    def use_spec(self, spec) -> None:
+        """Read the topics of ``spec`` (an EnvDescription) from now on."""
+        self.spec = spec
+        self.action_sizes = action_sizes(spec)  # None: discrete joint actions
+        self.assembler = EpisodeAssembler(len(spec.obs_labels), action_sizes=self.action_sizes)
+
+    def on_env_spec(self, msg: String) -> None:
+        self.counters["env_specs_received"] += 1
+        try:
+            spec = check_spec(contract.parse_env_spec(msg.data))
+        except (ContractError, SpecError) as e:
+            return self._rejected("bad_spec", f"env_spec: {e}")
+        if self.spec is None:
+            self.use_spec(resolve_spec(spec))
+            self.get_logger().info(f"env spec from the env_spec topic: {describe_spec(spec)}")
+        elif spec_identity(spec) != spec_identity(spec_dict(self.spec)):
+            self._rejected("wrong_spec", f"env_spec {describe_spec(spec)} is not the trainer's "
+                                         f"{describe_spec(spec_dict(self.spec))}; its episodes are dropped")
+
     def _rejected(self, reason: str, message: str) -> None:
         self.reject(reason, message)
 
@@ -242,6 +368,8 @@ class TrainerNode(CountedNode):
 
     def on_observation(self, msg: Float64MultiArray) -> None:
         self.counters["observations_received"] += 1
+        if self.assembler is None:
+            return self._rejected("no_spec", "observation before the env_spec: its labels are not known yet")
         try:
             s = contract.unpack_step(msg, self.spec.obs_labels)
         except ContractError as e:
@@ -250,6 +378,8 @@ class TrainerNode(CountedNode):
 
     def on_joint_action(self, msg: Float64MultiArray) -> None:
         self.counters["joint_actions_received"] += 1
+        if self.assembler is None:
+            return self._rejected("no_spec", "joint_action before the env_spec: its labels are not known yet")
         try:
             s = contract.unpack_step(msg, self.spec.joint_action_labels)
         except ContractError as e:
@@ -266,8 +396,12 @@ class TrainerNode(CountedNode):
             ev = contract.parse_episode_event(msg)
         except ContractError as e:
             return self._rejected(e.reason, f"episode event: {e}")
-        if ev["env"] != self.env:
-            return self._rejected("wrong_env", f"episode event for env {ev['env']!r}, expected {self.env!r}")
+        if self.assembler is None:
+            return self._rejected("no_spec", f"episode {ev['episode']} before the env_spec: its labels are "
+                                             f"not known yet")
+        if ev["env"] != self.spec.name:
+            return self._rejected("wrong_env", f"episode event for env {ev['env']!r}, expected "
+                                               f"{self.spec.name!r}")
         if ev["kind"] == contract.EPISODE_START:
             self._note(self.assembler.start(ev["episode"], ev["opponent"], ev["episode_length"]))
         else:
@@ -301,7 +435,8 @@ class TrainerNode(CountedNode):
         log = self.get_logger()
         try:
             result = fit(episodes, self.config, start=self.start, spec=self.spec)
-            written = write_checkpoint(path, result, env=self.env, obs_labels=self.spec.obs_labels)
+            written = write_checkpoint(path, result, env=self.spec.name, obs_labels=self.spec.obs_labels,
+                                       representation_only=self.representation_only)
         except Exception as e:  # a failed fit must not stop the node; it is logged and counted
             self.counters["fit_failed"] += 1
             log.error(f"refit on {len(episodes)} episodes failed: {e!r}")
@@ -325,7 +460,9 @@ class TrainerNode(CountedNode):
         log = self.get_logger()
         try:
             report = fit_from_bags(self.bags, versioned_path(self.output, self.version), self.config,
-                                   self.start, self.env, self.opponents, log=log.info)
+                                   self.start, self.env or None, self.opponents, log=log.info,
+                                   spec_name=self.spec_name or None, default_start=False,
+                                   representation_only=self.representation_only)
         except Exception as e:  # reported, and the node exits with code 1
             log.error(f"offline training from {self.bags} failed: {e}")
             self.exit_code = 1
@@ -344,7 +481,7 @@ class TrainerNode(CountedNode):
 
     def publish_diagnostics(self) -> None:
         # the assembler's counters (episodes_complete/incomplete, its rejections) join the node's
-        counters = self.counters + self.assembler.counters
+        counters = self.counters + (self.assembler.counters if self.assembler is not None else Counter())
         counters["buffered_episodes"] = len(self.buffer)
         status = contract.counters_status(self.get_fully_qualified_name(), counters,
                                           message=f"{len(self.buffer)} episodes buffered, "
@@ -375,9 +512,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "policy.*, value.*) are kept (default: the env's shipped one; an env without one, "
                         "such as keep, starts fresh)")
     p.add_argument("--fresh", action="store_true",
-                   help="start from a fresh phi and write no policy weights (agent_node cannot act on the "
-                        "output, nor encoder_node load it)")
-    p.add_argument("--env", default="push")
+                   help="start from a fresh phi: the output is representation-only (encoder_node loads it, "
+                        "agent_node cannot act on it)")
+    p.add_argument("--representation-only", action="store_true",
+                   help="write phi, references, d2 and the spec only, no policy weights, even from a start "
+                        "that has them")
+    p.add_argument("--env", default=None,
+                   help="the env of the bags (default: the spec the bags carry; bags recorded without one: "
+                        "their episode events' env)")
+    p.add_argument("--spec", default=None, metavar="NAME",
+                   help="the env to fit when the bags hold several specs (each is named when they do)")
     p.add_argument("--opponents", default="train",
                    help="labels to fit on: 'train' (default), 'all', or a comma list; the others are held "
                         "out and their nearest known opponent reported")
@@ -396,16 +540,11 @@ def offline_main(argv: list[str]) -> int:
     config = FitConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.learning_rate,
                        seed=args.seed, loss_steps=args.loss_steps)
     try:
-        path = args.checkpoint
-        if path is None and not args.fresh:
-            path = env_spec(args.env).shipped_checkpoint
-            if path is None:
-                print(f"trainer_node: env {args.env!r} ships no checkpoint: phi starts fresh and the output "
-                      f"has no policy weights (give --checkpoint <a {args.env} study checkpoint> for one "
-                      f"that encoder_node and agent_node load)", flush=True)
-        start = None if args.fresh or path is None else load_checkpoint(Path(path))
-        fit_from_bags(args.bags, Path(args.output), config, start, args.env, args.opponents, args.namespace,
-                      args.overwrite, log=lambda line: print(line, flush=True))
+        fit_from_bags(args.bags, Path(args.output), config, None if args.fresh else args.checkpoint, args.env,
+                      args.opponents, args.namespace, args.overwrite,
+                      log=lambda line: print(line, flush=True),
+                      spec_name=args.spec, default_start=not args.fresh and args.checkpoint is None,
+                      representation_only=args.representation_only)
     except (ValueError, CheckpointError, OSError) as e:
         print(f"trainer_node: {e}", file=sys.stderr)
         return 1

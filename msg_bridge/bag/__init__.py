@@ -2,10 +2,11 @@
 
     from msg_bridge.bag import BagWriter, BagReader, load_episodes
 """
-from msg_bridge.bag.episodes import BagEpisodes, EpisodeSet, expand, load_episodes, read_bag
+from msg_bridge.bag.episodes import (BagEpisodes, BagSpec, EpisodeSet, expand, load_episodes, read_bag,
+                                     read_spec)
 from msg_bridge.bag.reader import BagReader, RawMessage, Recovery, TopicInfo
 from msg_bridge.bag.writer import BagWriter, WriterStats
 from msg_bridge.errors import BagError
 
-__all__ = ["BagEpisodes", "EpisodeSet", "expand", "load_episodes", "read_bag", "BagReader", "RawMessage",
-           "Recovery", "TopicInfo", "BagWriter", "WriterStats", "BagError"]
+__all__ = ["BagEpisodes", "BagSpec", "EpisodeSet", "expand", "load_episodes", "read_bag", "read_spec",
+           "BagReader", "RawMessage", "Recovery", "TopicInfo", "BagWriter", "WriterStats", "BagError"]

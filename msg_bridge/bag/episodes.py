@@ -4,6 +4,8 @@
     found.episodes      # mpr_ros.fit.Episode: observations o_0..o_T, joint actions, opponent label, return
     found.failures      # [(path, message)]: bags that could not be used, each named with its problem
     found.bags          # per bag: episodes, counters of what was dropped and why, recovery of each file
+    found.bags[0].spec  # the env's spec the bag carries on its env_spec topic (a dict), or None
+    read_spec(path)     # BagSpec(path, namespace, spec, env) from a bag's first messages, without a full pass
 
 A bag needs, in one namespace, the contract's ``observation`` and ``joint_action``
 (std_msgs/Float64MultiArray, ``data = [episode, step, values...]`` with a layout label naming them) and
@@ -11,6 +13,12 @@ A bag needs, in one namespace, the contract's ``observation`` and ``joint_action
 writer (ours, rosbags, ``ros2 bag record``), not the namespace (found from the topic names), not the order of
 the messages in the file (they are taken in publish-time order). Paths may be bag directories, bare .mcap
 files, or folders searched for both.
+
+A bag recorded from a graph whose bridge publishes the latched ``env_spec`` topic (every recorder of the
+contract's topics takes it: ours, ``ros2 bag record``) describes itself: ``spec`` is that message's dict
+(contract.parse_env_spec; its fields are checked by mpr_ros.envs.check_spec). A bag without it (recorded
+before the topic existed, e.g. bags/ in the repo) has ``spec`` None; ``env`` (the episode events' env name)
+then names its registered description.
 """
 from __future__ import annotations
 
@@ -21,7 +29,8 @@ from typing import Iterable, Sequence
 
 from msg_bridge.bag.reader import BagReader, Recovery
 from msg_bridge.bag.schema import full_type
-from msg_bridge.contract import EPISODE_START, parse_episode_event, step_labels, unpack_step_cdr
+from msg_bridge.contract import (EPISODE_START, parse_env_spec, parse_episode_event, step_labels,
+                                 unpack_step_cdr)
 from msg_bridge.errors import BagError, ContractError
 
 FLOAT_ARRAY = "std_msgs/msg/Float64MultiArray"
@@ -29,6 +38,7 @@ STATUS = "diagnostic_msgs/msg/DiagnosticStatus"
 ROLES = {"observation": FLOAT_ARRAY, "joint_action": FLOAT_ARRAY, "episode": STATUS}
 """Topic (last name component) -> contract type: what an episode is made of."""
 JOINT_ACTION_LABELS = ("ego_action", "opponent_action")
+SPEC_TOPIC, SPEC_TYPE = "env_spec", "std_msgs/msg/String"
 
 
 @dataclass
@@ -43,6 +53,10 @@ class BagEpisodes:
     """Episode events, messages and rejections by reason (the assembler's names)."""
     recovery: list[Recovery] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    spec: dict | None = None
+    """The env spec on the bag's env_spec topic; None for a bag without one."""
+    env: str | None = None
+    """The env name of the bag's first episode event."""
 
     def describe(self) -> str:
         labels = Counter(e.label for e in self.episodes)
@@ -94,6 +108,61 @@ def find_namespace(topics: dict, namespace: str | None, where: Path) -> str:
     return full[0]
 
 
+@dataclass(frozen=True)
+class BagSpec:
+    """What a bag says it holds, from its first messages."""
+
+    path: Path
+    namespace: str
+    spec: dict | None
+    """The first env_spec message's spec dict; None for a bag without the topic."""
+    env: str | None
+    """The env name of the first episode event (None: no episode event)."""
+
+
+def _spec_of(reader: BagReader, ns: str, topics: dict) -> dict | None:
+    """The first env_spec message's dict, or None when the bag has no such topic."""
+    name = f"{ns}/{SPEC_TOPIC}"
+    if name not in topics:
+        return None
+    if full_type(topics[name].type) != SPEC_TYPE:
+        raise BagError(f"{reader.path}: topic {name} has type {topics[name].type}, the mpr_ros contract "
+                       f"expects {SPEC_TYPE}")
+    for _, msg in reader.decoded([name]):
+        try:
+            return parse_env_spec(msg.data)
+        except ContractError as e:
+            raise BagError(f"{reader.path}: {name}: {e}") from None
+    return None
+
+
+def _first_env(reader: BagReader, ns: str) -> str | None:
+    for _, msg in reader.decoded([f"{ns}/episode"]):
+        return {kv.key: kv.value for kv in msg.values}.get("env")
+    return None
+
+
+def _unreadable(reader: BagReader) -> None:
+    problems = [r.describe() for r in reader.recovery if r.problem]
+    if problems and not any(r.messages for r in reader.recovery):
+        raise BagError("; ".join(problems))
+
+
+def _open(path) -> tuple[BagReader, dict]:
+    reader = BagReader(path)
+    topics = reader.topics  # from the summaries; a file without one is read whole here, filling recovery
+    _unreadable(reader)
+    return reader, topics
+
+
+def read_spec(path, namespace: str | None = None) -> BagSpec:
+    """The spec a bag carries and the env of its first episode event (a few messages read, not the whole
+    bag); BagError for a bag that is not readable or holds no contract namespace."""
+    reader, topics = _open(path)
+    ns = find_namespace(topics, namespace, reader.path)
+    return BagSpec(Path(path), ns, _spec_of(reader, ns, topics), _first_env(reader, ns))
+
+
 def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = None,
              namespace: str | None = None, joint_action_labels: Sequence[str] | None = None,
              action_sizes: tuple[int, int] | None = None) -> BagEpisodes:
@@ -104,15 +173,7 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
     """
     from mpr_ros.assembly import EpisodeAssembler
 
-    reader = BagReader(path)
-    topics = reader.topics  # from the summaries; a file without one is read whole here, filling recovery
-
-    def unreadable() -> None:
-        problems = [r.describe() for r in reader.recovery if r.problem]
-        if problems and not any(r.messages for r in reader.recovery):
-            raise BagError("; ".join(problems))
-
-    unreadable()
+    reader, topics = _open(path)
     out = BagEpisodes(Path(path))
     ns = find_namespace(topics, namespace, reader.path)
     out.namespace = ns
@@ -125,6 +186,8 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
                            f"expects {ROLES[role]}")
     # each schema is the installed type's; looked up now, while the table holds every topic of the bag
     classes = {name: reader.message_class(name) for name in names}
+    if f"{ns}/{SPEC_TOPIC}" in topics:
+        classes[f"{ns}/{SPEC_TOPIC}"] = reader.message_class(f"{ns}/{SPEC_TOPIC}")
     expected = tuple(obs_labels) if obs_labels is not None else None
     if expected is None:  # the labels the bag's first observation declares
         for _, msg in reader.decoded([f"{ns}/observation"]):
@@ -152,10 +215,22 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
     # not be the order they were published (bags/push_sampling, recorded live, holds episode 9's start and end
     # before the last 22 step messages of episode 8). The sort is stable, so a bag whose publish times are all
     # equal or zero keeps its file order.
-    contract = sorted(reader.messages(names), key=lambda m: m.publish_time)
+    out.spec = _spec_of(reader, ns, topics)
+    spec_topic = f"{ns}/{SPEC_TOPIC}"
+    wanted = list(names) + ([spec_topic] if out.spec is not None else [])
+    contract = sorted(reader.messages(wanted), key=lambda m: m.publish_time)
     # per-step messages are parsed straight from their CDR bytes (unpack_step_cdr: the checks of unpack_step,
     # 4 us a message against 17 for rclpy's deserialization + unpack_step); episode events are rclpy messages
+    spec_bytes = None
     for m in contract:
+        if m.topic == spec_topic:
+            # a bag is of one spec: a second bridge of another env recorded into it is refused, not mixed
+            if spec_bytes is not None and m.data != spec_bytes:
+                other = parse_env_spec(deserialize_message(m.data, classes[spec_topic]).data)
+                raise BagError(f"{reader.path}: {spec_topic} holds two specs, {out.spec.get('name')!r} and "
+                               f"{other.get('name')!r}; a bag trains one env (split it)")
+            spec_bytes = m.data
+            continue
         role = names[m.topic]
         counters[f"{role}_messages"] += 1
         try:
@@ -170,6 +245,8 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
                     counters["episodes_without_label"] += 1
                     continue
                 ev = parse_episode_event(msg)
+                if out.env is None:
+                    out.env = ev["env"]
                 if env is not None and ev["env"] != env:
                     counters["episodes_of_other_env"] += 1
                     first_error.setdefault("env", f"episode {ev['episode']} is of env {ev['env']!r}, "
@@ -191,7 +268,7 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
         except ContractError as e:
             counters[f"rejected_{e.reason}"] += 1
             first_error.setdefault(e.reason, f"{role}: {e}")
-    unreadable()  # the full pass over the contract topics: how each file was read
+    _unreadable(reader)  # the full pass over the contract topics: how each file was read
     out.recovery = list(reader.recovery)
     out.warnings += [r.describe() for r in reader.recovery if r.problem]
     counters.update(assembler.counters)
