@@ -4,6 +4,7 @@ One graph (``mpr_graph --record``: bridge, encoder, agent, recorder A) plus a se
 SIGKILLed while the graph plays; then phi is trained offline from bags/ and drives the graph against d = 0.5.
 Each run gets its own ROS_DOMAIN_ID and localhost discovery.
 """
+import json
 import os
 import re
 import signal
@@ -28,6 +29,7 @@ from msg_bridge.bag import BagReader
 from msg_bridge.bag.episodes import read_bag
 from msg_bridge.contract import TOPIC_TYPES
 from msg_bridge.qos import LATCHED_QOS
+from mpr_ros.envs import env_spec, spec_dict
 from mpr_ros.fit import FitConfig
 from mpr_ros.nodes.trainer_node import fit_from_bags
 from mpr_ros.policy import SHIPPED_CHECKPOINT, episode_readouts, load_learner, readings_in_process
@@ -104,6 +106,23 @@ def recorded(tmp_path_factory):
     assert snapshot is not None, f"recorder B was not killed while the graph ran:\n{text[-2000:]}"
     assert rec_b.returncode == -signal.SIGKILL
     return clean, killed, snapshot, snapshot_chunks, text
+
+
+def test_recorded_bag_carries_the_env_spec_and_independent_readers_read_it(recorded):
+    """The bridge's latched env_spec reaches the recorder, and rosbags and the mcap library, which know
+    nothing of mpr_ros, read it back as the JSON spec of the run (Push, its training opponents)."""
+    clean = recorded[0]
+    expected = spec_dict(env_spec("push"), ["d=0.1", "d=0.3", "d=0.75", "d=1"])
+    with AnyReader([clean], default_typestore=TYPESTORE) as reader:
+        (conn,) = [c for c in reader.connections if c.topic == "/mpr/env_spec"]
+        assert conn.msgtype == "std_msgs/msg/String" and conn.msgcount == 1
+        (raw,) = [raw for _, _, raw in reader.messages(connections=[conn])]
+        assert json.loads(reader.deserialize(raw, conn.msgtype).data) == expected
+    from mcap.reader import make_reader
+    with open(clean / "clean_0.mcap", "rb") as f:
+        (channel,) = [c for c in make_reader(f).get_summary().channels.values() if c.topic == "/mpr/env_spec"]
+        assert "transient_local" in channel.metadata["offered_qos_profiles"]
+    assert read_bag(clean).spec == expected
 
 
 def test_recorded_bag_has_every_topic_and_rosbags_reads_the_right_values(recorded):

@@ -17,13 +17,27 @@ without labels) is reported with its problem and the others are used. Nothing is
 output is refused (``--overwrite`` to replace it). As a node it announces the checkpoint on ``checkpoint``
 and exits.
 
-Every env is fitted from its description (``env_spec(env)``): Push's and Football's discrete joint actions
-through symmetric KL over joint-action tables, Keep's continuous forces (the joint_action message's
-ego_force_x, ego_force_y, opponent_force_x, opponent_force_y) through sliced Wasserstein over (a, a_o)
-samples; a DQN checkpoint's LSTM phi or a PPO checkpoint's GRU phi (fit.py). ``--checkpoint`` defaults to the
-env's shipped checkpoint; an env without one (Keep) starts a fresh phi unless given one:
+The env comes from the bags: a bag recorded from a graph carries its env spec (the bridge's latched
+``env_spec`` topic: labels, action spaces, episode length, learner, opponents); a bag recorded before the
+topic existed (bags/ in the repo) is of its episode events' env, as registered. No ``--env`` is needed.
+Bags of several specs (bag_specs groups them by spec_identity) are refused with each spec named (name,
+labels, spaces, learner) and its bags listed; ``--spec NAME`` picks one (several of one name: choose their
+bags by ``--namespace`` or by path), and the bags of the others are reported as skipped. A starting
+checkpoint of another spec than the bags' is refused naming both. Every checkpoint written carries the spec;
+without policy weights to carry (a fresh phi, ``--fresh``) or with ``--representation-only`` it is
+representation-only: phi, references, d2, opponent labels and spec, which encoder_node loads on its own and
+agent_node refuses.
 
-    trainer_node --env keep --bags BAG --output /tmp/keep_phi.safetensors --epochs 100 \
+    trainer_node --bags my_robot_bags/ --output /tmp/phi.safetensors --spec my_robot --representation-only
+
+Every env is fitted from its description (mpr_ros.envs.resolve_spec: the registered one, or the spec's own):
+Push's and Football's discrete joint actions through symmetric KL over joint-action tables, Keep's
+continuous forces (the joint_action message's ego_force_x, ego_force_y, opponent_force_x, opponent_force_y)
+through sliced Wasserstein over (a, a_o) samples; a DQN checkpoint's LSTM phi or a PPO checkpoint's GRU phi
+(fit.py). ``--checkpoint`` defaults to the env's shipped checkpoint; an env without one (Keep) starts a
+fresh phi unless given one:
+
+    trainer_node --bags BAG --output /tmp/keep_phi.safetensors --epochs 100 \
         --checkpoint results/keep/runs/ppo+mpr-nors/seed_0/checkpoint.safetensors
 
 Online:
@@ -31,6 +45,10 @@ Online:
 Subscribes (relative names, remappable): observation, joint_action (Float64MultiArray, STEP_QOS), episode
 (DiagnosticStatus, EVENT_QOS). Publishes: checkpoint (std_msgs/String, LATCHED_QOS: reliable,
 transient_local, depth 1) with the absolute path of each new checkpoint; diagnostics (1 Hz counters).
+
+Given no ``env`` parameter, the trainer takes the env from its starting checkpoint's spec, or else from the
+bridge's latched ``env_spec`` topic (messages before it are counted as ``rejected_no_spec`` and dropped; an
+env_spec of another env later is rejected and logged naming both).
 
 Every ``refit_every`` complete episodes it calls ``mpr_ros.fit.fit`` (the routine the offline trainer uses)
 on the buffered episodes in a worker thread, so the subscriptions keep draining while phi trains, and writes
