@@ -21,7 +21,7 @@
 /**/encoder_node:
   ros__parameters:
     executor: events         # 'events' (rclpy's EventsExecutor) or 'single' (SingleThreadedExecutor)
-    env: push                # push, keep or football: as the bridge's
+    env: ""                  # optional check against the checkpoint's spec; empty = the spec alone decides
     checkpoint: ""           # empty = the shipped mpr_ros/data/push_mpr_nors.safetensors
     novelty_threshold: 0.0   # 0 = the checkpoint's largest d2 between training opponents
 /**/agent_node:

@@ -17,8 +17,7 @@ Checkpoint reload: a new checkpoint is loaded and validated as soon as it is ann
 for another env is rejected there and the old one stays), and it is switched in at the next episode_start
 (at once when no episode is running), so one episode is encoded by one phi from start to end and no
 observation is dropped or processed twice. A checkpoint of another spec (labels, spaces) is rejected
-naming both. ``observations_processed`` and ``checkpoint_loads`` in diagnostics
-count it.
+naming both. ``observations_processed`` and ``checkpoint_loads`` in diagnostics count it.
 """
 from __future__ import annotations
 

@@ -106,8 +106,8 @@ class SimulatorBridge(CountedNode):
         self.action_sub = self.create_subscription(Float64MultiArray, "action", self.on_action, EVENT_QOS)
         # latched, so that a recorder writes it into the bag and a listener joining late still learns it
         self.spec_pub = self.create_publisher(String, "env_spec", LATCHED_QOS)
-        self.spec = spec_dict(self.sim.spec, [o.label for o in self.sim.opponents])
-        self.spec_pub.publish(env_spec_message(self.spec))
+        spec = spec_dict(self.sim.spec, [o.label for o in self.sim.opponents])
+        self.spec_pub.publish(env_spec_message(spec))
 
         self.current: tuple[int, int] | None = None
         self.awaiting = False
