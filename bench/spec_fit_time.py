@@ -3,9 +3,9 @@ checkout (default: the ``main`` branch, exported with ``git archive`` into a tem
 
 Each run is the whole command ``python -m mpr_ros.nodes.trainer_node --bags bags/push_sampling --output OUT
 --epochs E`` (default start: the shipped checkpoint; this checkout reads the env from the bag's spec, the
-peer from its ``--env push`` default), A and B in turn, A B A B ..., with the same interpreter and the same
-bag. Figures: whole-process wall seconds and the fit's own seconds (``fit_s`` of the report JSON), medians,
-and the ratio A/B pair by pair (its median). Goal: <= 1.2.
+peer from its ``--env push`` default), A and B in turn, pairs ordered A B, B A, A B, ..., with the same
+interpreter and the same bag. Figures: whole-process wall seconds and the fit's own seconds (``fit_s`` of
+the report JSON), medians, and the ratio A/B pair by pair (its median). Goal: <= 1.2.
 
 Usage: python bench/spec_fit_time.py [--peer-ref main | --peer DIR] [--runs 5] [--epochs 20]
            [--out results/bench_spec_fit_time.csv]
@@ -64,11 +64,16 @@ def main(argv=None) -> int:
         walls = {"this": [], "peer": []}
         fits = {"this": [], "peer": []}
         for i in range(args.runs + 1):
-            for name, checkout in (("this", REPO), ("peer", peer)):
+            # A B, then B A: a machine that speeds up or slows down within a pair favours neither
+            order = (("this", REPO), ("peer", peer))
+            for name, checkout in order if i % 2 else order[::-1]:
                 wall, fit_s = run_once(checkout, tmp / f"{name}_{i}.safetensors", args.epochs)
                 if i:  # the first pair warms the file cache and the interpreter's bytecode
                     walls[name].append(wall)
                     fits[name].append(fit_s)
+            if i:
+                print(f"  pair {i}: wall {walls['this'][-1]:.2f} / {walls['peer'][-1]:.2f} s, fit "
+                      f"{fits['this'][-1]:.2f} / {fits['peer'][-1]:.2f} s", flush=True)
     wall_ratio = np.median(np.asarray(walls["this"]) / np.asarray(walls["peer"]))
     fit_ratio = np.median(np.asarray(fits["this"]) / np.asarray(fits["peer"]))
     peer_name = str(args.peer) if args.peer else args.peer_ref
