@@ -93,7 +93,7 @@ def measure_spec(T: int, repeats: int, seed: int, rounds: int = 10) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         spec_enc, spec = load_encoder(spec_only_checkpoint(Path(tmp) / "robot_push.safetensors"))
     learner, metadata = load_learner(SHIPPED_CHECKPOINT, "push")
-    push_enc = EpisodeEncoder(learner.phi, metadata)
+    push_enc = EpisodeEncoder(learner, metadata)
     rng = np.random.default_rng(seed)
     history = rng.normal(size=(T, OBS_DIM))
     setups = {}

@@ -158,9 +158,13 @@ class Reading:
 
 
 class EpisodeEncoder:
-    """phi, one step per observation, with the recurrent state of the current episode."""
+    """phi, one step per observation, with the recurrent state of the current episode.
 
-    def __init__(self, phi: Phi | PhiGRU | None, metadata: dict, novelty_threshold: float | None = None):
+    ``source``: a phi (a representation-only checkpoint's, load_encoder) or a learner, whose phi it runs."""
+
+    def __init__(self, source: Phi | PhiGRU | DQN | PPO | None, metadata: dict,
+                 novelty_threshold: float | None = None):
+        phi = source.phi if isinstance(source, (DQN, PPO)) else source
         if phi is None:
             raise CheckpointError(f"method {metadata.get('method')!r} has no phi: nothing to encode")
         self.phi = phi
@@ -212,7 +216,7 @@ def readings_in_process(learner: DQN | PPO, metadata: dict, sim: Simulation, epi
     """(each episode's opponent label, its {step: Reading}) for ``episodes`` episodes in ``sim``: the
     encoder_node's nearest_opponent stream, computed as evaluate_in_process plays (the graph publishes
     the same)."""
-    encoder = EpisodeEncoder(learner.phi, metadata, novelty_threshold)
+    encoder = EpisodeEncoder(learner, metadata, novelty_threshold)
     opponents: list[str] = []
     readings: list[dict[int, Reading]] = []
 

@@ -9,6 +9,13 @@ then found by ``env_spec(name)`` like the three:
     from mpr_ros.envs import EnvDescription, register, env_spec
     register(dataclasses.replace(env_spec("push"), name="my_push"))
 
+A description's contract also travels as data, its spec: ``spec_dict(description, opponents)`` is a
+JSON-able dict (version, name, obs_labels, the two action spaces, episode_length, learner, the run's opponent
+labels) that bags (the bridge's latched env_spec topic) and checkpoints (metadata 'spec') carry;
+``check_spec`` validates one strictly (SpecError naming the field); ``description_from_spec`` builds an
+EnvDescription from it with no env code (no simulator, no study; d2 by action type); ``resolve_spec``
+prefers the registered description of the same identity (``spec_identity``).
+
 This module imports nothing of mpr_ros beyond itself, so every module may import it (the env modules, the
 shooter pool and the study among them); the built-in descriptions are loaded on the first lookup.
 """
