@@ -23,8 +23,8 @@ from mpr_ros.simulation import Simulation, env_spec, evaluate_in_process
 SHIPPED_CHECKPOINT: Path = env_spec("push").shipped_checkpoint
 """The small checkpoint the package ships (mpr_ros/data/README.md says how it was made)."""
 REQUIRED_METADATA = ("env", "method", "obs_labels", "opponents")
-REPRESENTATION_ONLY = ("representation-only checkpoint: no policy; agent_node needs a full checkpoint (phi "
-                       "and the learner's policy weights), encoder_node reads this one")
+REPRESENTATION_ONLY = ("representation-only checkpoint: no policy; use agent_node's policy parameter or a "
+                       "full checkpoint (phi and the learner's policy weights); encoder_node reads this one")
 
 
 def learner_metadata(spec) -> tuple[str, ...]:

@@ -18,7 +18,8 @@ from msg_bridge.qos import LATCHED_QOS, STEP_QOS
 from mpr_ros.checkpoint import CheckpointError, load_checkpoint
 from mpr_ros.distance import kl_d2_matrix, sw_d2_matrix
 from mpr_ros.envs import (Box, Discrete, EnvDescription, SpecError, check_spec, checkpoint_spec,
-                          description_from_spec, env_names, env_spec, resolve_spec, spec_dict, spec_identity)
+                          describe_spec, description_from_spec, env_names, env_spec, resolve_spec, spec_dict,
+                          spec_identity)
 from mpr_ros.fit import Episode, FitConfig
 from mpr_ros.nodes.trainer_node import bag_specs, fit_from_bags, offline_main
 from mpr_ros.policy import REPRESENTATION_ONLY, SHIPPED_CHECKPOINT, load_encoder, load_learner
@@ -100,6 +101,19 @@ def test_builtin_specs_round_trip_exactly(name):
     assert resolve_spec(spec) is description  # a registered env of the same identity: its own description
 
 
+@pytest.mark.parametrize("kwargs", ["{}", '{"continuous_actions": true}'])
+def test_a_pettingzoo_description_built_at_run_time_round_trips(kwargs):
+    from mpr_ros.envs.parallel import ParallelSetup, describe_parallel
+
+    description = describe_parallel(ParallelSetup("mpe2.simple_tag_v3:parallel_env", "agent_0", "adversary_0",
+                                                  kwargs))
+    spec = json.loads(json.dumps(spec_dict(description)))
+    rebuilt = description_from_spec(spec)
+    assert spec_dict(rebuilt) == spec and rebuilt.d2 is description.d2
+    assert rebuilt.action_space == description.action_space
+    assert rebuilt.opponent_action_space == description.opponent_action_space
+
+
 def test_a_hand_made_spec_round_trips_and_gets_the_d2_of_its_action_type():
     assert "beacon" not in env_names()
     beacon = description_from_spec(BEACON)
@@ -108,15 +122,19 @@ def test_a_hand_made_spec_round_trips_and_gets_the_d2_of_its_action_type():
     assert beacon.joint_action_labels == ("ego_action", "opponent_action")
     assert beacon.parse_opponents("train") == ("calm", "pusher", "wild")
     assert resolve_spec(BEACON).simulator is None
-    # continuous actions, bounds given per label: a list of equal numbers is the Box's one bound
+    # continuous actions, bounds one per label or one for all, kept as given
     arm = {**BEACON, "name": "arm", "learner": "ppo", "episode_length": None, "opponents": [],
-           "action_space": {"kind": "box", "labels": ["torque"], "low": [-1.5], "high": [1.5]},
+           "action_space": {"kind": "box", "labels": ["torque", "grip"], "low": [-1.5, 0], "high": [1.5, 1]},
            "opponent_action_space": {"kind": "box", "labels": ["fx", "fy"], "low": -3, "high": 3}}
     rebuilt = description_from_spec(json.loads(json.dumps(arm)))
-    assert rebuilt.action_space == Box(("torque",), -1.5, 1.5) and rebuilt.d2 is sw_d2_matrix
-    assert rebuilt.joint_action_labels == ("ego_torque", "opponent_fx", "opponent_fy")
-    assert spec_dict(rebuilt)["action_space"] == {"kind": "box", "labels": ["torque"], "low": -1.5,
-                                                  "high": 1.5}
+    assert rebuilt.action_space == Box(("torque", "grip"), (-1.5, 0.0), (1.5, 1.0))
+    assert rebuilt.d2 is sw_d2_matrix
+    assert rebuilt.opponent_action_space == Box(("fx", "fy"), -3.0, 3.0)
+    assert rebuilt.joint_action_labels == ("ego_torque", "ego_grip", "opponent_fx", "opponent_fy")
+    assert spec_dict(rebuilt) == {**arm, "action_space": {**arm["action_space"], "low": [-1.5, 0.0]},
+                                  "opponent_action_space": {**arm["opponent_action_space"], "low": -3.0,
+                                                            "high": 3.0}}
+    assert "Box(torque, grip in [-1.5, 1.5] x [0, 1])" in describe_spec(arm)
     # any EnvDescription, built at run time (as a PettingZoo env's is), goes through the same functions
     made = dataclasses.replace(env_spec("keep"), name="keep_at_run_time")
     assert description_from_spec(spec_dict(made)).opponent_action_space == made.opponent_action_space
@@ -166,7 +184,7 @@ def test_malformed_specs_are_refused_naming_the_field(path, value, message):
 
 @pytest.mark.parametrize("space, message", [
     ({"kind": "box", "labels": ["f"], "low": 1.0, "high": -1.0}, "low < high"),
-    ({"kind": "box", "labels": ["f", "g"], "low": [-1, -2], "high": 1}, "per-dimension bounds are not"),
+    ({"kind": "box", "labels": ["f", "g"], "low": [-1, 2], "high": 1}, "low < high for every label"),
     ({"kind": "box", "labels": ["f"], "low": [-1, -2], "high": 1}, "a list of 1 finite numbers"),
     ({"kind": "box", "labels": ["f"], "low": float("nan"), "high": 1}, "low must be a finite number"),
     ({"kind": "box", "labels": [], "low": -1, "high": 1}, "labels must be a list"),

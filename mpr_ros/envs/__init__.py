@@ -282,7 +282,13 @@ class SpecError(ValueError):
 def _space_dict(space: Discrete | Box) -> dict:
     if space.discrete:
         return {"kind": "discrete", "n": int(space.n), "names": list(space.names)}
-    return {"kind": "box", "labels": list(space.labels), "low": float(space.low), "high": float(space.high)}
+    return {"kind": "box", "labels": list(space.labels), "low": _bound_data(space.low),
+            "high": _bound_data(space.high)}
+
+
+def _bound_data(bound) -> float | list[float]:
+    """A Box bound as JSON: one number, or one per label (as the Box holds it)."""
+    return [float(b) for b in bound] if isinstance(bound, (tuple, list)) else float(bound)
 
 
 def spec_dict(description: EnvDescription, opponents: Sequence[str] | None = None) -> dict:
@@ -306,7 +312,8 @@ def spec_identity(spec: Mapping) -> dict:
 def _space_text(space: Mapping) -> str:
     if space["kind"] == "discrete":
         return f"Discrete({space['n']})"
-    return f"Box({', '.join(space['labels'])} in [{space['low']:g}, {space['high']:g}])"
+    box = Box(tuple(space["labels"]), *_bounds(space))
+    return f"Box({', '.join(box.labels)} in {box.bounds_text()})"
 
 
 def describe_spec(spec: Mapping) -> str:
@@ -343,16 +350,18 @@ def _labels(value, field_name: str, allow_empty: bool = False) -> tuple[str, ...
     return tuple(value)
 
 
-def _bound(value, field_name: str, size: int) -> float:
-    """A Box bound: a number, or a list of one number per label (equal: Box holds one bound per side)."""
+def _bound(value, field_name: str, size: int) -> float | tuple[float, ...]:
+    """A Box bound: a number (every label's), or a list of one number per label."""
     if _is_number(value):
         return float(value)
     if isinstance(value, (list, tuple)) and len(value) == size and all(map(_is_number, value)):
-        if len(set(map(float, value))) != 1:
-            raise _fail(field_name, "one bound for every label (a number, or a list of equal numbers: "
-                                    "per-dimension bounds are not supported by Box)", value)
-        return float(value[0])
-    raise _fail(field_name, f"a finite number or a list of {size} finite numbers", value)
+        return tuple(float(v) for v in value)
+    raise _fail(field_name, f"a finite number or a list of {size} finite numbers (one per label)", value)
+
+
+def _bounds(space: Mapping) -> tuple:
+    return (tuple(space["low"]) if isinstance(space["low"], list) else space["low"],
+            tuple(space["high"]) if isinstance(space["high"], list) else space["high"])
 
 
 def _space(value, field_name: str) -> Discrete | Box:
@@ -372,9 +381,12 @@ def _space(value, field_name: str) -> Discrete | Box:
     labels = _labels(value["labels"], f"{field_name}.labels")
     low = _bound(value["low"], f"{field_name}.low", len(labels))
     high = _bound(value["high"], f"{field_name}.high", len(labels))
-    if not low < high:
-        raise _fail(f"{field_name}.low/high", "low < high", [low, high])
-    return Box(labels, low, high)
+    box = Box(labels, low, high)
+    lows, highs = box.bounds()
+    if not np.all(lows < highs):
+        raise _fail(f"{field_name}.low/high", "low < high for every label",
+                    [_bound_data(low), _bound_data(high)])
+    return box
 
 
 def _exact_keys(value: Mapping, keys: set, where: str) -> None:
