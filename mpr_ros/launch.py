@@ -200,7 +200,9 @@ def recorder_waits_for(args) -> list[str]:
 
 
 def node_params(args, name: str, checkpoint: str) -> list[str]:
-    p = {"env": args.env}
+    # encoder_node reads the env from its checkpoint's spec; its env is the check, by the registered name
+    # (a PettingZoo env's, not 'pettingzoo')
+    p = {"env": getattr(args, "env_name", args.env) if name == "encoder_node" else args.env}
     if args.env == PETTINGZOO and name in ("simulator_bridge", "agent_node", COMPOSED):
         # quoted: rcl reads a -p value as YAML, and a JSON object would be a mapping, not a string
         kwargs = "'" + args.env_kwargs.replace("'", "''") + "'" if args.env_kwargs else ""
