@@ -245,13 +245,16 @@ def group_by_label(episodes: Sequence[Episode]) -> dict[str, list[int]]:
 
 
 def sample_scale(spec) -> np.ndarray:
-    """Per-dimension scale of the (a, a_o) samples of a continuous env: each agent's action bound (the Box's
-    largest |bound|), repeated over its values (Keep: the keeper's max_force, the puller's
-    MAX_OPPONENT_FORCE; study_keep.sample_scale)."""
+    """Per-dimension scale of the (a, a_o) samples of a continuous env: the largest |bound| of each value of
+    each agent's Box, one per label (Keep: the keeper's max_force, the puller's MAX_OPPONENT_FORCE;
+    study_keep.sample_scale); a discrete agent's action values are not scaled."""
     out = []
     for space in (spec.action_space, spec.opponent_action_space):
-        bound = max(abs(float(space.low)), abs(float(space.high)))
-        out += [bound] * space.size
+        if space.discrete:
+            out += [1.0] * space.size
+            continue
+        low, high = space.bounds()
+        out += np.maximum(np.abs(low), np.abs(high)).tolist()
     return np.asarray(out, dtype=np.float64)
 
 
