@@ -203,6 +203,8 @@ def node_params(args, name: str, checkpoint: str) -> list[str]:
     # encoder_node reads the env from its checkpoint's spec; its env is the check, by the registered name
     # (a PettingZoo env's, not 'pettingzoo')
     p = {"env": getattr(args, "env_name", args.env) if name == "encoder_node" else args.env}
+    if name == "trainer_node" and args.env == PETTINGZOO:
+        p["env"] = ""  # not registered in the trainer's process: the spec comes from its checkpoint or env_spec
     if args.env == PETTINGZOO and name in ("simulator_bridge", "agent_node", COMPOSED):
         # quoted: rcl reads a -p value as YAML, and a JSON object would be a mapping, not a string
         kwargs = "'" + args.env_kwargs.replace("'", "''") + "'" if args.env_kwargs else ""
@@ -319,9 +321,6 @@ def main(argv: list[str] | None = None) -> int:
                 episode_length=args.episode_length)).name
         except ValueError as e:
             parser.error(f"--env pettingzoo: {e}")
-        if args.train:
-            parser.error("--train with --env pettingzoo: trainer_node does not build PettingZoo envs; record "
-                         "bags (--record BAG) and fit phi from them")
     description = env_spec(args.env_name)
     if args.train and description.trainer_refusal:
         parser.error(description.trainer_refusal)
@@ -351,8 +350,8 @@ def main(argv: list[str] | None = None) -> int:
         checkpoint = str(Path(checkpoint).absolute())
         if not Path(checkpoint).is_file():
             parser.error(f"checkpoint {checkpoint} does not exist")
-    elif args.train:
-        checkpoint = str(PACKAGE_DIR / "data" / "push_mpr_nors.safetensors")
+    elif args.train and description.shipped_checkpoint is not None:
+        checkpoint = str(description.shipped_checkpoint)
     record = Path(args.record)
     if args.record and record.exists() and (not record.is_dir() or any(record.iterdir())):
         parser.error(f"--record {args.record} already exists and is not empty; a bag is never written over")

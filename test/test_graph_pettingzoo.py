@@ -15,12 +15,14 @@ from std_msgs.msg import Float64MultiArray
 from msg_bridge.contract import step_labels, unpack_step
 from msg_bridge.qos import STEP_QOS
 from mpr_ros.envs import tag_opponents as tag
+from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs.parallel import ParallelSetup, make_policy, register_parallel
+from mpr_ros.policy import load_encoder
 from mpr_ros.simulation import Simulation
 from test_graph import FAST, REPO, Listener, _env, _node, _stop
 from test_launch import launcher_env
 
-DOMAIN = 155  # 155..157: this module's graphs (test_graph draws 61..94, the recorder 1..60)
+DOMAIN = 155  # 155..158: this module's graphs (test_graph draws 61..94, the recorder 1..60)
 TAG = "mpe2.simple_tag_v3:parallel_env"
 OPPONENTS = ",".join(tag.TRAIN + (tag.HELD_OUT,))
 EPISODES = 4
@@ -172,3 +174,27 @@ def test_mpr_graph_runs_a_pettingzoo_env_with_a_scripted_ego(tmp_path):
     _, reference = in_process(kwargs, 5, tag.OTHERS, "tag_launch")
     assert [(label, float(ret)) for _, label, ret in lines] == [
         (label, round(ret, 3)) for label, _, ret in reference[:2]]  # the monitor prints 3 decimals
+
+
+def test_mpr_graph_trains_phi_online_on_a_pettingzoo_env(tmp_path):
+    """mpr_graph --env pettingzoo --train: trainer_node, started with no env and no checkpoint, takes the
+    spec from the bridge's env_spec topic and refits a fresh phi on the live episodes; the outputs are
+    representation-only checkpoints of simple_tag_v3 that encoder_node's loader takes with no env code."""
+    out_path = tmp_path / "phi.safetensors"
+    cmd = [sys.executable, "-m", "mpr_ros.launch", "--env", "pettingzoo", "--factory", TAG,
+           "--ego", "agent_0", "--opponent", "adversary_0", "--opponents", OPPONENTS, "--others", tag.OTHERS,
+           "--policy", "mpr_ros.envs.tag_opponents:FleeEgo", "--episodes", "12", "--seed", "2",
+           "--train", "--refit-every", "8", "--epochs", "2", "--train-output", str(out_path),
+           "--ns", "/tag_train"]
+    out = subprocess.run(cmd, cwd=tmp_path, env=launcher_env(DOMAIN + 3), capture_output=True, text=True,
+                         timeout=240)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "env spec from the env_spec topic: 'simple_tag_v3'" in out.stdout, out.stdout
+    written = tmp_path / "phi_1.safetensors"
+    assert written.is_file(), out.stdout
+    _, metadata = load_checkpoint(written)
+    assert metadata["representation_only"] is True
+    assert metadata["spec"]["name"] == "simple_tag_v3"
+    assert set(metadata["opponents"]) <= {path.split(":")[1] for path in OPPONENTS.split(",")}
+    encoder, spec = load_encoder(written)
+    assert spec["name"] == "simple_tag_v3" and encoder.embedding_dim == len(metadata["reference_representations"][0])
