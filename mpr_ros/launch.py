@@ -204,7 +204,8 @@ def node_params(args, name: str, checkpoint: str) -> list[str]:
     # (a PettingZoo env's, not 'pettingzoo')
     p = {"env": getattr(args, "env_name", args.env) if name == "encoder_node" else args.env}
     if name == "trainer_node" and args.env == PETTINGZOO:
-        p["env"] = ""  # not registered in the trainer's process: the spec comes from its checkpoint or env_spec
+        # not registered in the trainer's process: the spec comes from its checkpoint or env_spec
+        p["env"] = ""
     if args.env == PETTINGZOO and name in ("simulator_bridge", "agent_node", COMPOSED):
         # quoted: rcl reads a -p value as YAML, and a JSON object would be a mapping, not a string
         kwargs = "'" + args.env_kwargs.replace("'", "''") + "'" if args.env_kwargs else ""

@@ -197,4 +197,5 @@ def test_mpr_graph_trains_phi_online_on_a_pettingzoo_env(tmp_path):
     assert metadata["spec"]["name"] == "simple_tag_v3"
     assert set(metadata["opponents"]) <= {path.split(":")[1] for path in OPPONENTS.split(",")}
     encoder, spec = load_encoder(written)
-    assert spec["name"] == "simple_tag_v3" and encoder.embedding_dim == len(metadata["reference_representations"][0])
+    assert spec["name"] == "simple_tag_v3"
+    assert encoder.embedding_dim == len(metadata["reference_representations"][0])
