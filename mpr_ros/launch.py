@@ -323,8 +323,6 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as e:
             parser.error(f"--env pettingzoo: {e}")
     description = env_spec(args.env_name)
-    if args.train and description.trainer_refusal:
-        parser.error(description.trainer_refusal)
     if args.compose and not runs_encoder(args):
         parser.error("--compose needs an encoder, and --policy without --checkpoint runs none")
     if description.shipped_checkpoint is None and not args.checkpoint and not args.policy:

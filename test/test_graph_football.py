@@ -18,6 +18,7 @@ from football_helpers import HIDE_GFOOTBALL, damaged_pool, make_ego_checkpoint, 
 from msg_bridge.contract import pack_step
 from msg_bridge.qos import EVENT_QOS, STEP_QOS
 from mpr_ros import launch
+from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs import football
 from mpr_ros.policy import load_learner
 from mpr_ros.simulation import Simulation, evaluate_in_process
@@ -27,7 +28,7 @@ from test_launch import gone, launcher_env, started_pids
 pytestmark = [pytest.mark.football, needs_gfootball]
 EPISODES = 3
 SEED = 5
-DOMAIN = 83  # 83..85: this module's graphs (the other graph tests draw theirs from 61..94 by pid)
+DOMAIN = 83  # 83..86: this module's graphs (the other graph tests draw theirs from 61..94 by pid)
 LENGTH = football.FootballConfig().episode_steps
 
 
@@ -164,7 +165,6 @@ def test_launcher_refuses_what_football_cannot_do(setup, tmp_path, capsys, monke
         return capsys.readouterr().err
 
     fb = ["--env", "football", "--checkpoint", str(ckpt)]
-    assert "--train is for Push and Keep only" in refused(*fb, "--train")
     assert "--env football needs --checkpoint" in refused("--env", "football")
     assert "--pool is the football shooter pool" in refused("--pool", str(pool))
     assert "is not a folder" in refused(*fb, "--pool", str(tmp_path / "missing"))
@@ -192,3 +192,25 @@ def test_mpr_graph_runs_football(setup, tmp_path):
     played = [(int(e), o, float(r)) for e, o, r, _ in episodes]
     assert played == list(zip(range(2), opponents, reference)), out
     assert {n for *_, n in episodes} <= {"pi_0", "pi_1", "pi_2", "unknown"}
+
+
+def test_mpr_graph_trains_the_goalkeepers_phi_online(setup, tmp_path):
+    """mpr_graph --env football --train: trainer_node refits the goalkeeper's GRU phi on the live episodes
+    (symmetric KL over 12 x 11 joint-action tables), writes a checkpoint that keeps the policy, and the
+    encoder switches to it at an episode start."""
+    pool, ckpt = setup[0], setup[1]
+    proc = subprocess.run([sys.executable, "-m", "mpr_ros.launch", "--env", "football",
+                           "--checkpoint", str(ckpt), "--pool", str(pool), "--opponents", "test",
+                           "--seed", str(SEED), "--episodes", "7", "--train", "--refit-every", "4",
+                           "--epochs", "2", "--train-output", str(tmp_path / "phi.safetensors"),
+                           "--ns", "/football_train"],
+                          cwd=tmp_path, env=launcher_env(DOMAIN + 3), capture_output=True, text=True,
+                          timeout=300)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    assert re.search(r"refit 1: 4 episodes .* wrote \S+phi_1\.safetensors", out), out
+    assert "now encoding with" in out and "phi_1.safetensors" in out, out
+    _, metadata = load_checkpoint(tmp_path / "phi_1.safetensors")
+    assert metadata["spec"]["name"] == "football" and not metadata.get("representation_only")
+    learner, _ = load_learner(tmp_path / "phi_1.safetensors", "football")  # agent_node can act on it
+    assert learner.phi is not None

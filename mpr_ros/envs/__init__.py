@@ -150,8 +150,6 @@ class EnvDescription:
     result (opponent distances) goes into mds_distances.json."""
     shipped_checkpoint: Any = None
     """The checkpoint the package ships for the env (a Path), or None: the graph then needs --checkpoint."""
-    trainer_refusal: str | None = None
-    """Why the graph's trainer (mpr_graph --train) cannot fit the env; None when it can."""
     takes_pool: bool = False
     """Whether the env's opponents come from a pool folder (Football's shooters)."""
     torch_threads: int | None = None

@@ -256,8 +256,5 @@ FOOTBALL = register(EnvDescription(
     study_presets=FOOTBALL_PRESETS, validate_study=validate_football_study,
     study_opponents_from_args=football_study_opponents, opponent_label=lambda o: f"pi_{int(o)}",
     test_label=_football_test_label, plots=("heatmaps", "mds_keep"),
-    trainer_refusal="--train is for Push and Keep only: online training of Football's PPO goalkeeper "
-                    "(GRU phi, 12 x 11 joint-action tables) has not been run in the graph yet; trainer_node "
-                    "--bags fits it offline from recorded bags",
     takes_pool=True, torch_threads=1, ego_role="goalkeeper",
     require_installed=football._require_gfootball))
