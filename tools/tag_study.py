@@ -156,6 +156,48 @@ def bag_figures(train_bag: Path, held_bag: Path) -> dict:
     return out
 
 
+def _direction_index(actions: np.ndarray) -> np.ndarray:
+    """mpe2's continuous actions [none, -x, +x, -y, +y] as the discrete action of the same direction (the
+    axis of the larger component of u = (a2 - a1, a4 - a3), as tag_opponents.action does; 0 for no move)."""
+    u = np.stack([actions[:, 2] - actions[:, 1], actions[:, 4] - actions[:, 3]], axis=1)
+    axis = np.abs(u).argmax(axis=1)
+    positive = np.take_along_axis(u, axis[:, None], axis=1)[:, 0] > 0
+    return np.where(np.abs(u).max(axis=1) < 1e-6, 0, 1 + 2 * axis + positive)
+
+
+def d2_probe(run_dir: Path) -> dict:
+    """For a continuous run's bags: d2 between all five opponents by the spec's estimator (sliced
+    Wasserstein over the pooled (a, a_o) samples), by the same on the opponent's actions alone, and by
+    symmetric KL over joint-action tables of the same actions turned into mpe2's discrete directions."""
+    from msg_bridge.bag import load_episodes
+    from mpr_ros.distance import joint_action_table, kl_d2_matrix, random_projections, sw_d2_matrix
+    from mpr_ros.envs import Box, resolve_spec
+    from mpr_ros.fit import FitConfig, action_sizes, sample_scale
+    from mpr_ros.nodes.trainer_node import bag_specs, choose_spec
+
+    bags = [run_dir / "train_bag", run_dir / "held_bag"]
+    spec = resolve_spec(choose_spec(bag_specs(bags)[0], None)[0].spec)
+    if not isinstance(spec.action_space, Box):
+        raise ValueError(f"{run_dir} is not a continuous run (ego {spec.action_space})")
+    episodes = load_episodes(bags, env=spec.name, obs_labels=spec.obs_labels,
+                             joint_action_labels=spec.joint_action_labels,
+                             action_sizes=action_sizes(spec)).episodes
+    n = action_sizes(spec)[0]
+    samples = [np.concatenate([np.concatenate([e.actions, e.opponent_actions], axis=1) for e in episodes
+                               if e.label == label]) for label in LABELS]
+    config = FitConfig()
+    rng = np.random.default_rng(config.seed)
+    joint = sw_d2_matrix(samples, random_projections(samples[0].shape[1], config.num_projections, rng),
+                         sample_scale(spec))
+    opponent = sw_d2_matrix([x[:, n:] for x in samples],
+                            random_projections(samples[0].shape[1] - n, config.num_projections, rng))
+    tables = np.stack([joint_action_table(_direction_index(x[:, :n]), _direction_index(x[:, n:]),
+                                          tag.NUM_ACTIONS, tag.NUM_ACTIONS) for x in samples])
+    kl = kl_d2_matrix(tables, config.pseudo_count)
+    matrices = {"sw_joint": joint, "sw_opponent": opponent, "kl_directions": kl}
+    return {"labels": list(LABELS), **{name: np.round(m, 4).tolist() for name, m in matrices.items()}}
+
+
 def one_run(kind: str, seed: int, cfg: dict, work: Path, domain: int) -> dict:
     t0 = time.monotonic()
     run_dir = work / f"{kind}_seed{seed}"
@@ -325,7 +367,12 @@ def main(argv=None) -> int:
     ap.add_argument("--domain", type=int, default=220, help="ROS_DOMAIN_ID of the graphs (default 220)")
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds per command")
     ap.add_argument("--summary-only", action="store_true")
+    ap.add_argument("--d2-probe", type=Path, metavar="RUN_DIR",
+                    help="print d2_probe of a continuous run's bags (--work/continuous_seedN) and exit")
     args = ap.parse_args(argv)
+    if args.d2_probe:
+        print(json.dumps(d2_probe(args.d2_probe)))
+        return 0
     args.out.mkdir(parents=True, exist_ok=True)
     if args.summary_only:
         summarize(args.out)
