@@ -168,7 +168,8 @@ def _direction_index(actions: np.ndarray) -> np.ndarray:
 def d2_probe(run_dir: Path) -> dict:
     """For a continuous run's bags: d2 between all five opponents by the spec's estimator (sliced
     Wasserstein over the pooled (a, a_o) samples), by the same on the opponent's actions alone, and by
-    symmetric KL over joint-action tables of the same actions turned into mpe2's discrete directions."""
+    symmetric KL over joint-action tables of the same actions turned into mpe2's discrete directions; and
+    the spec's estimator between the two halves of each opponent's own episodes (its noise floor)."""
     from msg_bridge.bag import load_episodes
     from mpr_ros.distance import joint_action_table, kl_d2_matrix, random_projections, sw_d2_matrix
     from mpr_ros.envs import Box, resolve_spec
@@ -194,8 +195,17 @@ def d2_probe(run_dir: Path) -> dict:
     tables = np.stack([joint_action_table(_direction_index(x[:, :n]), _direction_index(x[:, n:]),
                                           tag.NUM_ACTIONS, tag.NUM_ACTIONS) for x in samples])
     kl = kl_d2_matrix(tables, config.pseudo_count)
+    # the estimator's noise floor: each opponent's episodes against themselves, first half against second
+    halves = []
+    for label in LABELS:
+        mine = [np.concatenate([e.actions, e.opponent_actions], axis=1) for e in episodes if e.label == label]
+        half = len(mine) // 2
+        halves.append(float(sw_d2_matrix([np.concatenate(mine[:half]), np.concatenate(mine[half:])],
+                                         random_projections(samples[0].shape[1], config.num_projections, rng),
+                                         sample_scale(spec))[0, 1]))
     matrices = {"sw_joint": joint, "sw_opponent": opponent, "kl_directions": kl}
-    return {"labels": list(LABELS), **{name: np.round(m, 4).tolist() for name, m in matrices.items()}}
+    return {"labels": list(LABELS), **{name: np.round(m, 4).tolist() for name, m in matrices.items()},
+            "sw_joint_half_vs_half": [round(x, 4) for x in halves]}
 
 
 def one_run(kind: str, seed: int, cfg: dict, work: Path, domain: int) -> dict:
