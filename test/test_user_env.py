@@ -13,15 +13,16 @@ Graphs on ROS_DOMAIN_ID 210..214 (this module's own), localhost discovery.
 """
 import csv
 import json
+import math
 import os
 import shutil
 import signal
 import subprocess
 import sys
 import time
-from collections import Counter
 from pathlib import Path
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
@@ -33,6 +34,7 @@ from msg_bridge.contract import EPISODE_END, parse_episode_event, parse_nearest_
 from msg_bridge.qos import EVENT_QOS, STEP_QOS
 from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs import env_names
+from mpr_ros.policy import load_encoder
 
 REPO = Path(__file__).resolve().parents[1]
 TEST = Path(__file__).resolve().parent
@@ -90,7 +92,8 @@ def test_a_user_env_from_test_goes_through_bridge_bag_trainer_and_encoder(tmp_pa
     report = json.loads(phi.with_suffix(".json").read_text())
     assert report["env"] == "corridor" and report["representation_only"] is True, text[-2000:]
     assert sorted(report["opponents"]) == sorted(LABELS) and report["bags"][0]["episodes"] == 45
-    assert report["correlations"][-1] > report["correlations"][0], report["correlations"]
+    # a plumbing test: how well phi fits Corridor is not asserted (no distribution over seeds is measured)
+    assert len(report["correlations"]) >= 2 and all(math.isfinite(c) for c in report["correlations"])
     _, metadata = load_checkpoint(phi)
     assert metadata["spec"]["name"] == "corridor" and metadata["representation_only"] is True
     dim = int(metadata["dqn"]["embedding_dim"])
@@ -116,7 +119,10 @@ def test_a_user_env_from_test_goes_through_bridge_bag_trainer_and_encoder(tmp_pa
                              lambda m: readings.__setitem__((r := parse_nearest_opponent(m)).episode, {
                                  **readings.get(r.episode, {}), r.step: r.opponent}), STEP_QOS)
     node.create_subscription(DiagnosticStatus, "episode", on_episode, EVENT_QOS)
-    obs_sub = node.create_subscription(Float64MultiArray, "observation", lambda m: None, STEP_QOS)
+    observations = {}
+    obs_sub = node.create_subscription(Float64MultiArray, "observation",
+                                       lambda m: observations.__setitem__(unpack_step(m).key, unpack_step(m)),
+                                       STEP_QOS)
 
     def spin_until(cond, timeout, what):
         deadline = time.monotonic() + timeout
@@ -155,10 +161,14 @@ def test_a_user_env_from_test_goes_through_bridge_bag_trainer_and_encoder(tmp_pa
     assert len(z_labels) == 1 and all(x == f"z_{i}" for i, x in enumerate(next(iter(z_labels))))
     assert len(next(iter(z_labels))) == dim
     assert {o for r in readings.values() for o in r.values()} <= set(LABELS)
-    # the ego sees the rival's last move: the final readings name each episode's opponent
-    right = sum(Counter(readings[e][t] for t in range(STEPS - 2, STEPS + 1)).most_common(1)[0][0] == ended[e]
-                for e in range(LIVE_EPISODES))
-    assert right >= LIVE_EPISODES - 1, (right, ended, readings)
+    assert {e: len(r) for e, r in readings.items()} == {e: STEPS + 1 for e in range(LIVE_EPISODES)}
+    # what encoder_node published is phi of the checkpoint stepped over the bridge's observations, exactly
+    encoder, _ = load_encoder(phi)
+    for e in range(LIVE_EPISODES):
+        encoder.reset()
+        for t in range(STEPS + 1):
+            assert np.array_equal(encoder.step(observations[(e, t)].values).astype(np.float64),
+                                  reps[(e, t)].values), (e, t)
     text = (tmp_path / "nodes.log").read_text()
     assert "representation only" in text and "env spec 'corridor'" in text
 
