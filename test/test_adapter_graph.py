@@ -2,7 +2,6 @@
 adapter_node -> a listener in this process checks the contract it publishes, and that an input gone silent
 gives no message for that time, a counted drop and an aborted episode; encoder_node, unchanged, encodes
 every observation the adapter publishes."""
-import os
 import signal
 import subprocess
 import sys
@@ -20,6 +19,7 @@ from std_msgs.msg import Float64MultiArray
 from msg_bridge.contract import parse_counters, parse_episode_event, unpack_step
 from msg_bridge.qos import DIAGNOSTICS_QOS, EVENT_QOS, STEP_QOS
 from mpr_ros.envs.push import EGO_OBS_LABELS
+from test_graph import _env as graph_env
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tools"))
@@ -30,11 +30,7 @@ RATE_HZ = 10  # Push's dt; a message may come up to 0.9 periods late (push_robot
 
 
 def _env():
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(DOMAIN), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONPATH=os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]).rstrip(os.pathsep))
-    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    return env
+    return graph_env(DOMAIN)
 
 
 def test_typed_topics_through_adapter_node(tmp_path):

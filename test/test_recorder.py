@@ -34,6 +34,7 @@ from mpr_ros.fit import FitConfig
 from mpr_ros.nodes.trainer_node import fit_from_bags
 from mpr_ros.policy import SHIPPED_CHECKPOINT, episode_readouts, load_learner, readings_in_process
 from mpr_ros.simulation import Simulation, evaluate_in_process
+from test_graph import _env as graph_env
 
 REPO = Path(__file__).resolve().parents[1]
 DOMAIN = 1 + (os.getpid() * 7 + 13) % 60  # 1..60; test_graph uses 61..94
@@ -45,11 +46,7 @@ TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
 def _env():
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(DOMAIN), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONPATH=os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]).rstrip(os.pathsep))
-    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    return env
+    return graph_env(DOMAIN)
 
 
 def _popen(args, log):

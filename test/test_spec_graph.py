@@ -29,6 +29,7 @@ from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs import description_from_spec, env_names, spec_identity
 from mpr_ros.fit import FitConfig, fit, write_checkpoint
 from test_spec import BEACON, beacon_episodes
+from test_graph import _env as graph_env, _stop as stop_nodes
 
 REPO = Path(__file__).resolve().parents[1]
 DOMAIN = 170 + os.getpid() % 10  # 170..179: this module's own (test_graph draws from 61..94, recorder 1..60)
@@ -37,11 +38,7 @@ EPISODES = 6
 
 
 def _env():
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(DOMAIN), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONPATH=os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]).rstrip(os.pathsep))
-    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    return env
+    return graph_env(DOMAIN)
 
 
 def _node(name, args, log):
@@ -118,15 +115,7 @@ def test_encoder_node_runs_a_spec_it_knows_only_from_its_checkpoint(tmp_path):
             episode_pub.publish(episode_event("episode_end", e, ep.label, "beacon", t_len, 0.0, t_len))
         spin_until(lambda: announced, 60, "the online trainer's checkpoint")
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_nodes(procs)
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
         log.close()
