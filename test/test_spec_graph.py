@@ -9,9 +9,6 @@ representations, the nearest-opponent readings and the trainer's checkpoint anno
 processes over DDS, on a ROS_DOMAIN_ID of its own (170..179) with localhost discovery.
 """
 import os
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -29,7 +26,7 @@ from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs import description_from_spec, env_names, spec_identity
 from mpr_ros.fit import FitConfig, fit, write_checkpoint
 from test_spec import BEACON, beacon_episodes
-from test_graph import _env as graph_env, _stop as stop_nodes
+from test_graph import _env as graph_env, _node as graph_node, _stop as stop_nodes
 
 REPO = Path(__file__).resolve().parents[1]
 DOMAIN = 170 + os.getpid() % 10  # 170..179: this module's own (test_graph draws from 61..94, recorder 1..60)
@@ -42,10 +39,7 @@ def _env():
 
 
 def _node(name, args, log):
-    return subprocess.Popen([sys.executable, "-m", f"mpr_ros.nodes.{name}", "--ros-args", "-r",
-                             f"__ns:={NS}", *args], cwd=REPO, env=_env(), stdout=log,
-                            stderr=subprocess.STDOUT,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    return graph_node(name, NS, args, DOMAIN, log)
 
 
 def test_encoder_node_runs_a_spec_it_knows_only_from_its_checkpoint(tmp_path):
