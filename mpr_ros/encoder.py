@@ -1,32 +1,19 @@
-"""The encoder phi and the losses that train it (paper, Method and Appendix B).
+"""The encoder phi (paper, Method and Appendix B).
 
 phi reads the ego's own observation history h = (o_0, ..., o_t) and outputs a 32-d policy
 representation of the opponent. It is run step by step while acting (one LSTM step per
 observation) and over whole buffered episodes while training, giving one representation per
-prefix of the history.
-
-Losses, one per method:
-- ``metric_loss`` (MPR): (||phi(h^i) - phi(h^j)||_2 - d2(i, j))^2 over pairs of episodes.
-- ``triplet_loss`` (Grover et al. 2018, the DQN+Triplet / PPO+Triplet baseline).
-- ``action_prediction_loss`` (DPIQN): cross-entropy of the opponent's discrete action predicted
-  from the representation; ``action_regression_loss`` (PPO+ActPred): mean squared error of the
-  opponent's continuous action predicted from it.
+prefix of the history. The losses that train it, and its settings (PhiConfig), are in
+mpr_ros/representation.py.
 
 Two phi architectures, one per learner: ``Phi`` (2-layer LSTM, DQN on Push, Appendix B) and ``PhiGRU``
 (1-layer GRU and a tanh layer, PPO on Keep, Appendix C).
-
-Every loss is applied at every step of the episode, not only after the last observation, because
-the ego acts on the representation of the history so far from the first step on.
 """
 from __future__ import annotations
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
-
-# Keeps the gradient of the L2 distance finite when two representations coincide.
-_NORM_EPS = 1e-8
 
 
 class Phi(nn.Module):
@@ -62,57 +49,6 @@ class Phi(nn.Module):
         return self.action_head(z)
 
 
-def l2_distance(z_i: torch.Tensor, z_j: torch.Tensor) -> torch.Tensor:
-    """||z_i - z_j||_2 over the last dimension."""
-    return torch.sqrt(torch.sum((z_i - z_j) ** 2, dim=-1) + _NORM_EPS)
-
-
-def metric_loss(z_i: torch.Tensor, z_j: torch.Tensor, d2: torch.Tensor) -> torch.Tensor:
-    """MPR loss: mean of (||z_i - z_j||_2 - d2)^2.
-
-    z_i, z_j: (B, T, D) representations of paired episodes; d2: (B,) target distance of each pair,
-    the same at every step of the pair.
-    """
-    if d2.shape != z_i.shape[:1]:
-        raise ValueError(f"d2 must hold one distance per pair, shape {tuple(z_i.shape[:1])}, "
-                         f"got {tuple(d2.shape)}")
-    return torch.mean((l2_distance(z_i, z_j) - d2.unsqueeze(-1)) ** 2)
-
-
-def triplet_loss(anchor: torch.Tensor, positive: torch.Tensor, negative: torch.Tensor,
-                 margin: float = 1.0) -> torch.Tensor:
-    """Triplet margin loss: an anchor nearer to an episode of its own opponent than to another's."""
-    d = anchor.shape[-1]
-    return F.triplet_margin_loss(anchor.reshape(-1, d), positive.reshape(-1, d),
-                                 negative.reshape(-1, d), margin=margin)
-
-
-def in_batch_triplets(labels: np.ndarray, rng: np.random.Generator
-                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(anchor, positive, negative) indices into a batch of episodes labelled by opponent.
-
-    Each episode whose opponent appears in another episode of the batch, and whose batch holds
-    some other opponent, anchors one triplet: a positive of its own opponent, a negative of
-    another. Drawing both from the batch keeps the cost at one pass of phi.
-    """
-    anchors, positives, negatives = [], [], []
-    for k, label in enumerate(labels):
-        same = np.flatnonzero(labels == label)
-        same = same[same != k]
-        other = np.flatnonzero(labels != label)
-        if same.size and other.size:
-            anchors.append(k)
-            positives.append(rng.choice(same))
-            negatives.append(rng.choice(other))
-    return (np.asarray(anchors, np.int64), np.asarray(positives, np.int64),
-            np.asarray(negatives, np.int64))
-
-
-def action_prediction_loss(logits: torch.Tensor, opponent_actions: torch.Tensor) -> torch.Tensor:
-    """Cross-entropy of predicted opponent actions: logits (B, T, A_o), actions (B, T) int."""
-    return F.cross_entropy(logits.reshape(-1, logits.shape[-1]), opponent_actions.reshape(-1))
-
-
 class PhiGRU(nn.Module):
     """1-layer GRU (32 hidden) and a fully connected layer of 32 with tanh (Appendix C, Keep).
 
@@ -146,14 +82,6 @@ class PhiGRU(nn.Module):
         if self.action_head is None:
             raise RuntimeError("this phi was built without opponent_action_dim: it has no action head")
         return self.action_head(z)
-
-
-def action_regression_loss(predicted: torch.Tensor, opponent_actions: torch.Tensor) -> torch.Tensor:
-    """Mean squared error of predicted continuous opponent actions: both (B, T, action_dim)."""
-    if predicted.shape != opponent_actions.shape:
-        raise ValueError(f"predicted and true opponent actions differ in shape: {tuple(predicted.shape)} vs "
-                         f"{tuple(opponent_actions.shape)}")
-    return F.mse_loss(predicted, opponent_actions)
 
 
 class PhiStepper:

@@ -28,9 +28,10 @@ Steps (paper, "Policy Distance Estimation" and Algorithm 1, lines 2-8 and the ph
    MPR-RS re-estimates). Offline (trainer_node --bags), the bags' episodes play that role.
 3. Fit phi (starting from the checkpoint's phi when given: its LSTM for a DQN checkpoint, its GRU for a
    PPO one; fresh, the description's learner's: 'dqn' -> LSTM, 'ppo' -> GRU of PPOConfig's sizes) with
-   ``encoder.metric_loss`` for ``epochs`` epochs. An epoch is ceil(N / batch_size) Adam steps; each step
-   draws ``batch_size`` episodes uniformly with replacement and pairs episode k with episode k+1 of the batch
-   (uniform pairs, as the study does); the loss applies at every step of the history, as in the study.
+   ``representation.batch_metric_loss`` for ``epochs`` epochs. An epoch is ceil(N / batch_size) Adam
+   steps; each step draws ``batch_size`` episodes uniformly with replacement and pairs episode k with
+   episode k+1 of the batch (uniform pairs, as the study does); the loss applies to the last
+   ``loss_steps`` steps of each history (every step, as in the study, with 0).
 4. Report per epoch the mean training loss and the Spearman rank correlation (``scipy.stats.spearmanr``)
    between ||phi(h^i) - phi(h^j)|| of final-step representations and d2(label_i, label_j), over the pairs of
    episodes of different labels (all of them, or ``correlation_pairs`` drawn uniformly when there are more).
@@ -55,7 +56,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, ClassVar, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -63,10 +64,11 @@ import torch
 from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
 from mpr_ros.distance import (DEFAULT_NUM_PROJECTIONS, DEFAULT_PSEUDO_COUNT, joint_action_table, kl_d2_matrix,
                               random_projections)
-from mpr_ros.encoder import Phi, PhiGRU, l2_distance, metric_loss
+from mpr_ros.encoder import Phi, PhiGRU
 from mpr_ros.envs import env_spec, spec_dict
 from mpr_ros.learners.dqn import DQNConfig
 from mpr_ros.learners.ppo import PPOConfig
+from mpr_ros.representation import PhiConfig, StoredFlat, batch_metric_loss, l2_distance, metric_loss
 
 
 @dataclass(frozen=True)
@@ -88,15 +90,16 @@ class Episode:
 
 
 @dataclass(frozen=True)
-class FitConfig:
+class FitConfig(StoredFlat):
     """Hyperparameters of one fit of phi; defaults follow the study (DQNConfig) where it has a value."""
+
+    PHI_KEYS: ClassVar[Mapping[str, str]] = {name: name for name in PhiConfig.__dataclass_fields__}
+    """Stored under PhiConfig's own names: phi is the only network a fit trains, so they are unambiguous."""
 
     epochs: int = 20
     """Passes over the episodes; one pass is ceil(N / batch_size) Adam steps."""
     batch_size: int = 64
     """Episodes per Adam step, paired k with k+1 (paper: shared batch of 64)."""
-    learning_rate: float = 1e-3
-    """Adam step size of phi (paper)."""
     seed: int = 0
     """Seeds the batch sampling, the correlation pairs and a fresh phi's initial weights."""
     num_ego_actions: int = 5
@@ -105,11 +108,6 @@ class FitConfig:
     """Opponent actions, the columns of a joint-action table (Push: 5)."""
     pseudo_count: float = DEFAULT_PSEUDO_COUNT
     """Additive smoothing of the joint-action tables before the KL (distance.py)."""
-    hidden_size: int = 128
-    """LSTM units of a fresh LSTM phi (no starting checkpoint, a 'dqn' env); a checkpoint's phi keeps its own
-    size. A fresh GRU phi (a 'ppo' env) has PPOConfig's encoder_hidden_size, as the study's."""
-    embedding_dim: int = 32
-    """Representation size of a fresh phi; a checkpoint's phi keeps its own size."""
     reference_steps: int = 1
     """Final steps averaged into each label's reference representation (1: the final step)."""
     num_projections: int = DEFAULT_NUM_PROJECTIONS
@@ -118,10 +116,13 @@ class FitConfig:
     """At most this many cross-label episode pairs enter the rank correlation (drawn uniformly)."""
     loss_steps: int = 1
     """The metric loss applies to the last ``loss_steps`` representations of each history (0: every step,
-    as the study does). Default 1, the final step: on 200 random-ego Push episodes against the 4 training
-    defenders, 100 epochs raise the rank correlation from 0.04 to 0.23 this way, while the every-step loss
-    leaves it near 0 in 150 epochs (the early steps cannot tell the defenders apart, and their targets
-    drown the signal of the late ones)."""
+    as the study does). Default 1, the final step: the early steps cannot tell the opponents apart, and
+    their targets drown the signal of the late ones."""
+    phi: PhiConfig = field(default_factory=PhiConfig)
+    """phi's Adam step size, and the sizes of a fresh LSTM phi (no starting checkpoint, a 'dqn' env); a
+    checkpoint's phi keeps its own sizes. A fresh GRU phi (a 'ppo' env) has PPOConfig's hidden size, as
+    the study's, and this embedding_dim. The fit trains with the metric loss only: triplet_margin is
+    unused."""
 
 
 @dataclass
@@ -165,7 +166,7 @@ class FitResult:
                 "eval_losses": [round(x, 8) for x in self.eval_losses],
                 "correlations": [round(x, 6) for x in self.correlations],
                 "episodes_per_label": dict(self.episodes_per_label), "wall_s": round(self.wall_s, 3),
-                "config": dataclasses.asdict(self.config)}
+                "config": self.config.to_dict()}
 
 
 # --- input checks ---------------------------------------------------------------------------
@@ -304,11 +305,11 @@ def phi_from_checkpoint(tensors: dict[str, torch.Tensor], metadata: dict, obs_di
     has_head = any(k.startswith("action_head.") for k in phi_tensors)
     num_opp = phi_tensors["action_head.weight"].shape[0] if has_head else None
     if "ppo" in metadata:
-        ppo = PPOConfig(**metadata["ppo"])
-        phi = PhiGRU(obs_dim, ppo.encoder_hidden_size, ppo.embedding_dim, num_opp)
+        ppo = PPOConfig.from_dict(metadata["ppo"]).phi
+        phi = PhiGRU(obs_dim, ppo.hidden_size, ppo.embedding_dim, num_opp)
     else:
-        dqn = DQNConfig(**metadata.get("dqn", {}))
-        phi = Phi(obs_dim, dqn.encoder_hidden_size, 2, dqn.embedding_dim, num_opp)
+        dqn = DQNConfig.from_dict(metadata.get("dqn", {})).phi
+        phi = Phi(obs_dim, dqn.hidden_size, 2, dqn.embedding_dim, num_opp)
     try:
         phi.load_state_dict(phi_tensors)
     except RuntimeError as e:
@@ -381,8 +382,8 @@ def fit(episodes: Sequence[Episode], config: FitConfig = FitConfig(), start=None
             raise ValueError(f"FitConfig.{name} must be >= 1, got {getattr(config, name)}")
     if config.loss_steps < 0:
         raise ValueError(f"FitConfig.loss_steps must be >= 0, got {config.loss_steps}")
-    if not config.learning_rate > 0:
-        raise ValueError(f"FitConfig.learning_rate must be > 0, got {config.learning_rate}")
+    if not config.phi.learning_rate > 0:
+        raise ValueError(f"FitConfig.phi.learning_rate must be > 0, got {config.phi.learning_rate}")
     episodes = check_episodes(episodes, spec=spec)
     if not episodes:
         raise ValueError("no episodes to fit on")
@@ -408,23 +409,21 @@ def fit(episodes: Sequence[Episode], config: FitConfig = FitConfig(), start=None
         phi = phi_from_checkpoint(start_tensors, start_metadata, obs_dim)
     elif spec is not None and spec.learner == "ppo":
         torch.manual_seed(config.seed)
-        phi = PhiGRU(obs_dim, PPOConfig().encoder_hidden_size, config.embedding_dim)
+        phi = PhiGRU(obs_dim, PPOConfig().phi.hidden_size, config.phi.embedding_dim)
     else:
         torch.manual_seed(config.seed)
-        phi = Phi(obs_dim, config.hidden_size, 2, config.embedding_dim)
+        phi = Phi(obs_dim, config.phi.hidden_size, 2, config.phi.embedding_dim)
 
     rng = np.random.default_rng(config.seed)
     label_idx = np.array([labels.index(ep.label) for ep in episodes])
     obs = torch.as_tensor(np.stack([ep.obs for ep in episodes]))
-    d2_t = torch.as_tensor(d2, dtype=torch.float32)
     pairs = cross_label_pairs(label_idx, config.correlation_pairs, rng)
-    optimizer = torch.optim.Adam(phi.parameters(), lr=config.learning_rate)
+    optimizer = torch.optim.Adam(phi.parameters(), lr=config.phi.learning_rate)
     steps_per_epoch = math.ceil(len(episodes) / config.batch_size)
-    partner = np.roll(np.arange(config.batch_size), 1)
 
     eval_i = rng.integers(0, len(episodes), size=config.correlation_pairs)
     eval_j = (eval_i + rng.integers(1, len(episodes), size=config.correlation_pairs)) % len(episodes)
-    eval_target = d2_t[label_idx[eval_i], label_idx[eval_j]]
+    eval_target = torch.as_tensor(d2[label_idx[eval_i], label_idx[eval_j]], dtype=torch.float32)
 
     @torch.no_grad()
     def evaluate() -> tuple[float, float]:
@@ -444,8 +443,7 @@ def fit(episodes: Sequence[Episode], config: FitConfig = FitConfig(), start=None
             z, _ = phi(obs[idx])
             if config.loss_steps:
                 z = z[:, -config.loss_steps:]
-            target = d2_t[label_idx[idx], label_idx[idx[partner]]]
-            loss = metric_loss(z, z[partner], target)
+            loss = batch_metric_loss(z, label_idx[idx], d2)
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -508,16 +506,17 @@ def checkpoint_contents(result: FitResult, env: str | None = None, obs_labels: S
         raise ValueError(f"obs_labels {list(obs_labels)} are not env {env!r}'s {list(spec.obs_labels)}")
     if isinstance(result.phi, PhiGRU):
         kind, method = "ppo", "ppo+mpr-nors"
-        config = dict(meta0.get("ppo", {})) or dataclasses.asdict(PPOConfig(
-            encoder_hidden_size=result.phi.gru.hidden_size, embedding_dim=result.phi.embedding_dim))
+        config = dict(meta0.get("ppo", {})) or PPOConfig(phi=dataclasses.replace(
+            PPOConfig().phi, hidden_size=result.phi.gru.hidden_size,
+            embedding_dim=result.phi.embedding_dim)).to_dict()
         carried = {k: v for k, v in meta0.items() if k not in ("fit", "spec", "representation_only")}
         actions = {"action_labels": list(meta0.get("action_labels", spec.action_labels)),
                    "action_bound": meta0.get("action_bound", spec.action_bound)}
         tensors = {k: v for k, v in result.start_tensors.items() if not k.startswith("phi.")}
     else:
         kind, method = "dqn", "dqn+mpr-nors"
-        config = dict(meta0.get("dqn", {})) or dataclasses.asdict(DQNConfig(
-            encoder_hidden_size=result.phi.lstm.hidden_size, embedding_dim=result.phi.embedding_dim))
+        config = dict(meta0.get("dqn", {})) or DQNConfig(phi=PhiConfig(
+            hidden_size=result.phi.lstm.hidden_size, embedding_dim=result.phi.embedding_dim)).to_dict()
         carried, actions = {}, {}
         tensors = {k: v for k, v in result.start_tensors.items() if k.startswith("q.")}
     representation_only = representation_only or not tensors

@@ -87,12 +87,14 @@ class PoolConfig:
     goalkeeper: PPOConfig = field(default_factory=football_ppo_config)
 
     def to_dict(self) -> dict:
-        return json.loads(json.dumps(dataclasses.asdict(self)))
+        d = dataclasses.asdict(self)
+        d["goalkeeper"] = self.goalkeeper.to_dict()
+        return json.loads(json.dumps(d))
 
     @classmethod
     def from_dict(cls, d: dict) -> PoolConfig:
         d = dict(d)
-        d["goalkeeper"] = PPOConfig(**d.get("goalkeeper", {}))
+        d["goalkeeper"] = PPOConfig.from_dict(d.get("goalkeeper", {}))
         return cls(**d)
 
 
@@ -278,7 +280,7 @@ def train_pair(index: int, cfg: PoolConfig, out: Path) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(goalkeeper_path(out, index), keeper.state_dict(),
                     {"kind": "football_pool_goalkeeper", "index": index, "seed": index,
-                     "ppo": dataclasses.asdict(cfg.goalkeeper),
+                     "ppo": cfg.goalkeeper.to_dict(),
                      "action_labels": list(football.GOALKEEPER_ACTION_LABELS)})
     # the shooter last: its file marks the pair done (resume)
     save_checkpoint(shooter_path(out, index), shooter.state_dict(), meta)
@@ -293,7 +295,7 @@ def load_goalkeeper(index: int, pool: Path = SHIPPED_POOL) -> PPO:
     if meta.get("kind") != "football_pool_goalkeeper":
         raise CheckpointError(f"{path} is not a pool goalkeeper (kind {meta.get('kind')!r})")
     keeper = PPO(football.OBS_DIM, len(football.GOALKEEPER_ACTIONS), len(football.SHOOTER_ACTIONS), None,
-                 get_method("ppo"), PPOConfig(**meta["ppo"]))
+                 get_method("ppo"), PPOConfig.from_dict(meta["ppo"]))
     keeper.load_state_dict(tensors)
     return keeper
 

@@ -65,12 +65,12 @@ def load_learner(path: str | Path, env: str = "push") -> tuple[DQN | PPO, dict]:
         method = get_method(metadata["method"])
         ego, opponent = spec.action_space, spec.opponent_action_space
         if spec.learner == "ppo":
-            config = PPOConfig(**metadata["ppo"])
+            config = PPOConfig.from_dict(metadata["ppo"])
             bound = None if spec.discrete else float(metadata["action_bound"])
             learner = PPO(len(spec.obs_labels), ego.n if ego.discrete else ego.size,
                           opponent.n if opponent.discrete else opponent.size, bound, method, config)
         else:
-            config = DQNConfig(**metadata["dqn"])
+            config = DQNConfig.from_dict(metadata["dqn"])
             learner = DQN(len(spec.obs_labels), ego.n, opponent.n, method, config)
         learner.load_state_dict(tensors)
     except (ValueError, TypeError, RuntimeError, KeyError) as e:
@@ -78,10 +78,10 @@ def load_learner(path: str | Path, env: str = "push") -> tuple[DQN | PPO, dict]:
     refs = metadata.get("reference_representations")
     if refs is not None:
         arr = np.asarray(refs, dtype=np.float64)
-        if arr.shape != (len(metadata["opponents"]), config.embedding_dim) or not np.all(np.isfinite(arr)):
+        expected = (len(metadata["opponents"]), config.phi.embedding_dim)
+        if arr.shape != expected or not np.all(np.isfinite(arr)):
             raise CheckpointError(f"checkpoint {path}: reference_representations of shape {arr.shape}, "
-                                  f"expected "
-                                  f"({len(metadata['opponents'])}, {config.embedding_dim}) finite values")
+                                  f"expected {expected} finite values")
     for net in (learner.q,) if spec.learner == "dqn" else (learner.policy, learner.value):
         net.eval()
     if learner.phi is not None:

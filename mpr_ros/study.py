@@ -139,14 +139,16 @@ class StudyConfig:
                              f"({self.test_every}) so that the run is tested at least once")
 
     def to_dict(self) -> dict:
-        return json.loads(json.dumps(dataclasses.asdict(self)))
+        d = dataclasses.asdict(self)
+        d.update(dqn=self.dqn.to_dict(), ppo=self.ppo.to_dict())
+        return json.loads(json.dumps(d))
 
     @classmethod
     def from_dict(cls, d: dict) -> StudyConfig:
         d = dict(d)
-        d["dqn"] = DQNConfig(**d.get("dqn", {}))
+        d["dqn"] = DQNConfig.from_dict(d.get("dqn", {}))
         if "ppo" in d:
-            d["ppo"] = PPOConfig(**d["ppo"])
+            d["ppo"] = PPOConfig.from_dict(d["ppo"])
         else:  # the env's default (Football's is Appendix D's), PPOConfig() for an env not registered here
             try:
                 d["ppo"] = env_spec(d.get("env", "push")).study_defaults.get("ppo", PPOConfig())
@@ -322,7 +324,7 @@ def train_push_run(cfg: StudyConfig, method_name: str, seed: int, out: Path, pro
         reference = [z_train[z_labels == i].reshape(-1, z_train.shape[-1]).mean(0).tolist()
                      for i in range(k)]
     save_checkpoint(folder / "checkpoint.safetensors", learner.state_dict(), {
-        "env": cfg.env, "method": method_name, "seed": seed, "dqn": dataclasses.asdict(cfg.dqn),
+        "env": cfg.env, "method": method_name, "seed": seed, "dqn": cfg.dqn.to_dict(),
         "obs_labels": list(push.EGO_OBS_LABELS), "opponents": [push.Defender(d).label for d in train_d],
         "d2": d2.tolist(), "reference_representations": reference,
         "spec": spec_dict(env_spec(cfg.env), [push.Defender(d).label for d in train_d])})

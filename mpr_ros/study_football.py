@@ -18,7 +18,6 @@ actions; their generators are seeded per run, so a run is reproducible given its
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -177,7 +176,7 @@ def train_run(cfg, method_name: str, seed: int, out: Path, progress=None) -> dic
         reference = [z_mds[distinct.index(i)].mean(axis=0).tolist() for i in train_ids]
     match.close()
     save_checkpoint(folder / "checkpoint.safetensors", learner.state_dict(), {
-        "env": cfg.env, "method": method_name, "seed": seed, "ppo": dataclasses.asdict(pcfg),
+        "env": cfg.env, "method": method_name, "seed": seed, "ppo": pcfg.to_dict(),
         "obs_labels": list(football.OBS_LABELS), "action_labels": list(football.GOALKEEPER_ACTION_LABELS),
         "action_bound": None, "opponents": [f"pi_{i}" for i in train_ids], "d2": d2.tolist(),
         "reference_representations": reference, "pool": str(pool),

@@ -16,7 +16,6 @@ against a new random opponent from the paper's test ranges (or the one fixed ``t
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -182,7 +181,7 @@ def train_run(cfg, method_name: str, seed: int, out: Path, progress=None) -> dic
         analysis.update(z_mds=z_mds, mds_opponents=mds_opponents)
         reference = z_mds[:k].mean(axis=1).tolist()
     save_checkpoint(folder / "checkpoint.safetensors", learner.state_dict(), {
-        "env": cfg.env, "method": method_name, "seed": seed, "ppo": dataclasses.asdict(pcfg),
+        "env": cfg.env, "method": method_name, "seed": seed, "ppo": pcfg.to_dict(),
         "obs_labels": list(keep.EGO_OBS_LABELS), "action_labels": list(keep.ACTION_LABELS),
         "action_bound": train_env.config.max_force,
         "opponents": [keep.Puller.of(t).label for t in train], "d2": d2.tolist(),

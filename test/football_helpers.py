@@ -4,7 +4,6 @@ Not a test module. The shipped pool (mpr_ros/data/football_pool) is made by a lo
 tests train their own pairs for one collection each (a few seconds per shooter), and the ego is a freshly
 initialised PPO (fixed torch seed) saved in the football study's checkpoint format.
 """
-import dataclasses
 import os
 from pathlib import Path
 import shutil
@@ -59,9 +58,9 @@ def make_ego_checkpoint(path: Path, pool: Path, method: str = "ppo+mpr-nors", se
                   get_method(method), config)
     rng = np.random.default_rng(seed)
     d2 = [[0.0, 0.0, 0.6, 0.8], [0.0, 0.0, 0.6, 0.8], [0.6, 0.6, 0.0, 0.4], [0.8, 0.8, 0.4, 0.0]]
-    refs = None if learner.phi is None else rng.normal(0.0, 0.3, (4, config.embedding_dim)).tolist()
+    refs = None if learner.phi is None else rng.normal(0.0, 0.3, (4, config.phi.embedding_dim)).tolist()
     save_checkpoint(path, learner.state_dict(), {
-        "env": "football", "method": method, "seed": seed, "ppo": dataclasses.asdict(config),
+        "env": "football", "method": method, "seed": seed, "ppo": config.to_dict(),
         "obs_labels": list(football.OBS_LABELS), "action_labels": list(football.GOALKEEPER_ACTION_LABELS),
         "action_bound": None, "opponents": [f"pi_{i}" for i in football_pool.TRAIN_SHOOTERS], "d2": d2,
         "reference_representations": refs, "pool": str(pool)})

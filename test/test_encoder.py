@@ -3,8 +3,9 @@ import numpy as np
 import pytest
 import torch
 
-from mpr_ros.encoder import (Phi, action_prediction_loss, in_batch_triplets, l2_distance, metric_loss,
-                             triplet_loss)
+from mpr_ros.encoder import Phi
+from mpr_ros.representation import (action_prediction_loss, in_batch_triplets, l2_distance, metric_loss,
+                                    triplet_loss)
 
 
 def test_phi_is_the_papers_network():

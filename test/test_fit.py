@@ -12,6 +12,7 @@ from mpr_ros.fit import Episode, FitConfig, fit, write_checkpoint
 from mpr_ros.learners.dqn import DQN, DQNConfig
 from mpr_ros.methods import get_method
 from mpr_ros.policy import load_learner
+from mpr_ros.representation import PhiConfig
 from mpr_ros.study import rollout
 
 
@@ -30,7 +31,7 @@ def episodes():
     return push_episodes(50, seed=2)
 
 
-FIT_CONFIG = FitConfig(epochs=100, batch_size=32, hidden_size=64, learning_rate=3e-3, seed=0)
+FIT_CONFIG = FitConfig(epochs=100, batch_size=32, seed=0, phi=PhiConfig(hidden_size=64, learning_rate=3e-3))
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +61,7 @@ def test_checkpoint_from_a_start_checkpoint_loads_like_the_studys(tmp_path, epis
     learner = DQN(push.OBS_DIM, push.NUM_ACTIONS, push.NUM_ACTIONS, get_method("dqn+mpr-nors"), DQNConfig())
     start = tmp_path / "start.safetensors"
     save_checkpoint(start, learner.state_dict(), {
-        "env": "push", "method": "dqn+mpr-nors", "seed": 3, "dqn": dataclasses.asdict(DQNConfig()),
+        "env": "push", "method": "dqn+mpr-nors", "seed": 3, "dqn": DQNConfig().to_dict(),
         "obs_labels": list(push.EGO_OBS_LABELS), "opponents": ["d=0.1", "d=0.3", "d=0.75", "d=1"],
         "d2": np.zeros((4, 4)).tolist(), "reference_representations": np.zeros((4, 32)).tolist()})
     result = fit(episodes[::5], FitConfig(epochs=2), start=start)

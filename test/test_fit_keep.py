@@ -52,7 +52,7 @@ def keep_study_checkpoint(path, seed: int = 0):
     learner = PPO(keep.OBS_DIM, keep.ACTION_DIM, keep.ACTION_DIM, keep.KeepConfig().max_force,
                   get_method("ppo+mpr-nors"), config)
     save_checkpoint(path, learner.state_dict(), {
-        "env": "keep", "method": "ppo+mpr-nors", "seed": seed, "ppo": dataclasses.asdict(config),
+        "env": "keep", "method": "ppo+mpr-nors", "seed": seed, "ppo": config.to_dict(),
         "obs_labels": list(keep.EGO_OBS_LABELS), "action_labels": list(keep.ACTION_LABELS),
         "action_bound": keep.KeepConfig().max_force, "opponents": TRAIN_LABELS,
         "d2": np.zeros((4, 4)).tolist(), "reference_representations": np.zeros((4, 32)).tolist()})
@@ -84,7 +84,7 @@ def test_keep_fit_uses_the_studys_d2_and_writes_a_checkpoint_encoder_node_loads(
                                for e in episodes if e.label == lab]) for lab in TRAIN_LABELS]
     projections = random_projections(4, config.num_projections, np.random.default_rng(config.seed))
     assert np.allclose(result.d2, policy_distance(samples, projections, sample_scale(), False))
-    assert isinstance(result.phi, PhiGRU) and result.phi.gru.hidden_size == PPOConfig().encoder_hidden_size
+    assert isinstance(result.phi, PhiGRU) and result.phi.gru.hidden_size == PPOConfig().phi.hidden_size
     assert len(result.eval_losses) == len(result.correlations) == 4
     assert np.all(np.isfinite(result.eval_losses)) and result.reference_representations.shape == (4, 32)
 
@@ -108,7 +108,7 @@ def test_fresh_keep_fit_builds_the_ppo_learners_gru(tmp_path, episodes):
     assert isinstance(result.phi, PhiGRU) and result.phi.embedding_dim == 32
     _, meta = load_checkpoint(write_checkpoint(tmp_path / "fresh.safetensors", result, env="keep",
                                                obs_labels=SPEC.obs_labels))
-    assert meta["ppo"]["encoder_hidden_size"] == PPOConfig().encoder_hidden_size
+    assert meta["ppo"]["encoder_hidden_size"] == PPOConfig().phi.hidden_size
     assert meta["action_bound"] == SPEC.action_bound and meta["action_labels"] == list(keep.ACTION_LABELS)
     assert "dqn" not in meta and meta["method"] == "ppo+mpr-nors"
 
@@ -123,7 +123,7 @@ def test_bad_keep_input_is_refused(tmp_path, episodes):
     dqn = DQN(4, 5, 5, get_method("dqn+mpr-nors"), DQNConfig())
     start = tmp_path / "dqn.safetensors"
     save_checkpoint(start, dqn.state_dict(), {"env": "keep", "method": "dqn+mpr-nors",
-                                              "dqn": dataclasses.asdict(DQNConfig()),
+                                              "dqn": DQNConfig().to_dict(),
                                               "obs_labels": list(keep.EGO_OBS_LABELS), "opponents": []})
     with pytest.raises(ValueError, match="no 'ppo' config"):
         fit(episodes[::5], FitConfig(epochs=1), start=start, spec=SPEC)
@@ -198,7 +198,7 @@ def test_football_fits_offline_too(tmp_path):
     learner = PPO(obs_dim, 12, 11, None, get_method("ppo+mpr-nors"), config)
     start = tmp_path / "gk.safetensors"
     save_checkpoint(start, learner.state_dict(), {
-        "env": "football", "method": "ppo+mpr-nors", "seed": 0, "ppo": dataclasses.asdict(config),
+        "env": "football", "method": "ppo+mpr-nors", "seed": 0, "ppo": config.to_dict(),
         "obs_labels": list(spec.obs_labels), "action_labels": list(football.GOALKEEPER_ACTION_LABELS),
         "action_bound": None, "opponents": ["pi_0", "pi_1", "pi_2"], "d2": np.zeros((3, 3)).tolist(),
         "reference_representations": np.zeros((3, 32)).tolist(), "pool": "somewhere"})

@@ -14,6 +14,7 @@ from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs import keep
 from mpr_ros.learners.ppo import PPO, PPOConfig
 from mpr_ros.methods import get_method
+from mpr_ros.representation import PhiConfig
 from mpr_ros.study import StudyConfig, main, run_study, train_run
 from mpr_ros.study_keep import rollout
 
@@ -44,7 +45,7 @@ def evaluate(learner, episodes=300, seed=123):
 def load(path):
     tensors, meta = load_checkpoint(path)
     learner = PPO(keep.OBS_DIM, keep.ACTION_DIM, keep.ACTION_DIM, meta["action_bound"],
-                  get_method(meta["method"]), PPOConfig(**meta["ppo"]))
+                  get_method(meta["method"]), PPOConfig.from_dict(meta["ppo"]))
     learner.load_state_dict(tensors)
     return learner, meta
 
@@ -52,7 +53,7 @@ def load(path):
 def learned_minus_zero(seed: int, out=None, broken: bool = False) -> float:
     """PPO+MPR-NoRS after 96,000 steps against random test opponents, minus the zero-force keeper (300
     episodes each). broken: learning rates 0, so no network ever changes."""
-    ppo = PPOConfig(learning_rate=0.0, encoder_learning_rate=0.0) if broken else PPOConfig()
+    ppo = PPOConfig(learning_rate=0.0, phi=PhiConfig(learning_rate=0.0)) if broken else PPOConfig()
     cfg = StudyConfig.for_env("keep", methods=("ppo+mpr-nors",), seeds=(seed,), total_steps=96_000, ppo=ppo)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(out or tmp)

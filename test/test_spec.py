@@ -23,6 +23,7 @@ from mpr_ros.envs import (Box, Discrete, EnvDescription, SpecError, check_spec, 
 from mpr_ros.fit import Episode, FitConfig
 from mpr_ros.nodes.trainer_node import bag_specs, fit_from_bags, offline_main
 from mpr_ros.policy import REPRESENTATION_ONLY, SHIPPED_CHECKPOINT, load_encoder, load_learner
+from mpr_ros.representation import PhiConfig
 
 REPO = Path(__file__).resolve().parents[1]
 F64, STATUS, STRING = ("std_msgs/msg/Float64MultiArray", "diagnostic_msgs/msg/DiagnosticStatus",
@@ -36,7 +37,7 @@ BEACON = {"version": 1, "name": "beacon", "obs_labels": ["beacon_dx", "beacon_dy
           "episode_length": 12, "learner": "dqn", "opponents": ["calm", "pusher", "wild"]}
 OPPONENT_PROBS = {"calm": [0.85, 0.05, 0.05, 0.05], "pusher": [0.05, 0.85, 0.05, 0.05],
                   "wild": [0.25, 0.25, 0.25, 0.25]}
-SMALL = FitConfig(epochs=3, batch_size=16, hidden_size=16, embedding_dim=8, seed=0)
+SMALL = FitConfig(epochs=3, batch_size=16, seed=0, phi=PhiConfig(hidden_size=16, embedding_dim=8))
 
 
 def beacon_episodes(per_label: int, seed: int, labels=("calm", "pusher", "wild")) -> list[Episode]:

@@ -25,6 +25,7 @@ from msg_bridge.qos import DIAGNOSTICS_QOS, EVENT_QOS, LATCHED_QOS, STEP_QOS
 from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs import description_from_spec, env_names, spec_identity
 from mpr_ros.fit import FitConfig, fit, write_checkpoint
+from mpr_ros.representation import PhiConfig
 from test_spec import BEACON, beacon_episodes
 from test_graph import _env as graph_env, _node as graph_node, _stop as stop_nodes
 
@@ -46,8 +47,9 @@ def test_encoder_node_runs_a_spec_it_knows_only_from_its_checkpoint(tmp_path):
     assert "beacon" not in env_names()
     torch.set_num_threads(1)
     spec = description_from_spec(BEACON)
-    result = fit(beacon_episodes(12, seed=4), FitConfig(epochs=2, batch_size=16, hidden_size=16,
-                                                        embedding_dim=8), spec=spec)
+    result = fit(beacon_episodes(12, seed=4), FitConfig(epochs=2, batch_size=16,
+                                                        phi=PhiConfig(hidden_size=16, embedding_dim=8)),
+                 spec=spec)
     checkpoint = write_checkpoint(tmp_path / "beacon_phi.safetensors", result, env="beacon",
                                   obs_labels=spec.obs_labels)
     assert load_checkpoint(checkpoint)[1]["representation_only"] is True

@@ -15,6 +15,7 @@ from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs import push
 from mpr_ros.learners.dqn import DQN, DQNConfig
 from mpr_ros.methods import get_method
+from mpr_ros.representation import PhiConfig
 from mpr_ros.study import StudyConfig, main, rollout, run_study, train_run
 
 TINY = dict(total_steps=1200, test_every=400, test_episodes=4, num_sample=20, resample_every=600,
@@ -43,7 +44,7 @@ def learned_minus_random(seed: int, out=None, broken: bool = False,
                          total_steps: int = LEARNING_STEPS) -> float:
     """DQN+MPR-NoRS after ``total_steps`` steps against d = 0.5, minus a uniformly random attacker (200
     episodes each). broken: learning rates 0, so neither the Q-network nor phi ever changes."""
-    dqn = DQNConfig(learning_rate=0.0, encoder_learning_rate=0.0) if broken else DQNConfig()
+    dqn = DQNConfig(learning_rate=0.0, phi=PhiConfig(learning_rate=0.0)) if broken else DQNConfig()
     cfg = StudyConfig(methods=("dqn+mpr-nors",), seeds=(seed,), total_steps=total_steps, dqn=dqn)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(out or tmp)
@@ -51,7 +52,7 @@ def learned_minus_random(seed: int, out=None, broken: bool = False,
         run = out / "runs" / "dqn+mpr-nors" / f"seed_{seed}"
         tensors, meta = load_checkpoint(run / "checkpoint.safetensors")
     learner = DQN(push.OBS_DIM, push.NUM_ACTIONS, push.NUM_ACTIONS, get_method(meta["method"]),
-                  DQNConfig(**meta["dqn"]))
+                  DQNConfig.from_dict(meta["dqn"]))
     learner.load_state_dict(tensors)
     assert len(meta["reference_representations"]) == 4 and len(meta["d2"]) == 4
     return evaluate(learner, push.TEST_THRESHOLD) - evaluate(None, push.TEST_THRESHOLD)
@@ -95,8 +96,8 @@ def test_checkpoint_restores_the_same_greedy_policy(tmp_path):
     cfg = StudyConfig(methods=("dqn+mpr-nors",), seeds=(0,), **TINY)
     train_run(cfg, "dqn+mpr-nors", 0, tmp_path)
     tensors, meta = load_checkpoint(tmp_path / "runs" / "dqn+mpr-nors" / "seed_0" / "checkpoint.safetensors")
-    a = DQN(6, 5, 5, get_method("dqn+mpr-nors"), DQNConfig(**meta["dqn"]))
-    b = DQN(6, 5, 5, get_method("dqn+mpr-nors"), DQNConfig(**meta["dqn"]))
+    a = DQN(6, 5, 5, get_method("dqn+mpr-nors"), DQNConfig.from_dict(meta["dqn"]))
+    b = DQN(6, 5, 5, get_method("dqn+mpr-nors"), DQNConfig.from_dict(meta["dqn"]))
     a.load_state_dict(tensors)
     b.load_state_dict(tensors)
     obs = np.random.default_rng(0).normal(size=(16, 6)).astype(np.float32)

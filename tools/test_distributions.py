@@ -107,14 +107,16 @@ def offline_fit(seed: int, variant: str) -> dict:
 
     from mpr_ros.fit import FitConfig
     from mpr_ros.nodes.trainer_node import fit_from_bags
+    from mpr_ros.representation import PhiConfig
     from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
     from readouts import push_readout_stats
 
     torch.set_num_threads(1)
-    lr = 1e-12 if variant == "frozen" else FitConfig.learning_rate
+    lr = 1e-12 if variant == "frozen" else FitConfig().phi.learning_rate
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "phi.safetensors"
-        report = fit_from_bags([REPO / "bags"], out, FitConfig(epochs=40, seed=seed, learning_rate=lr),
+        report = fit_from_bags([REPO / "bags"], out,
+                               FitConfig(epochs=40, seed=seed, phi=PhiConfig(learning_rate=lr)),
                                start=SHIPPED_CHECKPOINT, log=lambda line: None)
         learner, meta = load_learner(out)
     if variant == "zeroed":

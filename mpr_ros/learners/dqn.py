@@ -7,7 +7,7 @@ The RL loss never reaches phi, except for DPIQN, where training phi with it is t
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -15,36 +15,30 @@ import torch.nn.functional as F
 from torch import nn
 
 from mpr_ros.buffer import EpisodeBuffer
-from mpr_ros.encoder import (Phi, action_prediction_loss, in_batch_triplets, metric_loss,
-                             triplet_loss)
+from mpr_ros.encoder import Phi
 from mpr_ros.methods import Method
+from mpr_ros.representation import PhiConfig, StoredFlat, representation_loss
 
 
 @dataclass(frozen=True)
-class DQNConfig:
-    """DQN and phi hyperparameters; paper values where the paper gives them."""
+class DQNConfig(StoredFlat):
+    """DQN hyperparameters and phi's; paper values where the paper gives them."""
 
     learning_rate: float = 1e-3
     """Adam step size of the Q-network (paper)."""
-    encoder_learning_rate: float = 1e-3
-    """Adam step size of phi (paper)."""
     batch_size: int = 64
     """Episodes per update, shared by the Q-network and phi (paper)."""
     gamma: float = 0.99
     """Discount factor (paper)."""
     hidden_size: int = 128
     """Units of each of the Q-network's 4 fully connected layers (paper)."""
-    encoder_hidden_size: int = 128
-    """Units of each of phi's 2 LSTM layers (paper)."""
-    embedding_dim: int = 32
-    """Size of the policy representation (paper)."""
     buffer_episodes: int = 2000
     """Episode buffer capacity (not in the paper; 50k transitions at Push's 25 steps)."""
     learning_starts: int = 2000
     """Env steps of pure collection before the first update."""
     train_frequency: int = 8
-    """Env steps per update. CleanRL uses 10 on Atari; 8 fits the 25-run study into an hour on
-    2 cores, and plain DQN reaches the same test return on Push as with 4 (10.3 vs 10.0 at 50k steps)."""
+    """Env steps per update. CleanRL uses 10 on Atari; 8 makes the Push study cheaper than 4 without
+    lowering plain DQN's test return."""
     target_network_frequency: int = 500
     """Env steps between copies of the Q-network into the target network (CleanRL)."""
     start_e: float = 1.0
@@ -53,8 +47,9 @@ class DQNConfig:
     """Final epsilon."""
     exploration_fraction: float = 0.5
     """Fraction of the run over which epsilon decays linearly."""
-    triplet_margin: float = 1.0
-    """Margin of the triplet loss (DQN+Triplet)."""
+    phi: PhiConfig = field(default_factory=PhiConfig)
+    """phi's: each of its 2 LSTM layers of 128 units, a 32-d representation, Adam step size 1e-3 (paper).
+    phi trains on the Q-network's batch, one step per update."""
 
 
 class QNetwork(nn.Module):
@@ -133,16 +128,16 @@ class DQN:
         self.method = method
         self.config = config
         self.num_actions = num_actions
-        embedding_dim = config.embedding_dim if method.representation else 0
+        embedding_dim = config.phi.embedding_dim if method.representation else 0
         self.q = QNetwork(obs_dim, num_actions, config.hidden_size, embedding_dim)
         self.target_q = QNetwork(obs_dim, num_actions, config.hidden_size, embedding_dim)
         self.target_q.load_state_dict(self.q.state_dict())
         self.q_optimizer = torch.optim.Adam(self.q.parameters(), lr=config.learning_rate)
         self.phi: Phi | None = None
         if method.representation:
-            self.phi = Phi(obs_dim, config.encoder_hidden_size, 2, config.embedding_dim,
+            self.phi = Phi(obs_dim, config.phi.hidden_size, 2, config.phi.embedding_dim,
                            num_opponent_actions if method.representation == "action" else None)
-            self.phi_optimizer = torch.optim.Adam(self.phi.parameters(), lr=config.encoder_learning_rate)
+            self.phi_optimizer = torch.optim.Adam(self.phi.parameters(), lr=config.phi.learning_rate)
 
     @torch.no_grad()
     def encode_step(self, obs: np.ndarray, state):
@@ -183,7 +178,8 @@ class DQN:
             z, _ = self.phi(obs)
             z_now = z[rows, t] if self.method.rl_into_phi else z[rows, t].detach()
             z_next = z[rows, t + 1].detach()
-            rep_loss = self._representation_loss(z, batch, buffer, d2, rng)
+            rep_loss = representation_loss(self.method.representation, self.phi, z, batch, d2, rng,
+                                           cfg.phi.triplet_margin)
             logs[f"losses/{self.method.representation}"] = rep_loss.item()
 
         with torch.no_grad():
@@ -204,25 +200,6 @@ class DQN:
         if self.phi is not None:
             self.phi_optimizer.step()
         return logs
-
-    def _representation_loss(self, z, batch, buffer, d2, rng) -> torch.Tensor:
-        kind = self.method.representation
-        if kind == "metric":
-            if d2 is None:
-                raise ValueError("the MPR metric loss needs the d2 matrix")
-            # pairing episode k with k+1 of an i.i.d. uniform batch gives uniform pairs
-            partner = np.roll(np.arange(len(batch.labels)), 1)
-            target = torch.as_tensor(d2[batch.labels, batch.labels[partner]], dtype=torch.float32)
-            return metric_loss(z, z[partner], target)
-        if kind == "triplet":
-            anchor, positive, negative = in_batch_triplets(batch.labels, rng)
-            if anchor.size == 0:
-                return torch.zeros(())
-            return triplet_loss(z[anchor], z[positive], z[negative], self.config.triplet_margin)
-        if kind == "action":
-            logits = self.phi.predict_opponent_action(z[:, :-1])
-            return action_prediction_loss(logits, torch.as_tensor(batch.opponent_actions))
-        raise ValueError(f"unknown representation loss {kind!r}")
 
     def sync_target(self) -> None:
         self.target_q.load_state_dict(self.q.state_dict())

@@ -13,26 +13,24 @@ collection and fed back unchanged.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 from torch import nn
 
-from mpr_ros.buffer import EpisodeBatch, EpisodeBuffer
-from mpr_ros.encoder import (PhiGRU, action_prediction_loss, action_regression_loss, in_batch_triplets,
-                             metric_loss, triplet_loss)
+from mpr_ros.buffer import EpisodeBuffer
+from mpr_ros.encoder import PhiGRU
 from mpr_ros.methods import Method
+from mpr_ros.representation import PhiConfig, StoredFlat, representation_loss
 
 
 @dataclass(frozen=True)
-class PPOConfig:
-    """PPO and phi hyperparameters; paper values where the paper gives them (Appendix C)."""
+class PPOConfig(StoredFlat):
+    """PPO hyperparameters and phi's; paper values where the paper gives them (Appendix C)."""
 
     learning_rate: float = 3e-4
     """Adam step size of the policy and value networks (paper)."""
-    encoder_learning_rate: float = 3e-4
-    """Adam step size of phi (paper)."""
     update_iterations: int = 80
     """PPO minibatch updates after each collection (paper)."""
     minibatch_size: int = 1024
@@ -47,10 +45,6 @@ class PPOConfig:
     """GAE lambda (paper)."""
     hidden_sizes: tuple[int, int, int] = (32, 64, 32)
     """Units of the 3 tanh layers of the policy and value networks (paper)."""
-    encoder_hidden_size: int = 32
-    """Units of phi's GRU (paper)."""
-    embedding_dim: int = 32
-    """Size of the policy representation (paper)."""
     clip_coef: float = 0.2
     """PPO's clipping of the probability ratio (Schulman et al.; CleanRL)."""
     target_kl: float | None = 0.015
@@ -66,8 +60,10 @@ class PPOConfig:
     0.01 for discrete actions)."""
     buffer_episodes: int = 1280
     """Capacity of phi's episode buffer B (not in the paper): the last 20 collections."""
-    triplet_margin: float = 1.0
-    """Margin of the triplet loss (PPO+Triplet)."""
+    phi: PhiConfig = field(default_factory=lambda: PhiConfig(hidden_size=32, learning_rate=3e-4))
+    """phi's: a GRU of 32 units, a 32-d representation, Adam step size 3e-4 (paper). encoder_updates,
+    encoder_batch_size and buffer_episodes stay PPO's: how often phi trains, and on which episodes, follows
+    PPO's collections."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden_sizes", tuple(self.hidden_sizes))
@@ -145,7 +141,7 @@ class PPO:
         self.config = config
         self.discrete = action_bound is None
         self.action_bound = None if self.discrete else float(action_bound)
-        embedding_dim = config.embedding_dim if method.representation else 0
+        embedding_dim = config.phi.embedding_dim if method.representation else 0
         self.policy = Network(obs_dim, action_dim, config.hidden_sizes, embedding_dim, 0.01)
         self.log_std = None if self.discrete else nn.Parameter(torch.full((action_dim,),
                                                                           config.initial_log_std))
@@ -155,9 +151,9 @@ class PPO:
         self.value_optimizer = torch.optim.Adam(self.value.parameters(), lr=config.learning_rate)
         self.phi: PhiGRU | None = None
         if method.representation:
-            self.phi = PhiGRU(obs_dim, config.encoder_hidden_size, config.embedding_dim,
+            self.phi = PhiGRU(obs_dim, config.phi.hidden_size, config.phi.embedding_dim,
                               opponent_action_dim if method.representation == "action" else None)
-            self.phi_optimizer = torch.optim.Adam(self.phi.parameters(), lr=config.encoder_learning_rate)
+            self.phi_optimizer = torch.optim.Adam(self.phi.parameters(), lr=config.phi.learning_rate)
 
     @torch.no_grad()
     def encode_step(self, obs: np.ndarray, state):
@@ -256,38 +252,18 @@ class PPO:
         """encoder_updates steps of phi on batches of encoder_batch_size buffered episodes."""
         if self.phi is None:
             return {}
+        cfg = self.config
         total = 0.0
-        for _ in range(self.config.encoder_updates):
-            batch = buffer.get(buffer.sample_indices(self.config.encoder_batch_size, rng))
+        for _ in range(cfg.encoder_updates):
+            batch = buffer.get(buffer.sample_indices(cfg.encoder_batch_size, rng))
             z, _ = self.phi(torch.as_tensor(batch.obs))
-            loss = self._representation_loss(z, batch, d2, rng)
+            loss = representation_loss(self.method.representation, self.phi, z, batch, d2, rng,
+                                       cfg.phi.triplet_margin)
             self.phi_optimizer.zero_grad()
             loss.backward()
             self.phi_optimizer.step()
             total += loss.item()
-        return {f"losses/{self.method.representation}": total / self.config.encoder_updates}
-
-    def _representation_loss(self, z: torch.Tensor, batch: EpisodeBatch, d2, rng) -> torch.Tensor:
-        kind = self.method.representation
-        if kind == "metric":
-            if d2 is None:
-                raise ValueError("the MPR metric loss needs the d2 matrix")
-            # pairing episode k with k+1 of an i.i.d. uniform batch gives uniform pairs
-            partner = np.roll(np.arange(len(batch.labels)), 1)
-            target = torch.as_tensor(d2[batch.labels, batch.labels[partner]], dtype=torch.float32)
-            return metric_loss(z, z[partner], target)
-        if kind == "triplet":
-            anchor, positive, negative = in_batch_triplets(batch.labels, rng)
-            if anchor.size == 0:
-                return torch.zeros((), requires_grad=True)
-            return triplet_loss(z[anchor], z[positive], z[negative], self.config.triplet_margin)
-        if kind == "action":
-            # z after o_t predicts a_o at t: the opponent's action depends on o_t and on who it is
-            predicted = self.phi.predict_opponent_action(z[:, :-1])
-            if np.issubdtype(batch.opponent_actions.dtype, np.integer):
-                return action_prediction_loss(predicted, torch.as_tensor(batch.opponent_actions))
-            return action_regression_loss(predicted, torch.as_tensor(batch.opponent_actions))
-        raise ValueError(f"unknown representation loss {kind!r}")
+        return {f"losses/{self.method.representation}": total / cfg.encoder_updates}
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         """All weights, flat, under 'policy.', 'value.', 'log_std' (continuous) and 'phi.'

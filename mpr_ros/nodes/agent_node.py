@@ -70,7 +70,7 @@ class AgentNode(EpisodeNode):
             self.learner, _ = load_learner(self.checkpoint_path, self.env)
             self.actor = make_actor(self.learner)
             # fixed for the node's life: a checkpoint of another embedding size is rejected (load_checkpoint)
-            self.z_labels = tuple(f"z_{i}" for i in range(self.learner.config.embedding_dim))
+            self.z_labels = tuple(f"z_{i}" for i in range(self.learner.config.phi.embedding_dim))
 
         self.action_pub = self.create_publisher(Float64MultiArray, "action", EVENT_QOS)
         self.create_subscription(Float64MultiArray, "observation", self.on_observation, STEP_QOS)
@@ -95,9 +95,9 @@ class AgentNode(EpisodeNode):
         if self.policy is not None:
             raise ValueError(f"agent_node plays the policy {self.policy_path}, not a checkpoint")
         learner, _ = load_learner(path, self.env)
-        if learner.config.embedding_dim != self.learner.config.embedding_dim:
-            raise CheckpointError(f"checkpoint {path} has {learner.config.embedding_dim}-d representations, "
-                                  f"expected {self.learner.config.embedding_dim}")
+        got, expected = learner.config.phi.embedding_dim, self.learner.config.phi.embedding_dim
+        if got != expected:
+            raise CheckpointError(f"checkpoint {path} has {got}-d representations, expected {expected}")
         return learner
 
     def use_checkpoint(self, learner) -> None:

@@ -81,6 +81,7 @@ from msg_bridge.errors import BagError, ContractError
 from mpr_ros.assembly import EpisodeAssembler
 from mpr_ros.checkpoint import CheckpointError, load_checkpoint
 from mpr_ros.fit import FitConfig, action_sizes, fit, nearest_labels, write_checkpoint
+from mpr_ros.representation import PhiConfig
 from mpr_ros.nodes.common import CountedNode, declare, run
 from mpr_ros.envs import (SpecError, check_spec, checkpoint_spec, describe_spec, env_spec, resolve_spec,
                           spec_dict, spec_identity)
@@ -301,10 +302,11 @@ class TrainerNode(CountedNode):
         self.config = FitConfig(
             epochs=param("epochs", d.epochs, "FitConfig.epochs: passes over the buffered episodes per refit"),
             batch_size=param("batch_size", d.batch_size, "FitConfig.batch_size: episodes per Adam step."),
-            learning_rate=param("learning_rate", d.learning_rate, "FitConfig.learning_rate: Adam step size."),
             seed=param("seed", d.seed, "FitConfig.seed: batch sampling and correlation pairs."),
             loss_steps=param("loss_steps", d.loss_steps,
                              "FitConfig.loss_steps: final steps the metric loss applies to (0: all)."),
+            phi=PhiConfig(learning_rate=param("learning_rate", d.phi.learning_rate,
+                                              "FitConfig.phi.learning_rate: Adam step size of phi.")),
         )
         if self.refit_every < 1 or self.max_episodes < 2:
             raise ValueError(f"refit_every must be >= 1 and max_episodes >= 2, got {self.refit_every}, "
@@ -546,7 +548,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--namespace", default=None, help="namespace of the contract topics (default: found)")
     p.add_argument("--epochs", type=int, default=d.epochs)
     p.add_argument("--batch-size", type=int, default=d.batch_size)
-    p.add_argument("--learning-rate", type=float, default=d.learning_rate)
+    p.add_argument("--learning-rate", type=float, default=d.phi.learning_rate)
     p.add_argument("--loss-steps", type=int, default=d.loss_steps)
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")
@@ -555,8 +557,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def offline_main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
-    config = FitConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.learning_rate,
-                       seed=args.seed, loss_steps=args.loss_steps)
+    config = FitConfig(epochs=args.epochs, batch_size=args.batch_size, seed=args.seed,
+                       loss_steps=args.loss_steps, phi=PhiConfig(learning_rate=args.learning_rate))
     try:
         fit_from_bags(args.bags, Path(args.output), config, None if args.fresh else args.checkpoint, args.env,
                       args.opponents, args.namespace, args.overwrite,
