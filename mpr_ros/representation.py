@@ -8,8 +8,9 @@ One loss per method (``Method.representation``), dispatched by ``representation_
   representation (``action_prediction_loss``), or mean squared error of its continuous action
   (``action_regression_loss``), as the batch's opponent actions are integers or floats.
 
-Every loss is applied at every step of the episode, not only after the last observation, because the ego
-acts on the representation of the history so far from the first step on. The networks (``Phi``, ``PhiGRU``)
+The learners apply every loss at every step of the episode, not only after the last observation, because
+the ego acts on the representation of the history so far from the first step on (the fit may restrict it to
+the last steps: FitConfig.loss_steps). The networks (``Phi``, ``PhiGRU``)
 and their numpy steppers are in mpr_ros/encoder.py.
 
 ``PhiConfig`` is what belongs to phi whichever loop trains it: its sizes, its Adam step size and the triplet
