@@ -10,8 +10,8 @@ actions (Keep) the actions are (T, action_size) floats instead. The trainer node
 observation / joint_action / episode topics; msg_bridge.bag.load_episodes from bags. Nothing here knows ROS.
 
 The env's facts come from its description (``spec``, an ``mpr_ros.envs.EnvDescription``; None: Push's
-discrete tables of ``FitConfig.num_ego_actions`` x ``num_opponent_actions`` and a DQN's LSTM phi, as before
-descriptions existed): whether its actions are discrete, their bounds, its d2 estimator and its learner.
+discrete tables of ``FitConfig.num_ego_actions`` x ``num_opponent_actions`` and a DQN's LSTM phi):
+whether its actions are discrete, their bounds, its d2 estimator and its learner.
 
 Steps (paper, "Policy Distance Estimation" and Algorithm 1, lines 2-8 and the phi update):
 1. Group the episodes by opponent label (labels sorted, so the order is the same for the same set).
