@@ -5,12 +5,10 @@ tests train their own pairs for one collection each (a few seconds per shooter),
 initialised PPO (fixed torch seed) saved in the football study's checkpoint format.
 """
 import dataclasses
-import os
 from pathlib import Path
 import shutil
 
 import numpy as np
-import pytest
 import torch
 
 from mpr_ros import football_pool
@@ -19,19 +17,6 @@ from mpr_ros.envs import football
 from mpr_ros.learners.ppo import PPO
 from mpr_ros.methods import get_method
 
-REQUIRED = os.environ.get("MPR_FOOTBALL_REQUIRED", "") not in ("", "0")
-try:
-    import gfootball.env  # noqa: F401
-    HAVE_GFOOTBALL = True
-except ImportError:
-    HAVE_GFOOTBALL = False
-needs_gfootball = pytest.mark.skipif(
-    not HAVE_GFOOTBALL and not REQUIRED,
-    reason=f"football extra not installed ({football.INSTALL_COMMAND}); MPR_FOOTBALL_REQUIRED=1 makes this a "
-           f"failure")
-HIDE_GFOOTBALL = ("import sys\n"
-                  "for name in ('gfootball', 'gfootball.env', 'gfootball_engine'):\n"
-                  "    sys.modules[name] = None  # import of a None entry raises ImportError\n")
 TINY_POOL = football_pool.PoolConfig(iterations=1, episodes_per_collection=2)
 
 

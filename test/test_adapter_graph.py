@@ -19,17 +19,17 @@ from std_msgs.msg import Float64MultiArray
 from msg_bridge.contract import parse_counters, parse_episode_event, unpack_step
 from msg_bridge.qos import DIAGNOSTICS_QOS, EVENT_QOS, STEP_QOS
 from mpr_ros.envs.push import EGO_OBS_LABELS
-from test_graph import _env as graph_env
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tools"))
 import push_robot  # noqa: E402
+from conftest import graph_env  # noqa: E402
 
 DOMAIN = 199  # the other graph tests use 1..96
 RATE_HZ = 10  # Push's dt; a message may come up to 0.9 periods late (push_robot.py)
 
 
-def _env():
+def domain_env():
     return graph_env(DOMAIN)
 
 
@@ -58,10 +58,11 @@ def test_typed_topics_through_adapter_node(tmp_path):
     node.create_subscription(DiagnosticArray, "diagnostics", on_diag, DIAGNOSTICS_QOS)
     log = open(tmp_path / "adapter.log", "w")
     adapter = subprocess.Popen([sys.executable, "-m", "mpr_ros.nodes.adapter_node", "--ros-args", "-r",
-                                "__ns:=/mpr", "-p", f"config:={tmp_path / 'map.yaml'}"], cwd=REPO, env=_env(),
-                               stdout=log, stderr=subprocess.STDOUT)
+                                "__ns:=/mpr", "-p", f"config:={tmp_path / 'map.yaml'}"], cwd=REPO,
+                               env=domain_env(), stdout=log, stderr=subprocess.STDOUT)
     encoder = subprocess.Popen([sys.executable, "-m", "mpr_ros.nodes.encoder_node", "--ros-args", "-r",
-                                "__ns:=/mpr"], cwd=REPO, env=_env(), stdout=log, stderr=subprocess.STDOUT)
+                                "__ns:=/mpr"], cwd=REPO, env=domain_env(), stdout=log,
+                               stderr=subprocess.STDOUT)
     robot = None
     try:
         deadline = time.monotonic() + 60
@@ -71,7 +72,7 @@ def test_typed_topics_through_adapter_node(tmp_path):
             executor.spin_once(timeout_sec=0.05)
         robot = subprocess.Popen([sys.executable, str(REPO / "tools" / "push_robot.py"), "live", "--episodes",
                                   "3", "--seed", "1", "--rate-hz", str(RATE_HZ), "--stall", "1"], cwd=REPO,
-                                 env=_env(), stdout=log, stderr=subprocess.STDOUT)
+                                 env=domain_env(), stdout=log, stderr=subprocess.STDOUT)
         deadline = time.monotonic() + 90
         while robot.poll() is None or len([e for e in got["episode"] if e["kind"] == "episode_end"]) < 3:
             assert time.monotonic() < deadline, f"episodes seen: {got['episode']}"

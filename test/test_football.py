@@ -3,38 +3,24 @@
 Marked ``football`` (select with ``-m football``). Without the football extra they skip, unless
 MPR_FOOTBALL_REQUIRED=1, where a missing gfootball fails them (CI sets it after scripts/football-install).
 """
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import HIDE_GFOOTBALL, REPO, needs_gfootball
 from mpr_ros.envs.football import (GOALKEEPER_ACTION_LABELS, GOALKEEPER_ACTIONS, INSTALL_COMMAND, OBS_DIM,
                                    OBS_LABELS, ROUND_START_X, SHOOT, SHOOTER_ACTION_LABELS, SHOOTER_ACTIONS,
                                    FootballConfig, FootballMatch, FootballNotInstalledError,
                                    FootballParallelEnv)
 
-REPO = Path(__file__).resolve().parents[1]
-REQUIRED = os.environ.get("MPR_FOOTBALL_REQUIRED", "") not in ("", "0")
-try:
-    import gfootball.env  # noqa: F401
-    HAVE_GFOOTBALL = True
-except ImportError:
-    HAVE_GFOOTBALL = False
 pytestmark = pytest.mark.football
-needs_gfootball = pytest.mark.skipif(
-    not HAVE_GFOOTBALL and not REQUIRED,
-    reason=f"football extra not installed ({INSTALL_COMMAND}); MPR_FOOTBALL_REQUIRED=1 makes this a failure")
 
 IDLE = 0
 # "right" is towards the opponent's goal in each agent's own frame: for the goalkeeper, towards the shooter.
 RIGHT = SHOOTER_ACTION_LABELS.index("right")
 KEEPER_RIGHT = GOALKEEPER_ACTION_LABELS.index("right")
-HIDE_GFOOTBALL = ("import sys\n"
-                  "for name in ('gfootball', 'gfootball.env', 'gfootball_engine'):\n"
-                  "    sys.modules[name] = None  # import of a None entry raises ImportError\n")
 
 
 def test_action_sets_are_the_papers():

@@ -4,7 +4,8 @@ import json
 import numpy as np
 import pytest
 import torch
-from football_helpers import damaged_pool, make_pool, needs_gfootball
+from conftest import needs_gfootball
+from football_helpers import damaged_pool, make_pool
 from thresholds import threshold
 
 from mpr_ros import football_pool

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from football_helpers import HIDE_GFOOTBALL, damaged_pool, make_ego_checkpoint, make_pool, needs_gfootball
+from conftest import HIDE_GFOOTBALL, needs_gfootball
+from football_helpers import damaged_pool, make_ego_checkpoint, make_pool
 from mpr_ros.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from mpr_ros.envs import football
 from mpr_ros.policy import load_learner

@@ -5,10 +5,7 @@ collects episode_end events and the nodes' diagnostics; the planner probe is a s
 """
 import json
 import os
-from pathlib import Path
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -29,8 +26,8 @@ from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
 from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner, readings_in_process
 from mpr_ros.simulation import Simulation, evaluate_in_process
 from mpr_ros.envs.push import EGO_OBS_LABELS
+from conftest import REPO, start_node, start_process, stop_all
 
-REPO = Path(__file__).resolve().parents[1]
 DOMAIN_BASE = 61 + (os.getpid() % 12) * 3  # 61..94; each of the 3 graphs of this run adds its offset 0..2
 FAST = ["-p", "action_timeout:=2.0"]
 INJECTED_EPISODE = 999  # the bad-input test's own episode_end for an unknown episode
@@ -38,40 +35,6 @@ INJECTED_EPISODE = 999  # the bad-input test's own episode_end for an unknown ep
 
 def _domain(offset):
     return DOMAIN_BASE + offset
-
-
-def _env(domain):
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONPATH=os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]).rstrip(os.pathsep))
-    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    return env
-
-
-def _default_signals():
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
-def _start(args, domain, log):
-    return subprocess.Popen([sys.executable, *args], cwd=REPO, env=_env(domain), stdout=log,
-                            stderr=subprocess.STDOUT, preexec_fn=_default_signals)
-
-
-def _node(name, ns, extra, domain, log):
-    return _start(["-m", f"mpr_ros.nodes.{name}", "--ros-args", "-r", f"__ns:={ns}", *extra], domain, log)
-
-
-def _stop(procs):
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + 10
-    for p in procs:
-        try:
-            p.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
 
 
 class Listener:
@@ -137,20 +100,20 @@ def run_graph(tmp_path, offset, ns="/mpr", bridge=(), encoder=(), agent=(), plan
     ``domain``: a ROS_DOMAIN_ID of the caller's own instead of this run's base + ``offset``."""
     domain = _domain(offset) if domain is None else domain
     log = open(tmp_path / "graph.log", "w")
-    procs = [_node("encoder_node", ns, list(encoder), domain, log),
-             _node("agent_node", ns, list(agent), domain, log)]
+    procs = [start_node("encoder_node", ns, list(encoder), domain, log),
+             start_node("agent_node", ns, list(agent), domain, log)]
     planner_out = tmp_path / "planner.json"
     if planner_episodes:
-        procs.append(_start([str(REPO / "test" / "planner_probe.py"), str(planner_out), str(planner_episodes),
-                             "--ros-args", "-r", f"__ns:={ns}"], domain, log))
+        procs.append(start_process([str(REPO / "test" / "planner_probe.py"), str(planner_out),
+                                    str(planner_episodes), "--ros-args", "-r", f"__ns:={ns}"], domain, log))
     listener = Listener(ns, domain)
     try:
         listener.wait_for_graph(2 if planner_episodes else 1)
         # encoder, agent, this listener (and the planner) subscribe to observation and episode
         subscribers = 4 if planner_episodes else 3
-        bridge_proc = _node("simulator_bridge", ns,
-                            ["-p", f"episodes:={episodes}", "-p", f"min_subscribers:={subscribers}", *FAST,
-                             *bridge], domain, log)
+        bridge_proc = start_node("simulator_bridge", ns,
+                                 ["-p", f"episodes:={episodes}", "-p", f"min_subscribers:={subscribers}",
+                                  *FAST, *bridge], domain, log)
         procs.append(bridge_proc)
         if during is not None:
             listener.spin_until(lambda: listener.starts, 90, "the first episode_start")
@@ -166,7 +129,7 @@ def run_graph(tmp_path, offset, ns="/mpr", bridge=(), encoder=(), agent=(), plan
         return listener, diag, (json.loads(planner_out.read_text()) if planner_episodes else None)
     finally:
         listener.close()
-        _stop(procs)
+        stop_all(procs)
         log.close()
 
 
@@ -304,7 +267,8 @@ def test_nodes_stop_cleanly_on_a_signal_while_observations_stream_in(tmp_path, s
     domain = _domain(1)
     log_path = tmp_path / "nodes.log"
     with open(log_path, "w") as log:
-        procs = [_node("encoder_node", "/mpr", [], domain, log), _node("agent_node", "/mpr", [], domain, log)]
+        procs = [start_node("encoder_node", "/mpr", [], domain, log),
+                 start_node("agent_node", "/mpr", [], domain, log)]
         listener = Listener("/mpr", domain)
         try:
             listener.wait_for_graph(0)
@@ -326,7 +290,7 @@ def test_nodes_stop_cleanly_on_a_signal_while_observations_stream_in(tmp_path, s
             stopped_after = time.monotonic() - signalled
         finally:
             listener.close()
-            _stop(procs)
+            stop_all(procs)
     out = log_path.read_text()
     assert [p.returncode for p in procs] == [0, 0], out[-3000:]
     assert stopped_after < 5.0, out[-3000:]

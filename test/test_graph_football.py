@@ -14,7 +14,8 @@ import pytest
 import torch
 from std_msgs.msg import Float64MultiArray
 
-from football_helpers import HIDE_GFOOTBALL, damaged_pool, make_ego_checkpoint, make_pool, needs_gfootball
+from conftest import HIDE_GFOOTBALL, needs_gfootball
+from football_helpers import damaged_pool, make_ego_checkpoint, make_pool
 from msg_bridge.contract import pack_step
 from msg_bridge.qos import EVENT_QOS, STEP_QOS
 from mpr_ros import launch
@@ -22,8 +23,8 @@ from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs import football
 from mpr_ros.policy import load_learner
 from mpr_ros.simulation import Simulation, evaluate_in_process
-from test_graph import REPO, Listener, _env, _node, _stop, run_graph
-from test_launch import gone, launcher_env, started_pids
+from test_graph import Listener, run_graph
+from conftest import REPO, gone, graph_env, start_node, started_pids, stop_all
 
 pytestmark = [pytest.mark.football, needs_gfootball]
 EPISODES = 3
@@ -94,10 +95,10 @@ def test_bridge_drops_and_counts_bad_actions_for_the_current_step(setup, tmp_pat
                                       lambda m: keys.append((int(m.data[0]), int(m.data[1]))), STEP_QOS)
     pub = listener.node.create_publisher(Float64MultiArray, "action", EVENT_QOS)
     log = open(tmp_path / "bridge.log", "w")
-    bridge = _node("simulator_bridge", ns, ["-p", "env:=football", "-p", "opponents:=3",
-                                            "-p", f"pool:={pool}", "-p", "episodes:=1",
-                                            "-p", "min_subscribers:=1", "-p", "action_timeout:=60.0"],
-                   DOMAIN + 1, log)
+    bridge = start_node("simulator_bridge", ns, ["-p", "env:=football", "-p", "opponents:=3",
+                                                 "-p", f"pool:={pool}", "-p", "episodes:=1",
+                                                 "-p", "min_subscribers:=1", "-p", "action_timeout:=60.0"],
+                        DOMAIN + 1, log)
     try:
         listener.spin_until(lambda: (0, 0) in keys, 90, "the first observation")
         nan = pack_step(0, 0, ("action",), [0.0])
@@ -111,7 +112,7 @@ def test_bridge_drops_and_counts_bad_actions_for_the_current_step(setup, tmp_pat
         d = listener.fresh_diag(f"{ns}/simulator_bridge")
     finally:
         listener.close()
-        _stop([bridge])
+        stop_all([bridge])
         log.close()
     assert d["rejected_action_out_of_range"] == 3, d
     assert d["rejected_wrong_labels"] == 2 and d["rejected_non_finite"] == 1, d
@@ -137,14 +138,15 @@ def test_unknown_shooter_damaged_pool_and_missing_extra_stop_the_bridge_with_one
                 "-p", "startup_timeout:=5.0"]
     procs = {o: subprocess.Popen([sys.executable, "-m", "mpr_ros.nodes.simulator_bridge", *ros_args,
                                   "-p", f"opponents:={o}", "-p", f"pool:={p}"], cwd=REPO,
-                                 env=_env(DOMAIN + 2), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                 env=graph_env(DOMAIN + 2), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                  text=True)
              for o, (p, _) in cases.items()}
     hidden = HIDE_GFOOTBALL + ("import runpy\n"
                                f"sys.argv = ['simulator_bridge', *{ros_args + ['-p', 'opponents:=3']!r}]\n"
                                "runpy.run_module('mpr_ros.nodes.simulator_bridge', run_name='__main__')\n")
-    procs["no gfootball"] = subprocess.Popen([sys.executable, "-c", hidden], cwd=REPO, env=_env(DOMAIN + 2),
-                                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    procs["no gfootball"] = subprocess.Popen([sys.executable, "-c", hidden], cwd=REPO,
+                                             env=graph_env(DOMAIN + 2), stdout=subprocess.PIPE,
+                                             stderr=subprocess.STDOUT, text=True)
     cases["no gfootball"] = (None, r"needs the football extra .*Install it from the repository root with: "
                                    + re.escape(football.INSTALL_COMMAND))
     for name, proc in procs.items():
@@ -180,7 +182,7 @@ def test_mpr_graph_runs_football(setup, tmp_path):
     proc = subprocess.run([sys.executable, "-m", "mpr_ros.launch", "--env", "football",
                            "--checkpoint", str(ckpt), "--pool", str(pool), "--opponents", "test",
                            "--seed", str(SEED), "--episodes", "2", "--ns", "/football_launch"],
-                          cwd=tmp_path, env=launcher_env(DOMAIN + 2), capture_output=True, text=True,
+                          cwd=tmp_path, env=graph_env(DOMAIN + 2), capture_output=True, text=True,
                           timeout=240)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out
@@ -204,7 +206,7 @@ def test_mpr_graph_trains_the_goalkeepers_phi_online(setup, tmp_path):
                            "--seed", str(SEED), "--episodes", "7", "--train", "--refit-every", "4",
                            "--epochs", "2", "--train-output", str(tmp_path / "phi.safetensors"),
                            "--ns", "/football_train"],
-                          cwd=tmp_path, env=launcher_env(DOMAIN + 3), capture_output=True, text=True,
+                          cwd=tmp_path, env=graph_env(DOMAIN + 3), capture_output=True, text=True,
                           timeout=300)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out

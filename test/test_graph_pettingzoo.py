@@ -19,8 +19,8 @@ from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs.parallel import ParallelSetup, make_policy, register_parallel
 from mpr_ros.policy import load_encoder
 from mpr_ros.simulation import Simulation
-from test_graph import FAST, REPO, Listener, _env, _node, _stop
-from test_launch import launcher_env
+from test_graph import FAST, Listener
+from conftest import REPO, graph_env, start_node, stop_all
 
 DOMAIN = 155  # 155..158: this module's graphs (test_graph draws 61..94, the recorder 1..60)
 TAG = "mpe2.simple_tag_v3:parallel_env"
@@ -59,7 +59,7 @@ def in_process(kwargs: dict, seed: int, others: str, name: str):
 def run_tag_graph(tmp_path, kwargs: dict, seed: int, others: str, domain: int):
     log = open(tmp_path / "graph.log", "w")
     policy = "policy:=mpr_ros.envs.tag_opponents:FleeEgo"
-    procs = [_node("agent_node", "/tag", [*setup_args(kwargs), "-p", policy], domain, log)]
+    procs = [start_node("agent_node", "/tag", [*setup_args(kwargs), "-p", policy], domain, log)]
     listener = Listener("/tag", domain)
     joints, labels = [], set()
     listener.node.create_subscription(Float64MultiArray, "joint_action", joints.append, STEP_QOS)
@@ -67,11 +67,11 @@ def run_tag_graph(tmp_path, kwargs: dict, seed: int, others: str, domain: int):
                                       lambda m: labels.add(step_labels(m)), STEP_QOS)
     try:
         listener.spin_until(lambda: listener.node.count_publishers("/tag/action") >= 1, 90, "agent_node")
-        bridge = _node("simulator_bridge", "/tag",
-                       [*setup_args(kwargs), "-p", f"opponents:={OPPONENTS}", "-p", f"others:={others}",
-                        "-p", f"seed:={seed}", "-p", f"episodes:={EPISODES}", "-p", "min_subscribers:=2",
-                        *FAST],
-                       domain, log)
+        bridge = start_node("simulator_bridge", "/tag",
+                            [*setup_args(kwargs), "-p", f"opponents:={OPPONENTS}", "-p", f"others:={others}",
+                             "-p", f"seed:={seed}", "-p", f"episodes:={EPISODES}", "-p", "min_subscribers:=2",
+                             *FAST],
+                            domain, log)
         procs.append(bridge)
         listener.spin_until(lambda: len(listener.ends) >= EPISODES or bridge.poll() is not None, 120,
                             "the episodes")
@@ -82,7 +82,7 @@ def run_tag_graph(tmp_path, kwargs: dict, seed: int, others: str, domain: int):
         return listener, joints, labels, diag
     finally:
         listener.close()
-        _stop(procs)
+        stop_all(procs)
         log.close()
 
 
@@ -136,7 +136,7 @@ def test_the_nodes_refuse_a_bad_setup_at_start_in_one_line(tmp_path):
              (["-p", f"others:=adversary_1={tag.OTHERS}"],
               "agent 'adversary_2' of simple_tag_v3 has no policy"),
              ([*spaces, "-p", "env_kwargs:=obs=dict"], "the observation space of agent 'a' is Dict")]
-    env = _env(DOMAIN + 2)
+    env = graph_env(DOMAIN + 2)
     env["PYTHONPATH"] = os.pathsep.join([str(REPO / "test"), env["PYTHONPATH"]])
     procs = []
     for override, _ in cases:
@@ -166,7 +166,7 @@ def test_mpr_graph_runs_a_pettingzoo_env_with_a_scripted_ego(tmp_path):
            "--env-kwargs", json.dumps(kwargs), "--ego", "agent_0", "--opponent", "adversary_0",
            "--opponents", OPPONENTS, "--others", tag.OTHERS, "--policy", "mpr_ros.envs.tag_opponents:FleeEgo",
            "--episodes", "2", "--seed", "5", "--ns", "/tag_launch"]
-    out = subprocess.run(cmd, cwd=tmp_path, env=launcher_env(DOMAIN + 2), capture_output=True, text=True,
+    out = subprocess.run(cmd, cwd=tmp_path, env=graph_env(DOMAIN + 2), capture_output=True, text=True,
                          timeout=180)
     assert out.returncode == 0, out.stdout + out.stderr
     assert "started encoder_node" not in out.stdout
@@ -186,7 +186,7 @@ def test_mpr_graph_trains_phi_online_on_a_pettingzoo_env(tmp_path):
            "--policy", "mpr_ros.envs.tag_opponents:FleeEgo", "--episodes", "12", "--seed", "2",
            "--train", "--refit-every", "8", "--epochs", "2", "--train-output", str(out_path),
            "--ns", "/tag_train"]
-    out = subprocess.run(cmd, cwd=tmp_path, env=launcher_env(DOMAIN + 3), capture_output=True, text=True,
+    out = subprocess.run(cmd, cwd=tmp_path, env=graph_env(DOMAIN + 3), capture_output=True, text=True,
                          timeout=240)
     assert out.returncode == 0, out.stdout + out.stderr
     assert "env spec from the env_spec topic: 'simple_tag_v3'" in out.stdout, out.stdout

@@ -1,48 +1,16 @@
 """The launcher (mpr_ros.launch): real node processes; a finished run and a Ctrl-C leave no process behind."""
-import os
 import re
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-
-
-def launcher_env(domain_id: int) -> dict:
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONPATH=str(REPO) + os.pathsep + env.get("PYTHONPATH", ""))
-    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    return env
-
-
-def started_pids(output: str) -> dict:
-    found = re.finditer(r"\[launch\] started (\w+) \(pid (\d+)\)", output)
-    return {m.group(1): int(m.group(2)) for m in found}
-
-
-def gone(pid: int) -> bool:
-    """No such process (the launcher reaped it) and nothing left in its process group."""
-    try:
-        os.kill(pid, 0)
-        return False
-    except ProcessLookupError:
-        pass
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[2]) == pid:  # pgrp: something the node started outlived it
-            return False
-    return True
+from conftest import gone, graph_env, started_pids
 
 
 def test_launcher_runs_episodes_to_completion_and_leaves_no_child(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "mpr_ros.launch", "--episodes", "3", "--ns", "/t_launch"],
-                          cwd=tmp_path, env=launcher_env(71), capture_output=True, text=True, timeout=240)
+                          cwd=tmp_path, env=graph_env(71), capture_output=True, text=True, timeout=240)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out
     pids = started_pids(out)
@@ -57,7 +25,7 @@ def test_launcher_runs_episodes_to_completion_and_leaves_no_child(tmp_path):
 
 def test_sigint_mid_run_stops_every_node_cleanly(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "mpr_ros.launch", "--episodes", "0", "--ns", "/t_sigint"],
-                            cwd=tmp_path, env=launcher_env(72), stdout=subprocess.PIPE,
+                            cwd=tmp_path, env=graph_env(72), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     lines = []
     deadline = time.monotonic() + 180
@@ -88,7 +56,7 @@ def test_composed_encoder_and_agent_play_as_the_separate_nodes_do(tmp_path):
 
     episodes = 4
     proc = subprocess.run([sys.executable, "-m", "mpr_ros.launch", "--compose", "--episodes", str(episodes),
-                           "--ns", "/t_compose", "--seed", "0"], cwd=tmp_path, env=launcher_env(73),
+                           "--ns", "/t_compose", "--seed", "0"], cwd=tmp_path, env=graph_env(73),
                           capture_output=True, text=True, timeout=240)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out

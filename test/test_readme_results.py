@@ -1,9 +1,10 @@
-"""README.md's result figures, recomputed from the committed files under results/ (issue 11, item 4).
+"""The figures of the README and docs/, recomputed from the committed files under results/.
 
-Every result table of the README and the result sentences tied to a file are listed in CHECKS, each with the
-README section it is in, the files it comes from, and how to recompute it. The test fails naming the
-section, row and cell (or the sentence) whose README text differs from the recomputation, and a row of a
-checked table that nothing recomputes fails too. To tie a new figure, add an entry:
+Every result table of the documents and the result sentences tied to a file are listed in CHECKS, each with
+the document and section it is in, the files it comes from, and how to recompute it. The test fails naming the
+document, section, row and cell (or the sentence) whose text differs from the recomputation, and a row of a
+checked table that nothing recomputes fails too. To tie a new figure, add an entry (section: a Place, the
+document and the title its heading starts with):
 
     Table(name, section, header, rows, source)  a Markdown table, found by its header row in the section;
                                                 rows() maps each row's first cell (Markdown stripped) to the
@@ -37,6 +38,22 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results"
 README = ROOT / "README.md"
+DOCS = ROOT / "docs"
+
+
+@dataclass(frozen=True)
+class Place:
+    """A section of one document: the file (relative to the repository) and the start of its heading."""
+    doc: str
+    title: str
+
+    def __str__(self) -> str:
+        return f"{self.doc} section {self.title!r}"
+
+
+def documents() -> dict[str, str]:
+    """The text of the README and of every docs/*.md, by path relative to the repository."""
+    return {str(p.relative_to(ROOT)): p.read_text() for p in [README, *sorted(DOCS.glob("*.md"))]}
 
 
 # ---------------------------------------------------------------- reading the README
@@ -58,7 +75,7 @@ def section(text: str, title: str) -> str:
     lines, hs = text.splitlines(), headings(text)
     found = [(k, h) for k, h in enumerate(hs) if h[2].startswith(title)]
     if len(found) != 1:
-        raise LookupError(f"README: {len(found)} headings start with {title!r} (expected exactly one)")
+        raise LookupError(f"{len(found)} headings start with {title!r} (expected exactly one)")
     k, (start, level, _) = found[0]
     end = next((i for i, lv, _ in hs[k + 1:] if lv <= level), len(lines))
     return "\n".join(lines[start:end])
@@ -103,15 +120,16 @@ def prose(body: str) -> str:
 @dataclass
 class Table:
     name: str
-    section: str
+    section: Place
     header: tuple[str, ...]
     rows: Callable[[], dict[str, list[str]]]
     source: str
     index: int = 0  # which of the section's tables with this header
 
-    def errors(self, readme: str) -> list[str]:
-        where = f"README section {self.section!r}, table ({' | '.join(self.header)})"
-        found = [t for t in tables(section(readme, self.section)) if tuple(t[0]) == self.header]
+    def errors(self, texts: dict[str, str]) -> list[str]:
+        where = f"{self.section}, table ({' | '.join(self.header)})"
+        body = section(texts[self.section.doc], self.section.title)
+        found = [t for t in tables(body) if tuple(t[0]) == self.header]
         if len(found) <= self.index:
             return [f"{where}: not found (table {self.index} with that header)"]
         readme_rows = {r[0]: r[1:] for r in found[self.index][1:]}
@@ -129,7 +147,7 @@ class Table:
                 continue
             for column, want, have in zip(self.header[1:], cells, got):
                 if want != have:
-                    errors.append(f"{where}, row {key!r}, column {column!r}: README says {have!r}, "
+                    errors.append(f"{where}, row {key!r}, column {column!r}: the text says {have!r}, "
                                   f"{self.source} gives {want!r}")
         return errors
 
@@ -137,21 +155,21 @@ class Table:
 @dataclass
 class Text:
     name: str
-    section: str
+    section: Place
     template: str
     values: Callable[[], dict]
     source: str
 
-    def errors(self, readme: str) -> list[str]:
+    def errors(self, texts: dict[str, str]) -> list[str]:
         want = re.sub(r"\s+", " ", self.template.format(**self.values()))
-        body = prose(section(readme, self.section))
+        body = prose(section(texts[self.section.doc], self.section.title))
         if want in body:
             return []
         prefix = re.sub(r"\s+", " ", next(string.Formatter().parse(self.template))[0])
         at = body.find(prefix) if prefix else -1
         readme_says = body[at:at + len(want) + 20] if at >= 0 else f"(nothing starting with {prefix!r})"
-        return [f"README section {self.section!r}: expected {want!r} (from {self.source}); "
-                f"README says {readme_says!r}"]
+        return [f"{self.section}: expected {want!r} (from {self.source}); "
+                f"the text says {readme_says!r}"]
 
 
 @dataclass
@@ -160,7 +178,7 @@ class Claim:
     check: Callable[[], str | None]
     source: str
 
-    def errors(self, readme: str) -> list[str]:
+    def errors(self, texts: dict[str, str]) -> list[str]:
         why = self.check()
         return [] if why is None else [f"{self.name} ({self.source}): {why}"]
 
@@ -457,10 +475,13 @@ def _readout_values() -> dict:
     }
 
 
-PUSH, KEEP, FOOTBALL = "Results: Push", "Results: Keep", "Results: Football"
-BAGS, BENCH = "Sample bags and offline training", "Benchmarks"
-CHOICES, POOL = "Choices where the paper is silent", "The shooter pool"
-GRAPH = "The ROS 2 graph"
+RESULTS_MD = "docs/results.md"
+PUSH, KEEP = Place(RESULTS_MD, "Results: Push"), Place(RESULTS_MD, "Results: Keep")
+FOOTBALL, READOUT = Place(RESULTS_MD, "Results: Football"), Place(RESULTS_MD, "The readout in the graph")
+BAGS = Place("docs/bags.md", "Sample bags and offline training")
+CHOICES = Place("docs/choices.md", "Choices where the paper is silent")
+POOL = Place("docs/football.md", "The shooter pool")
+GRAPH = Place("docs/graph.md", "The ROS 2 graph")
 
 
 def _keep_offline_values() -> dict:
@@ -471,7 +492,32 @@ def _keep_offline_values() -> dict:
             "after_std": after.std(ddof=1), "n": len(rows), "rose": int(np.sum(after > before))}
 
 
+SUMMARY = Place("README.md", "What the studies found")
+SUMMARY_HEADER = ("study", "plain RL", "MPR-NoRS", "MPR-RS", "best other baseline", "not learned")
+
+
+def _summary_rows() -> dict:
+    """One row per study of docs/results.md: its plain learner, the two MPR variants, the best of the other
+    learned baselines by mean, and the best policy that is not learned."""
+    fixed = {"push": f"{float(push_baselines()['target', 0.5]['head_for_target']):.2f} (scripted)",
+             "keep": f"{float(keep_baselines()[0.1]['feedback']):.2f} (feedback law)",
+             "football_v2": f"+{fb('v2', 'idle', 'pi_3..pi_9', 'reward_per_episode'):.2f} (stands still)"}
+    rows = {}
+    studies = (("push", "Push", "dqn"), ("keep", "Keep", "ppo"), ("football_v2", "Football", "ppo"))
+    for study, name, plain in studies:
+        s = summary(study)
+        others = [m for m in s if m != plain and "mpr" not in m]
+        best = max(others, key=lambda m: s[m][0])
+        rows[name] = [pm(*s[plain]), pm(*s[f"{plain}+mpr-nors"]), pm(*s[f"{plain}+mpr-rs"]),
+                      f"{best} {pm(*s[best])}", fixed[study]]
+    return rows
+
+
 CHECKS = [
+    # ---- the README's summary of the three studies
+    Table("summary-table", SUMMARY, SUMMARY_HEADER, _summary_rows,
+          "results/{push,keep,football_v2}/summary.csv, results/push_baselines.csv, "
+          "results/keep_baselines.csv, results/football_baselines.csv"),
     # ---- the graph: Keep's phi trained offline
     Text("keep-offline-fit", GRAPH, "the rank correlation of representation distances with d2 is "
          "{before:.2f} +- {before_std:.2f} before and {after:.2f} +- {after_std:.2f} after 100 epochs "
@@ -616,8 +662,8 @@ CHECKS = [
     Text("push-readout", PUSH, "reads d = 0.5 as d = 0.3 or d = 0.75 in {shipped_n} of {shipped_of} episodes "
          "and names the training opponent with a balanced accuracy of {shipped_ba:.2f} (chance 0.25)",
          _readout_values, "results/readouts/shipped.json"),
-    Text("graph-readout", BENCH, "d=0.75 in {g75}, d=0.3 in {g3}, d=1 in {g1}, d=0.1 in {g01} episodes, i.e. "
-         "0.3 or 0.75 in {g_n} of {g_of} (in process over {shipped_of} episodes: {shipped_n},",
+    Text("graph-readout", READOUT, "d=0.75 in {g75}, d=0.3 in {g3}, d=1 in {g1}, d=0.1 in {g01} episodes, "
+         "i.e. 0.3 or 0.75 in {g_n} of {g_of} (in process over {shipped_of} episodes: {shipped_n},",
          _readout_values, "results/readouts/graph_shipped_d05.log, results/readouts/shipped.json"),
     Text("offline-fit", BAGS, "loss {loss0:.2f} -> {loss1:.2f}; rank correlation of embedding distances with "
          "d2 {corr0:.2f} for the start checkpoint (the shipped one), {corr1:.2f} after. The 10 held-out "
@@ -636,23 +682,23 @@ CHECKS = [
 
 @pytest.mark.parametrize("check", CHECKS, ids=[c.name for c in CHECKS])
 def test_readme_figure_is_what_the_results_give(check):
-    errors = check.errors(README.read_text())
-    assert not errors, "README.md and results/ disagree:\n" + "\n".join(errors)
+    errors = check.errors(documents())
+    assert not errors, "the documents and results/ disagree:\n" + "\n".join(errors)
 
 
 def test_every_result_table_of_the_results_sections_is_checked():
     """A new table in a results section must be tied to its files (an entry of CHECKS)."""
-    readme = README.read_text()
+    texts = documents()
     checked = {(c.section, c.header, c.index) for c in CHECKS if isinstance(c, Table)}
-    for title in (PUSH, KEEP, FOOTBALL, POOL):
+    for place in (PUSH, KEEP, FOOTBALL, POOL, SUMMARY):
         seen: dict = {}
-        for t in tables(section(readme, title)):
+        for t in tables(section(texts[place.doc], place.title)):
             header = tuple(t[0])
             index = seen[header] = seen.get(header, -1) + 1
-            if title == POOL and header[0] != "shooter":
+            if place == POOL and header[0] != "shooter":
                 continue
-            assert (title, header, index) in checked, \
-                f"README section {title!r}: table ({' | '.join(header)}) is not tied to results/ in CHECKS"
+            assert (place, header, index) in checked, \
+                f"{place}: table ({' | '.join(header)}) is not tied to results/ in CHECKS"
 
 
 STUDIES = sorted(p.parent.name for p in RESULTS.glob("*/summary.csv") if (p.parent / "runs").is_dir())
@@ -692,27 +738,32 @@ def test_football_baselines_csv_is_what_the_bench_writes(tmp_path):
     assert out.read_text() == (RESULTS / "football_baselines.csv").read_text()
 
 
-def test_readme_links_stay_inside_the_repository():
-    """Every relative link of the README names a file or folder of the repository, and no text points at the
-    workplace's shared/ folder (issue 11, item 6: anything a user needs is in the repo)."""
-    readme = README.read_text()
-    targets = {t.split("#")[0] for t in re.findall(r"\]\(([^)\s]+)\)", readme)}
+@pytest.mark.parametrize("doc", sorted(documents()))
+def test_readme_links_stay_inside_the_repository(doc):
+    """Every relative link of the README and docs/ names a file or folder of the repository, and no text
+    points at the workplace's shared/ folder (anything a user needs is in the repo)."""
+    text, base = documents()[doc], (ROOT / doc).parent
+    targets = {t.split("#")[0] for t in re.findall(r"\]\(([^)\s]+)\)", text)}
     bad = sorted(t for t in targets if t and not re.match(r"[a-z]+://", t)
-                 and (not (ROOT / t).exists() or not (ROOT / t).resolve().is_relative_to(ROOT)))
-    assert not bad, f"README links to paths that are not in the repository: {bad}"
-    assert "shared/" not in readme, "README points at shared/, which is not part of the repository"
+                 and (not (base / t).exists() or not (base / t).resolve().is_relative_to(ROOT)))
+    assert not bad, f"{doc} links to paths that are not in the repository: {bad}"
+    assert "shared/" not in text, f"{doc} points at shared/, which is not part of the repository"
 
 
 def test_the_checks_catch_an_edited_figure():
     """The test of the test: a changed table cell, a changed row name and a changed sentence each fail."""
-    readme = README.read_text()
+    texts = documents()
+    results = texts[RESULTS_MD]
     by_name = {c.name: c for c in CHECKS}
-    assert not by_name["push-table"].errors(readme)
-    edited = readme.replace("| dqn | -10.46 +- 0.46 |", "| dqn | -10.47 +- 0.46 |", 1)
-    assert edited != readme
-    errors = by_name["push-table"].errors(edited)
+    assert not by_name["push-table"].errors(texts)
+
+    def edited(old: str, new: str) -> dict[str, str]:
+        changed = results.replace(old, new, 1)
+        assert changed != results, old
+        return {**texts, RESULTS_MD: changed}
+
+    errors = by_name["push-table"].errors(edited("| dqn | -10.46 +- 0.46 |", "| dqn | -10.47 +- 0.46 |"))
     assert len(errors) == 1 and "row 'dqn', column 'final test reward'" in errors[0] and "-10.47" in errors[0]
-    renamed = readme.replace("| dqn+triplet | -11.56", "| dqn+triplets | -11.56", 1)
+    renamed = edited("| dqn+triplet | -11.56", "| dqn+triplets | -11.56")
     assert len(by_name["push-table"].errors(renamed)) == 2  # no source for the new name; the old one missing
-    changed = readme.replace("(idle) -21.7,", "(idle) -21.8,", 1)
-    assert changed != readme and "-21.7" in by_name["push-baselines"].errors(changed)[0]
+    assert "-21.7" in by_name["push-baselines"].errors(edited("(idle) -21.7,", "(idle) -21.8,"))[0]

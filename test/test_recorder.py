@@ -34,7 +34,7 @@ from mpr_ros.fit import FitConfig
 from mpr_ros.nodes.trainer_node import fit_from_bags
 from mpr_ros.policy import SHIPPED_CHECKPOINT, episode_readouts, load_learner, readings_in_process
 from mpr_ros.simulation import Simulation, evaluate_in_process
-from test_graph import _env as graph_env
+from conftest import graph_env
 
 REPO = Path(__file__).resolve().parents[1]
 DOMAIN = 1 + (os.getpid() * 7 + 13) % 60  # 1..60; test_graph uses 61..94

@@ -26,7 +26,7 @@ from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs import description_from_spec, env_names, spec_identity
 from mpr_ros.fit import FitConfig, fit, write_checkpoint
 from test_spec import BEACON, beacon_episodes
-from test_graph import _env as graph_env, _node as graph_node, _stop as stop_nodes
+from conftest import graph_env, start_node, stop_all
 
 REPO = Path(__file__).resolve().parents[1]
 DOMAIN = 170 + os.getpid() % 10  # 170..179: this module's own (test_graph draws from 61..94, recorder 1..60)
@@ -39,7 +39,7 @@ def _env():
 
 
 def _node(name, args, log):
-    return graph_node(name, NS, args, DOMAIN, log)
+    return start_node(name, NS, args, DOMAIN, log)
 
 
 def test_encoder_node_runs_a_spec_it_knows_only_from_its_checkpoint(tmp_path):
@@ -109,7 +109,7 @@ def test_encoder_node_runs_a_spec_it_knows_only_from_its_checkpoint(tmp_path):
             episode_pub.publish(episode_event("episode_end", e, ep.label, "beacon", t_len, 0.0, t_len))
         spin_until(lambda: announced, 60, "the online trainer's checkpoint")
     finally:
-        stop_nodes(procs)
+        stop_all(procs)
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
         log.close()

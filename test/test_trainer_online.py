@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from conftest import REPO, gone, graph_env, started_pids
 
-from test_launch import REPO, gone, launcher_env, started_pids
 
 DOMAIN = 73
 NS = "/t_train"
@@ -108,7 +108,7 @@ def test_online_training_switches_phi_without_losing_an_observation(tmp_path):
             [sys.executable, "-m", "mpr_ros.launch", "--opponents", "train", "--episodes", "0", "--ns", NS,
              "--train", "--refit-every", "16", "--epochs", "2", "--train-output", str(out_path),
              "--min-subscribers", "4"],
-            cwd=tmp_path, env=launcher_env(DOMAIN), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            cwd=tmp_path, env=graph_env(DOMAIN), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             text=True)
         output = []
         reader = threading.Thread(target=lambda: output.extend(proc.stdout), daemon=True)

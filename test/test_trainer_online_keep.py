@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from test_fit_keep import TRAIN_LABELS, keep_study_checkpoint
-from test_launch import gone, launcher_env, started_pids
+from conftest import gone, graph_env, started_pids
 
 DOMAIN = 96
 NS = "/t_train_keep"
@@ -31,7 +31,7 @@ def test_online_training_of_keep_switches_the_encoder_to_the_refitted_phi(tmp_pa
         [sys.executable, "-m", "mpr_ros.launch", "--env", "keep", "--checkpoint", str(start), "--opponents",
          "train", "--episodes", "0", "--ns", NS, "--train", "--refit-every", "8", "--epochs", "2",
          "--train-output", str(out_path)],
-        cwd=tmp_path, env=launcher_env(DOMAIN), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        cwd=tmp_path, env=graph_env(DOMAIN), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     output = []
     reader = threading.Thread(target=lambda: output.extend(proc.stdout), daemon=True)
     reader.start()

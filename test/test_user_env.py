@@ -35,7 +35,7 @@ from msg_bridge.qos import EVENT_QOS, STEP_QOS
 from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs import env_names
 from mpr_ros.policy import load_encoder
-from test_graph import _stop as stop_nodes
+from conftest import stop_all
 
 REPO = Path(__file__).resolve().parents[1]
 TEST = Path(__file__).resolve().parent
@@ -144,7 +144,7 @@ def test_a_user_env_from_test_goes_through_bridge_bag_trainer_and_encoder(tmp_pa
             STEPS in readings.get(e, {}) for e in range(LIVE_EPISODES)), 90, "the live episodes' readings")
         assert procs[-1].wait(timeout=30) == 0
     finally:
-        stop_nodes(procs)
+        stop_all(procs)
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
         log.close()
