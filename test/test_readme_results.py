@@ -767,3 +767,33 @@ def test_the_checks_catch_an_edited_figure():
     renamed = edited("| dqn+triplet | -11.56", "| dqn+triplets | -11.56")
     assert len(by_name["push-table"].errors(renamed)) == 2  # no source for the new name; the old one missing
     assert "-21.7" in by_name["push-baselines"].errors(edited("(idle) -21.7,", "(idle) -21.8,"))[0]
+
+
+def layout_entries(readme: str) -> dict[str, str]:
+    """The README's Layout block: {path at the start of an entry: the entry's text, continuation lines included}."""
+    block = section(readme, "Layout").split("```")[1]
+    entries, current = {}, None
+    for line in block.splitlines():
+        if line and not line[0].isspace():
+            current, _, rest = line.partition(" ")
+            entries[current] = rest
+        elif current is not None:
+            entries[current] += " " + line.strip()
+    return entries
+
+
+def test_layout_lists_every_module():
+    """Every module of mpr_ros/ and msg_bridge/ is named in the README's Layout, under its own folder's entry
+    (``mpr_ros/nodes/  ... encoder_node.py ...``) or as an entry of its own (``mpr_ros/fit.py``)."""
+    entries = layout_entries(README.read_text())
+    missing = []
+    for path in sorted([*ROOT.glob("mpr_ros/**/*.py"), *ROOT.glob("msg_bridge/**/*.py")]):
+        rel = path.relative_to(ROOT)
+        if rel.name == "__init__.py" and rel.parent.as_posix() + "/" in entries:
+            continue
+        folder = rel.parent.as_posix() + "/"
+        named = rel.as_posix() in entries or re.search(rf"(?<![\w/]){re.escape(rel.name)}\b",
+                                                       entries.get(folder, ""))
+        if not named:
+            missing.append(rel.as_posix())
+    assert not missing, f"README's Layout does not name {missing}"
