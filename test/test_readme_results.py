@@ -770,7 +770,7 @@ def test_the_checks_catch_an_edited_figure():
 
 
 def layout_entries(readme: str) -> dict[str, str]:
-    """The README's Layout block: {path at the start of an entry: the entry's text, continuation lines included}."""
+    """The README's Layout block: {path at the start of an entry: its text, continuation lines included}."""
     block = section(readme, "Layout").split("```")[1]
     entries, current = {}, None
     for line in block.splitlines():
