@@ -9,8 +9,9 @@ Every module of test/ is of one kind, a marker given to each of its tests, so th
 - study: learning runs and fits whose statistics are held to measured thresholds;
 - package: the ament package itself (package.xml against the imports, a colcon build).
 
-A module that is in no kind fails the collection, naming the file, so a new module is classified when it is
-added. Tests marked ``football`` need the football extra: they skip without it, unless MPR_FOOTBALL_REQUIRED=1
+A test of another kind than its module's says so with its own marker (a learning run in a unit module is
+``@pytest.mark.study``). A module that is in no kind fails the collection, naming the file, so a new module is
+classified when it is added. Tests marked ``football`` need the football extra: they skip without it, unless MPR_FOOTBALL_REQUIRED=1
 (CI), where a missing gfootball fails them.
 """
 from __future__ import annotations
@@ -71,7 +72,8 @@ def pytest_collection_modifyitems(config, items):
         if kind is None:
             unclassified.add(module)
             continue
-        item.add_marker(kind)
+        if not any(item.get_closest_marker(k) for k in KINDS):  # a test may name its own kind
+            item.add_marker(kind)
     if unclassified:
         raise pytest.UsageError(f"test modules in no kind of test/conftest.py KINDS: {sorted(unclassified)}")
 

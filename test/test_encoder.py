@@ -37,6 +37,7 @@ def test_metric_loss_is_zero_when_distances_match_and_has_finite_gradient_at_zer
     assert torch.isfinite(z.grad).all()
 
 
+@pytest.mark.study  # a learning run
 def test_metric_loss_fits_phi_to_d2():
     """Training phi on the MPR loss makes representation distances follow d2."""
     torch.manual_seed(0)

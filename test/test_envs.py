@@ -102,6 +102,7 @@ print(json.dumps(out))
 '''
 
 
+@pytest.mark.study  # a learning run
 def test_a_users_env_registers_from_its_own_module(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.run([sys.executable, "-c", CHILD, str(Path(__file__).parent), str(tmp_path)],
