@@ -1,5 +1,6 @@
 """Fixed goalkeepers on 1v1 Football, the scale of the study's returns, in the study's unit (reward per
-episode), from the pool reports' goals per round (`python -m mpr_ros.football_pool report`, diversity.csv).
+episode), from the pool reports' goals per round (`python -m mpr_ros.studies.football_pool report`,
+diversity.csv).
 No engine is run: the report already played 6 episodes of every (shooter, goalkeeper) pairing.
 
 The goalkeeper gets +1 for a round without a goal and -1 for a goal; a round cut by the episode's end scores

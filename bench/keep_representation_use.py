@@ -17,7 +17,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from mpr_ros.envs import keep  # noqa: E402
 from mpr_ros.policy import load_learner  # noqa: E402
-from mpr_ros.study_keep import rollout  # noqa: E402
+from mpr_ros.studies.keep import rollout  # noqa: E402
 
 
 class FrozenRepresentation:

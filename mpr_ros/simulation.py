@@ -17,10 +17,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from mpr_ros import football_pool
 from mpr_ros.checkpoint import CheckpointError
 from mpr_ros.encoder import make_stepper
-from mpr_ros.envs import env_spec, football, keep, push
+from mpr_ros.envs import env_spec, football, football_shooters, keep, push
 from mpr_ros.learners import dqn, ppo
 
 
@@ -107,15 +106,15 @@ class FootballSimulator:
         football._require_gfootball()  # first: a missing extra is the error to report, not what follows
         self.spec = spec
         ids = spec.parse_opponents(opponents)
-        pool = football_pool.SHIPPED_POOL if pool is None else Path(pool)
+        pool = football_shooters.SHIPPED_POOL if pool is None else Path(pool)
         shooters = {}
         for i in dict.fromkeys(ids):
             try:
-                shooters[i] = football_pool.load_shooter(i, pool)
+                shooters[i] = football_shooters.load_shooter(i, pool)
             except CheckpointError as e:
                 raise CheckpointError(f"shooter pi_{i} of the pool {pool}: {e}; expected a shooter file "
-                                      f"as 'python -m mpr_ros.football_pool train --out {pool}' writes "
-                                      f"it") from None
+                                      f"as 'python -m mpr_ros.studies.football_pool train --out {pool}' "
+                                      f"writes it") from None
         self.pool = pool
         self.opponents = tuple(shooters[i] for i in ids)
         config = config or football.FootballConfig()
@@ -191,7 +190,7 @@ class Simulation:
         self._opponent_rng = np.random.default_rng(seeds[1])
         self.episode = -1
         self.t = 0
-        self.opponent: push.Defender | keep.Puller | football_pool.Shooter | None = None
+        self.opponent: push.Defender | keep.Puller | football_shooters.Shooter | None = None
         self._opp_obs: np.ndarray | None = None
         self._done = True
 

@@ -13,9 +13,11 @@ import numpy as np
 import pytest
 import torch
 
-from mpr_ros import football_pool
 from mpr_ros.checkpoint import save_checkpoint
 from mpr_ros.envs import football
+from mpr_ros.envs.builtin import football_ppo_config
+from mpr_ros.envs.football_shooters import TRAIN_SHOOTERS, shooter_path
+from mpr_ros.studies.football_pool_train import PoolConfig, goalkeeper_path, train_pair
 from mpr_ros.learners.ppo import PPO
 from mpr_ros.methods import get_method
 
@@ -32,29 +34,29 @@ needs_gfootball = pytest.mark.skipif(
 HIDE_GFOOTBALL = ("import sys\n"
                   "for name in ('gfootball', 'gfootball.env', 'gfootball_engine'):\n"
                   "    sys.modules[name] = None  # import of a None entry raises ImportError\n")
-TINY_POOL = football_pool.PoolConfig(iterations=1, episodes_per_collection=2)
+TINY_POOL = PoolConfig(iterations=1, episodes_per_collection=2)
 
 
 def make_pool(out: Path, ids) -> Path:
     """A pool folder with the shooters ``ids``, each trained for one collection of two episodes."""
     for i in ids:
-        football_pool.train_pair(i, TINY_POOL, out)
+        train_pair(i, TINY_POOL, out)
     return out
 
 
 def damaged_pool(pool: Path, out: Path) -> Path:
     """A copy of ``pool`` whose shooter_3 is cut short and whose shooter_4 is a goalkeeper's file."""
     shutil.copytree(pool, out)
-    path = football_pool.shooter_path(out, 3)
+    path = shooter_path(out, 3)
     path.write_bytes(path.read_bytes()[:3000])
-    shutil.copy(football_pool.goalkeeper_path(out, 4), football_pool.shooter_path(out, 4))
+    shutil.copy(goalkeeper_path(out, 4), shooter_path(out, 4))
     return out
 
 
 def make_ego_checkpoint(path: Path, pool: Path, method: str = "ppo+mpr-nors", seed: int = 0) -> Path:
     """A football goalkeeper checkpoint in the study's format from a freshly initialised PPO."""
     torch.manual_seed(seed)
-    config = football_pool.football_ppo_config()
+    config = football_ppo_config()
     learner = PPO(football.OBS_DIM, len(football.GOALKEEPER_ACTIONS), len(football.SHOOTER_ACTIONS), None,
                   get_method(method), config)
     rng = np.random.default_rng(seed)
@@ -63,6 +65,6 @@ def make_ego_checkpoint(path: Path, pool: Path, method: str = "ppo+mpr-nors", se
     save_checkpoint(path, learner.state_dict(), {
         "env": "football", "method": method, "seed": seed, "ppo": dataclasses.asdict(config),
         "obs_labels": list(football.OBS_LABELS), "action_labels": list(football.GOALKEEPER_ACTION_LABELS),
-        "action_bound": None, "opponents": [f"pi_{i}" for i in football_pool.TRAIN_SHOOTERS], "d2": d2,
+        "action_bound": None, "opponents": [f"pi_{i}" for i in TRAIN_SHOOTERS], "d2": d2,
         "reference_representations": refs, "pool": str(pool)})
     return path

@@ -63,7 +63,7 @@ import envs_user  # the user's module registers "push_copy"; nothing in mpr_ros 
 from mpr_ros.envs import env_names, env_spec
 from mpr_ros.policy import load_learner
 from mpr_ros.simulation import Simulation, parse_opponents
-from mpr_ros.study import StudyConfig, train_run
+from mpr_ros.studies.config import StudyConfig
 
 out = {"names": list(env_names())}
 try:
@@ -94,6 +94,7 @@ results = []
 for env in ("push_copy", "push"):
     cfg = StudyConfig.for_env(env, **settings)
     cfg.validate()
+    train_run = env_spec(env).resolve_train_run()
     results.append(train_run(cfg, "dqn+mpr-nors", 0, Path(sys.argv[2]) / env)["final_test_return"])
 out["study_returns"] = results
 run = Path(sys.argv[2]) / "push_copy" / "runs" / "dqn+mpr-nors" / "seed_0"

@@ -12,7 +12,7 @@ from mpr_ros.fit import Episode, FitConfig, fit, write_checkpoint
 from mpr_ros.learners.dqn import DQN, DQNConfig
 from mpr_ros.methods import get_method
 from mpr_ros.policy import load_learner
-from mpr_ros.study import rollout
+from mpr_ros.studies.push import rollout
 
 
 def push_episodes(per_label: int, seed: int) -> list[Episode]:

@@ -19,14 +19,14 @@ from msg_bridge.qos import STEP_QOS
 from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
 from mpr_ros.encoder import PhiGRU
 from mpr_ros.envs import env_spec, keep
-from mpr_ros.fit import Episode, FitConfig, fit, write_checkpoint
+from mpr_ros.fit import Episode, FitConfig, fit, sample_scale, write_checkpoint
 from mpr_ros.learners.dqn import DQN, DQNConfig
 from mpr_ros.learners.ppo import PPO, PPOConfig
 from mpr_ros.methods import get_method
 from mpr_ros.nodes.trainer_node import fit_from_bags, fit_labels
 from mpr_ros.policy import load_learner
 from mpr_ros.simulation import Simulation
-from mpr_ros.study_keep import policy_distance, rollout, sample_scale
+from mpr_ros.studies.keep import rollout
 
 F64 = "std_msgs/msg/Float64MultiArray"
 STATUS = "diagnostic_msgs/msg/DiagnosticStatus"
@@ -79,11 +79,11 @@ def test_keep_fit_uses_the_studys_d2_and_writes_a_checkpoint_encoder_node_loads(
     check_d2(result.d2)
     # the Keep study's d2: (a, a_o) samples per opponent, each agent's force divided by its bound, the
     # projections drawn once from the seed
-    from mpr_ros.distance import random_projections
+    from mpr_ros.distance import random_projections, sw_d2_matrix
     samples = [np.concatenate([np.concatenate([e.actions, e.opponent_actions], axis=1)
                                for e in episodes if e.label == lab]) for lab in TRAIN_LABELS]
     projections = random_projections(4, config.num_projections, np.random.default_rng(config.seed))
-    assert np.allclose(result.d2, policy_distance(samples, projections, sample_scale(), False))
+    assert np.allclose(result.d2, sw_d2_matrix(samples, projections, sample_scale(SPEC)))
     assert isinstance(result.phi, PhiGRU) and result.phi.gru.hidden_size == PPOConfig().encoder_hidden_size
     assert len(result.eval_losses) == len(result.correlations) == 4
     assert np.all(np.isfinite(result.eval_losses)) and result.reference_representations.shape == (4, 32)

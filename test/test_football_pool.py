@@ -1,4 +1,5 @@
-"""The shooter pool (mpr_ros.football_pool), the Football study (study --env football) and discrete PPO."""
+"""The shooter pool (mpr_ros.envs.football_shooters, mpr_ros.studies.football_pool), the Football study
+(study --env football) and discrete PPO."""
 import json
 
 import numpy as np
@@ -7,19 +8,23 @@ import torch
 from football_helpers import damaged_pool, make_pool, needs_gfootball
 from thresholds import threshold
 
-from mpr_ros import football_pool
+from mpr_ros.envs import football_shooters
+from mpr_ros.studies import football_pool
 from mpr_ros.checkpoint import CheckpointError
 from mpr_ros.learners.ppo import PPO, Collection, PPOConfig
 from mpr_ros.methods import get_method
 from mpr_ros.policy import load_learner
-from mpr_ros.study import StudyConfig, main, run_study
+from mpr_ros.studies.config import StudyConfig
+from mpr_ros.studies.football import train_run
+from mpr_ros.studies.run import run_study
+from mpr_ros.study import main
 
 pytestmark = pytest.mark.football
 
 
 @pytest.fixture(scope="module")
 def pool(tmp_path_factory):
-    return make_pool(tmp_path_factory.mktemp("pool"), range(football_pool.POOL_SIZE))
+    return make_pool(tmp_path_factory.mktemp("pool"), range(football_shooters.POOL_SIZE))
 
 
 def categorical_accuracy(seed: int, broken: bool = False) -> float:
@@ -56,7 +61,7 @@ def test_discrete_ppo_learns_a_contextual_choice():
 
 @needs_gfootball
 def test_pool_shooters_load_act_and_repeat(pool):
-    a, b = (football_pool.load_shooter(2, pool, seed=7) for _ in range(2))
+    a, b = (football_shooters.load_shooter(2, pool, seed=7) for _ in range(2))
     obs = np.zeros(14, np.float32)
     acts = [a.act(obs) for _ in range(50)]
     assert acts == [b.act(obs) for _ in range(50)]  # same seed, same dice
@@ -74,9 +79,9 @@ def test_train_command_writes_the_manifest_and_resumes(tmp_path):
     manifest = json.loads((out / "pool.json").read_text())
     assert manifest["pairs"]["3"]["steps"] == 16 * 150 and manifest["config"]["iterations"] == 1
     assert manifest["train_shooters"] == [0, 0, 1, 2]
-    before = football_pool.shooter_path(out, 3).stat().st_mtime_ns
+    before = football_shooters.shooter_path(out, 3).stat().st_mtime_ns
     assert football_pool.main(argv) == 0  # resumes: pair 3 is done, nothing is retrained
-    assert football_pool.shooter_path(out, 3).stat().st_mtime_ns == before
+    assert football_shooters.shooter_path(out, 3).stat().st_mtime_ns == before
     with pytest.raises(SystemExit, match="another config"):
         football_pool.main([*argv[:-4], "--iterations", "2", "--workers", "1"])
 
@@ -84,17 +89,17 @@ def test_train_command_writes_the_manifest_and_resumes(tmp_path):
 @needs_gfootball
 def test_unknown_shooter_and_damaged_pool_are_named(pool, tmp_path):
     with pytest.raises(ValueError, match=r"shooter id 12 is not in the pool .* holds 0, 1, 2"):
-        football_pool.load_shooter(12, pool)
+        football_shooters.load_shooter(12, pool)
     with pytest.raises(ValueError, match="int >= 0"):
-        football_pool.load_shooter(-1, pool)
+        football_shooters.load_shooter(-1, pool)
     bad = damaged_pool(pool, tmp_path / "bad")
     with pytest.raises(CheckpointError, match=r"shooter_3\.safetensors is not a readable safetensors"):
-        football_pool.load_shooter(3, bad)
+        football_shooters.load_shooter(3, bad)
     with pytest.raises(CheckpointError, match="not a football shooter"):
-        football_pool.load_shooter(4, bad)
+        football_shooters.load_shooter(4, bad)
     for text in ("0,x", "0,10", ""):
         with pytest.raises(ValueError, match="shooter ids"):
-            football_pool.parse_shooter_ids(text)
+            football_shooters.parse_shooter_ids(text)
 
 
 @needs_gfootball
@@ -104,7 +109,7 @@ def test_football_study_writes_a_checkpoint_the_graph_loads(pool, tmp_path):
     cfg = StudyConfig.for_env("football", methods=("ppo+mpr-nors",), seeds=(0,), total_steps=600,
                               num_envs=4, test_every=600, test_episodes=2, num_sample=2, mds_episodes=1,
                               pool=str(pool))
-    run_study(cfg, out, workers=1, quiet=True)
+    run_study(cfg, out, train_run, workers=1, quiet=True)
     run = out / "runs" / "ppo+mpr-nors" / "seed_0"
     result = json.loads((run / "result.json").read_text())
     assert result["steps"] == 600

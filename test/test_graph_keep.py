@@ -12,7 +12,8 @@ from mpr_ros.envs import keep
 from mpr_ros.learners.ppo import PPOConfig
 from mpr_ros.policy import load_learner
 from mpr_ros.simulation import Simulation, evaluate_in_process
-from mpr_ros.study import StudyConfig, train_run
+from mpr_ros.studies.config import StudyConfig
+from mpr_ros.studies.keep import train_run
 from test_graph import run_graph
 
 EPISODES = 3

@@ -14,8 +14,10 @@ from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs import keep
 from mpr_ros.learners.ppo import PPO, PPOConfig
 from mpr_ros.methods import get_method
-from mpr_ros.study import StudyConfig, main, run_study, train_run
-from mpr_ros.study_keep import rollout
+from mpr_ros.studies.config import StudyConfig
+from mpr_ros.studies.keep import rollout, train_run
+from mpr_ros.studies.run import run_study
+from mpr_ros.study import main
 
 TINY = dict(total_steps=6400, num_envs=16, test_every=1600, test_episodes=8, num_sample=4,
             resample_every=3200, mds_episodes=2, num_projections=10,
@@ -114,7 +116,7 @@ def test_checkpoint_restores_the_same_policy(tmp_path):
 def test_keep_study_writes_its_folder_and_resumes(tmp_path):
     cfg = StudyConfig.for_env("keep", methods=("ppo", "ppo+mpr-rs"), seeds=(0,), **TINY)
     out = tmp_path / "study"
-    rows = run_study(cfg, out, workers=2, quiet=True)
+    rows = run_study(cfg, out, train_run, workers=2, quiet=True)
     assert {r["method"] for r in rows} == {"ppo", "ppo+mpr-rs"}
     for name in ("config.json", "summary.csv", "curves.png", "mds.png", "mds_distances.json", "timing.csv"):
         assert (out / name).stat().st_size > 0, name
@@ -123,7 +125,7 @@ def test_keep_study_writes_its_folder_and_resumes(tmp_path):
     done = out / "runs" / "ppo" / "seed_0" / "result.json"
     before = done.stat().st_mtime_ns
     held = StudyConfig.from_dict(json.loads((out / "config.json").read_text()))
-    run_study(held, out, workers=1, quiet=True)
+    run_study(held, out, train_run, workers=1, quiet=True)
     assert done.stat().st_mtime_ns == before  # the config survives its JSON round trip: same study
 
 

@@ -15,7 +15,10 @@ from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs import push
 from mpr_ros.learners.dqn import DQN, DQNConfig
 from mpr_ros.methods import get_method
-from mpr_ros.study import StudyConfig, main, rollout, run_study, train_run
+from mpr_ros.studies.config import StudyConfig
+from mpr_ros.studies.push import rollout, train_run
+from mpr_ros.studies.run import run_study
+from mpr_ros.study import main
 
 TINY = dict(total_steps=1200, test_every=400, test_episodes=4, num_sample=20, resample_every=600,
             mds_episodes=3, dqn=DQNConfig(learning_starts=400, buffer_episodes=200))
@@ -109,20 +112,20 @@ def test_checkpoint_restores_the_same_greedy_policy(tmp_path):
 def test_study_writes_its_folder_resumes_and_refuses_another_study(tmp_path):
     cfg = StudyConfig(methods=("dqn", "dqn+mpr-nors"), seeds=(0,), **TINY)
     out = tmp_path / "study"
-    rows = run_study(cfg, out, workers=2, quiet=True)
+    rows = run_study(cfg, out, train_run, workers=2, quiet=True)
     assert {r["method"] for r in rows} == {"dqn", "dqn+mpr-nors"}
     for name in ("config.json", "summary.csv", "curves.png", "heatmaps.png", "mds.png", "mds_distances.json",
                  "timing.csv"):
         assert (out / name).stat().st_size > 0, name
     done = out / "runs" / "dqn" / "seed_0" / "result.json"
     before = done.stat().st_mtime_ns
-    run_study(cfg, out, workers=1, quiet=True)  # same study: nothing to redo
+    run_study(cfg, out, train_run, workers=1, quiet=True)  # same study: nothing to redo
     assert done.stat().st_mtime_ns == before
     assert len((out / "timing.csv").read_text().splitlines()) == 2  # header + the one invocation that ran
     config_before = (out / "config.json").read_text()
     other = StudyConfig(methods=("dqn",), seeds=(0,), **{**TINY, "total_steps": 1600})
     with pytest.raises(ValueError, match="holds another study.*total_steps"):
-        run_study(other, out, workers=1, quiet=True)
+        run_study(other, out, train_run, workers=1, quiet=True)
     assert (out / "config.json").read_text() == config_before
     assert json.loads(config_before)["total_steps"] == 1200
 

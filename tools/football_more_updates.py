@@ -11,11 +11,13 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from mpr_ros import football_pool  # noqa: E402
-from mpr_ros.study import StudyConfig, run_study  # noqa: E402
+from mpr_ros.envs.builtin import football_ppo_config  # noqa: E402
+from mpr_ros.studies.config import StudyConfig  # noqa: E402
+from mpr_ros.studies.football import train_run  # noqa: E402
+from mpr_ros.studies.run import run_study  # noqa: E402
 
 if __name__ == "__main__":
-    ppo = football_pool.football_ppo_config(update_iterations=80, minibatch_size=1024, encoder_updates=15,
-                                            encoder_batch_size=20)
+    ppo = football_ppo_config(update_iterations=80, minibatch_size=1024, encoder_updates=15,
+                              encoder_batch_size=20)
     cfg = StudyConfig.for_env("football", methods=("ppo", "ppo+mpr-nors"), seeds=(0,), ppo=ppo)
-    run_study(cfg, Path("results/football_more_updates"), workers=1, quiet=True)
+    run_study(cfg, Path("results/football_more_updates"), train_run, workers=1, quiet=True)

@@ -10,10 +10,10 @@ from typing import Sequence
 
 import numpy as np
 
-from mpr_ros import football_pool
 from mpr_ros.distance import kl_d2_matrix, sw_d2_matrix
 from mpr_ros.envs import Box, Discrete, EnvDescription, register
-from mpr_ros.envs import football, keep, push
+from mpr_ros.envs import football, football_shooters, keep, push
+from mpr_ros.learners.ppo import PPOConfig
 
 SHIPPED_PUSH_CHECKPOINT = Path(__file__).resolve().parents[1] / "data" / "push_mpr_nors.safetensors"
 """The small Push checkpoint the package ships (mpr_ros/data/README.md says how it was made)."""
@@ -70,10 +70,10 @@ def _shooter_id(x) -> int | None:
 def parse_football_opponents(opponents: str | Sequence) -> tuple[int, ...]:
     """Football: 'train' (0, 0, 1, 2), 'test' (3..9), '5', '3,4' or 'pi_3,pi_4' (or a sequence of ids)
     -> shooter ids."""
-    train, test = football_pool.TRAIN_SHOOTERS, football_pool.TEST_SHOOTERS
+    train, test = football_shooters.TRAIN_SHOOTERS, football_shooters.TEST_SHOOTERS
     expected = (f"'train' ({','.join(map(str, train))}), 'test' "
                 f"({','.join(map(str, test))}) or a comma list of shooter ids in "
-                f"0..{football_pool.POOL_SIZE - 1} such as '3,4' (labels pi_<id>)")
+                f"0..{football_shooters.POOL_SIZE - 1} such as '3,4' (labels pi_<id>)")
     if isinstance(opponents, str):
         text = opponents.strip()
         if text in ("train", "test"):
@@ -84,10 +84,10 @@ def parse_football_opponents(opponents: str | Sequence) -> tuple[int, ...]:
     ids = tuple(_shooter_id(x) for x in items)
     if not ids or None in ids:
         raise ValueError(f"football opponents must be {expected}, got {opponents!r}")
-    unknown = [i for i in ids if i >= football_pool.POOL_SIZE]
+    unknown = [i for i in ids if i >= football_shooters.POOL_SIZE]
     if unknown:
         raise ValueError(f"unknown shooter id {unknown[0]} in opponents {opponents!r}: the pool has shooters "
-                         f"0..{football_pool.POOL_SIZE - 1}; expected {expected}")
+                         f"0..{football_shooters.POOL_SIZE - 1}; expected {expected}")
     return ids
 
 
@@ -130,12 +130,12 @@ def keep_study_opponents(train: str | None, test: str | None) -> dict:
 def football_study_opponents(train: str | None, test: str | None) -> dict:
     settings = {}
     if train is not None:
-        settings["train_opponents"] = football_pool.parse_shooter_ids(train, "--train-opponents")
+        settings["train_opponents"] = football_shooters.parse_shooter_ids(train, "--train-opponents")
     if test is not None:
         if test.strip() == "test":
             settings["test_opponent"] = None
         else:
-            ids = football_pool.parse_shooter_ids(test, "--test-opponent")
+            ids = football_shooters.parse_shooter_ids(test, "--test-opponent")
             if len(ids) != 1:
                 raise ValueError(f"--test-opponent takes 'test' or one shooter id, got {test!r}")
             settings["test_opponent"] = ids[0]
@@ -143,7 +143,7 @@ def football_study_opponents(train: str | None, test: str | None) -> dict:
 
 
 def _push_only_settings(cfg) -> None:
-    if cfg.defender_start != "target":
+    if cfg.defender_start != push.PushConfig.defender_start:
         raise ValueError(f"defender_start is a Push setting (env {cfg.env!r})")
 
 
@@ -165,7 +165,7 @@ def validate_football_study(cfg) -> None:
     _push_only_settings(cfg)
     ids = (*cfg.train_opponents, *cfg.unseen_opponents,
            *(() if cfg.test_opponent is None else (cfg.test_opponent,)))
-    football_pool.parse_shooter_ids(",".join(map(str, ids)), "football shooters")
+    football_shooters.parse_shooter_ids(",".join(map(str, ids)), "football shooters")
     if cfg.test_opponent is None and not cfg.unseen_opponents:
         raise ValueError("football: no test shooters (unseen_opponents) and no test_opponent")
 
@@ -190,8 +190,14 @@ def _football_test_label(cfg) -> str:
     return "test shooters " + ", ".join(f"pi_{i}" for i in cfg.unseen_opponents)
 
 
-# --- the study's defaults (README, "Results: Keep" and "Results: Football" say how the budgets were
-# chosen); Push's are StudyConfig's own ------------------------------------------------------------
+# --- the study's defaults (Push's are StudyConfig's own) ------------------------------------------
+
+def football_ppo_config(**settings) -> PPOConfig:
+    """Appendix D's PPO: 10 updates with batch 64 and 6 encoder updates with batch 10 per 16 episodes."""
+    base = dict(update_iterations=10, minibatch_size=64, encoder_updates=6, encoder_batch_size=10,
+                buffer_episodes=320, entropy_coef=0.01)
+    return PPOConfig(**{**base, **settings})
+
 
 KEEP_DEFAULTS: dict = dict(
     methods=("ppo", "ppo+mpr-nors", "ppo+mpr-rs", "ppo+actpred", "ppo+triplet"),
@@ -200,10 +206,10 @@ KEEP_DEFAULTS: dict = dict(
     num_sample=200, resample_every=64_000, mds_episodes=20)
 FOOTBALL_DEFAULTS: dict = dict(
     methods=("ppo", "ppo+mpr-nors", "ppo+mpr-rs", "ppo+actpred", "ppo+triplet"),
-    train_opponents=football_pool.TRAIN_SHOOTERS, test_opponent=None,
-    unseen_opponents=football_pool.TEST_SHOOTERS, total_steps=76_800, num_envs=16, test_every=4800,
+    train_opponents=football_shooters.TRAIN_SHOOTERS, test_opponent=None,
+    unseen_opponents=football_shooters.TEST_SHOOTERS, total_steps=76_800, num_envs=16, test_every=4800,
     test_episodes=7, moving_average=5, num_sample=10, resample_every=25_600, mds_episodes=5,
-    ppo=football_pool.football_ppo_config())
+    ppo=football_ppo_config())
 PUSH_PRESETS: dict[str, dict] = {
     # The README's main job: MPR against plain DQN, one seed, a few minutes on 2 cores.
     "demo": dict(methods=("dqn", "dqn+mpr-nors"), seeds=(0,), total_steps=20_000),
@@ -227,7 +233,7 @@ PUSH = register(EnvDescription(
     train_opponents=push.TRAIN_THRESHOLDS, test_opponents=(push.TEST_THRESHOLD,),
     parse_opponents=parse_push_opponents, d2=kl_d2_matrix, learner="dqn",
     simulator="mpr_ros.simulation:PushSimulator",
-    train_run="mpr_ros.study:train_push_run", study_defaults={}, study_presets=PUSH_PRESETS,
+    train_run="mpr_ros.studies.push:train_run", study_defaults={}, study_presets=PUSH_PRESETS,
     validate_study=validate_push_study, study_opponents_from_args=push_study_opponents,
     opponent_label=lambda d: f"d={d:g}", test_label=_push_test_label, plots=("heatmaps", "mds"),
     shipped_checkpoint=SHIPPED_PUSH_CHECKPOINT))
@@ -240,7 +246,7 @@ KEEP = register(EnvDescription(
     train_opponents=keep.TRAIN_OPPONENTS, test_opponents=(),
     parse_opponents=parse_keep_opponents, d2=sw_d2_matrix, learner="ppo",
     simulator="mpr_ros.simulation:KeepSimulator",
-    train_run="mpr_ros.study_keep:train_run", study_defaults=KEEP_DEFAULTS, study_presets=KEEP_PRESETS,
+    train_run="mpr_ros.studies.keep:train_run", study_defaults=KEEP_DEFAULTS, study_presets=KEEP_PRESETS,
     validate_study=validate_keep_study, study_opponents_from_args=keep_study_opponents,
     opponent_label=_keep_label, test_label=_keep_test_label, plots=("mds_keep",)))
 
@@ -249,10 +255,10 @@ FOOTBALL = register(EnvDescription(
     action_space=Discrete(len(football.GOALKEEPER_ACTIONS), football.GOALKEEPER_ACTION_LABELS),
     opponent_action_space=Discrete(len(football.SHOOTER_ACTIONS)),
     episode_length=football.FootballConfig().episode_steps,
-    train_opponents=football_pool.TRAIN_SHOOTERS, test_opponents=football_pool.TEST_SHOOTERS,
+    train_opponents=football_shooters.TRAIN_SHOOTERS, test_opponents=football_shooters.TEST_SHOOTERS,
     parse_opponents=parse_football_opponents, d2=kl_d2_matrix, learner="ppo",
     simulator="mpr_ros.simulation:FootballSimulator",
-    train_run="mpr_ros.study_football:train_run", study_defaults=FOOTBALL_DEFAULTS,
+    train_run="mpr_ros.studies.football:train_run", study_defaults=FOOTBALL_DEFAULTS,
     study_presets=FOOTBALL_PRESETS, validate_study=validate_football_study,
     study_opponents_from_args=football_study_opponents, opponent_label=lambda o: f"pi_{int(o)}",
     test_label=_football_test_label, plots=("heatmaps", "mds_keep"),

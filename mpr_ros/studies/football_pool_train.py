@@ -1,16 +1,8 @@
-"""The shooter pool of 1v1 Football (paper, Section "1v1 Football" and Appendix D).
+"""Pre-training of 1v1 Football's shooter pool (paper, Appendix D): each shooter against its own goalkeeper.
 
-Ten shooter policies pi_0 .. pi_9, each pre-trained with PPO against its own goalkeeper trained at the
-same time (pair i: seed i); the goalkeepers have nothing to do with the study's ego. The study trains
-against {pi_0, pi_0, pi_1, pi_2} and tests against pi_3 .. pi_9.
-
-    python -m mpr_ros.football_pool train --out mpr_ros/data/football_pool     # the shipped pool
-    python -m mpr_ros.football_pool report --pool mpr_ros/data/football_pool --out results/football_pool
-
-Shooter network: an LSTM of 64 (the paper's main text says "LSTM policies"), a fully connected layer of
-32 with tanh, and two heads on it: the 11 action logits and the value (CleanRL's recurrent PPO shares the
-trunk the same way). It acts on its own observation, sampling from its policy: the pool's policies are
-stochastic, as the paper's were.
+The shooters are Football's opponents (mpr_ros.envs.football_shooters); pair i (seed i) trains shooter pi_i
+and a goalkeeper at the same time, and the goalkeepers have nothing to do with the study's ego. The command
+is mpr_ros.studies.football_pool.
 
 Training (recurrent PPO, CleanRL's ppo_atari_lstm done on whole episodes): each iteration plays
 ``episodes_per_collection`` episodes, then the shooter makes ``epochs`` passes over them in minibatches of
@@ -19,15 +11,13 @@ whole episodes, re-running the LSTM from each episode's start; its goalkeeper is
 shooter's reward is the negative of the goalkeeper's.
 
 Files: ``shooter_<i>.safetensors`` and ``goalkeeper_<i>.safetensors`` (safetensors with JSON metadata:
-no pickle), ``pool.json`` (the command, the config and each pair's training summary). Training resumes:
-a pair whose shooter file exists is skipped.
+no pickle), ``history_<i>.json`` and ``pool.json`` (the command, the config and each pair's training
+summary). Training resumes: a pair whose shooter file exists is skipped.
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -39,22 +29,11 @@ from torch import nn
 
 from mpr_ros.checkpoint import CheckpointError, atomic_write, load_checkpoint, save_checkpoint
 from mpr_ros.envs import football
+from mpr_ros.envs.builtin import football_ppo_config
+from mpr_ros.envs.football_shooters import (SHIPPED_POOL, SHOOTER_KIND, TEST_SHOOTERS, TRAIN_SHOOTERS,
+                                            ShooterNet, shooter_path)
 from mpr_ros.learners.ppo import PPO, Collection, PPOConfig, gae
 from mpr_ros.methods import get_method
-
-POOL_SIZE = 10
-TRAIN_SHOOTERS = (0, 0, 1, 2)
-"""The study's training set (paper): pi_0 twice on purpose, similar policies."""
-TEST_SHOOTERS = (3, 4, 5, 6, 7, 8, 9)
-SHIPPED_POOL = Path(__file__).resolve().parent / "data" / "football_pool"
-SHOOTER_KIND = "football_shooter"
-
-
-def football_ppo_config(**settings) -> PPOConfig:
-    """Appendix D's PPO: 10 updates with batch 64 and 6 encoder updates with batch 10 per 16 episodes."""
-    base = dict(update_iterations=10, minibatch_size=64, encoder_updates=6, encoder_batch_size=10,
-                buffer_episodes=320, entropy_coef=0.01)
-    return PPOConfig(**{**base, **settings})
 
 
 @dataclass(frozen=True)
@@ -62,13 +41,12 @@ class PoolConfig:
     """Hyperparameters of the pool's pre-training (not in the paper unless said)."""
 
     iterations: int = 40
-    """Collections per pair (README, "Football": chosen from the measured steps/s)."""
+    """Collections per pair (not in the paper: chosen from the engine's steps per second)."""
     episodes_per_collection: int = 16
     """Episodes per collection (Appendix D's collection)."""
     learning_rate: float = 1e-3
-    """Adam step size of the shooter. The first pool used Appendix D's 3e-4 with 4 epochs and entropy 0.01
-    (`--learning-rate 3e-4 --epochs 4 --entropy-coef 0.01`); its shooters stayed close to uniformly random and
-    close to each other (README, "The shooter pool")."""
+    """Adam step size of the shooter (larger than Appendix D's 3e-4, so that the shooters move away from
+    uniformly random and from each other)."""
     gamma: float = 0.99
     gae_lambda: float = 0.95
     epochs: int = 8
@@ -96,87 +74,8 @@ class PoolConfig:
         return cls(**d)
 
 
-class ShooterNet(nn.Module):
-    """LSTM(64) -> fully connected 32 tanh -> 11 action logits and a value."""
-
-    def __init__(self, rnn_hidden: int = 64, fc_hidden: int = 32):
-        super().__init__()
-        self.lstm = nn.LSTM(football.OBS_DIM, rnn_hidden, batch_first=True)
-        self.fc = nn.Linear(rnn_hidden, fc_hidden)
-        self.logits = nn.Linear(fc_hidden, len(football.SHOOTER_ACTIONS))
-        self.value = nn.Linear(fc_hidden, 1)
-        nn.init.orthogonal_(self.logits.weight, 0.01)
-        nn.init.zeros_(self.logits.bias)
-
-    def forward(self, obs: torch.Tensor, state=None):
-        """obs (B, T, 14) -> logits (B, T, 11), values (B, T), LSTM state."""
-        out, state = self.lstm(obs, state)
-        h = torch.tanh(self.fc(out))
-        return self.logits(h), self.value(h).squeeze(-1), state
-
-
-class Shooter:
-    """A pool shooter acting in episodes: keeps its LSTM state and samples from its policy."""
-
-    def __init__(self, net: ShooterNet, label: str, seed: int | None = None):
-        self.net = net.eval()
-        self.label = label
-        self.rng = np.random.default_rng(seed)
-        self.state = None
-
-    def reset(self) -> None:
-        self.state = None
-
-    @torch.no_grad()
-    def act(self, obs: np.ndarray) -> int:
-        logits, _, self.state = self.net(torch.as_tensor(obs, dtype=torch.float32).view(1, 1, -1), self.state)
-        p = torch.softmax(logits.view(-1), 0).double().numpy()
-        return int(self.rng.choice(len(p), p=p / p.sum()))
-
-
-def shooter_path(pool: Path, index: int) -> Path:
-    return Path(pool) / f"shooter_{index}.safetensors"
-
-
 def goalkeeper_path(pool: Path, index: int) -> Path:
     return Path(pool) / f"goalkeeper_{index}.safetensors"
-
-
-def load_shooter(index: int, pool: Path = SHIPPED_POOL, seed: int | None = None) -> Shooter:
-    """Shooter pi_<index> of the pool folder. Raises ValueError for an id not in the pool and
-    CheckpointError for a file that is missing, damaged or not a shooter."""
-    pool = Path(pool)
-    if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or index < 0:
-        raise ValueError(f"shooter id must be an int >= 0, got {index!r}")
-    path = shooter_path(pool, index)
-    if not path.is_file():
-        have = sorted(int(p.stem.split("_")[1]) for p in pool.glob("shooter_*.safetensors")
-                      if p.stem.split("_")[1].isdigit())
-        raise ValueError(f"shooter id {index} is not in the pool {pool} (it holds "
-                         f"{', '.join(map(str, have)) or 'no shooters'}; make one with: python -m "
-                         f"mpr_ros.football_pool train --out {pool})")
-    tensors, meta = load_checkpoint(path)
-    if meta.get("kind") != SHOOTER_KIND:
-        raise CheckpointError(f"{path} is not a football shooter (kind {meta.get('kind')!r}, expected "
-                              f"{SHOOTER_KIND!r})")
-    net = ShooterNet(meta["rnn_hidden"], meta["fc_hidden"])
-    try:
-        net.load_state_dict(tensors)
-    except RuntimeError as e:
-        raise CheckpointError(f"{path}: weights do not fit the shooter network: {e}") from None
-    return Shooter(net, f"pi_{index}", seed)
-
-
-def parse_shooter_ids(text: str, name: str = "shooters") -> tuple[int, ...]:
-    """'0,0,1,2' -> (0, 0, 1, 2); a clear error for anything else."""
-    try:
-        ids = tuple(int(x) for x in str(text).split(",") if x.strip())
-    except ValueError:
-        raise ValueError(f"{name} must be a comma list of shooter ids such as '0,0,1,2', "
-                         f"got {text!r}") from None
-    if not ids or any(i < 0 or i >= POOL_SIZE for i in ids):
-        raise ValueError(f"{name} must be shooter ids in 0..{POOL_SIZE - 1}, got {text!r}")
-    return ids
 
 
 # --- pre-training one pair ---------------------------------------------------------------------
@@ -305,7 +204,7 @@ def train_pool(out: Path, cfg: PoolConfig, pairs: tuple[int, ...], workers: int,
     manifest = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
     if manifest and manifest.get("config") != cfg.to_dict():
         raise SystemExit(f"{out} holds a pool trained with another config (pool.json); use a new --out")
-    manifest.update(command="python -m mpr_ros.football_pool " + " ".join(argv), config=cfg.to_dict(),
+    manifest.update(command="python -m mpr_ros.studies.football_pool " + " ".join(argv), config=cfg.to_dict(),
                     train_shooters=list(TRAIN_SHOOTERS), test_shooters=list(TEST_SHOOTERS))
     summaries = {int(k): v for k, v in manifest.get("pairs", {}).items()}
     todo = [i for i in pairs if not shooter_path(out, i).is_file()]
@@ -327,44 +226,3 @@ def train_pool(out: Path, cfg: PoolConfig, pairs: tuple[int, ...], workers: int,
             for fut in as_completed([pool.submit(train_pair, i, cfg, out) for i in todo]):
                 record(fut.result())
     return [summaries[i] for i in sorted(summaries)]
-
-
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    p = argparse.ArgumentParser(prog="python -m mpr_ros.football_pool", description=__doc__.split("\n\n")[0])
-    sub = p.add_subparsers(dest="command", required=True)
-    t = sub.add_parser("train", help="pre-train shooter/goalkeeper pairs (resumes)")
-    t.add_argument("--out", type=Path, default=SHIPPED_POOL)
-    t.add_argument("--pairs", default=",".join(map(str, range(POOL_SIZE))), help="pair ids (default 0..9)")
-    t.add_argument("--iterations", type=int, default=PoolConfig.iterations)
-    t.add_argument("--workers", type=int, default=2)
-    t.add_argument("--learning-rate", type=float, default=PoolConfig.learning_rate,
-                   help="shooter's Adam step")
-    t.add_argument("--entropy-coef", type=float, default=PoolConfig.entropy_coef,
-                   help="shooter's entropy bonus")
-    t.add_argument("--epochs", type=int, default=PoolConfig.epochs, help="shooter's passes per collection")
-    r = sub.add_parser("report", help="diversity table and joint-action heatmaps of a pool")
-    r.add_argument("--pool", type=Path, default=SHIPPED_POOL)
-    r.add_argument("--out", type=Path, required=True)
-    r.add_argument("--episodes", type=int, default=10, help="episodes per shooter and goalkeeper")
-    r.add_argument("--seed", type=int, default=0)
-    args = p.parse_args(argv)
-    if args.command == "train":
-        football._require_gfootball()
-        if args.iterations < 1 or args.epochs < 1 or args.learning_rate <= 0 or args.entropy_coef < 0:
-            p.error("--iterations >= 1, --epochs >= 1, --learning-rate > 0 and --entropy-coef >= 0 are "
-                    "required")
-        cfg = PoolConfig(iterations=args.iterations, learning_rate=args.learning_rate,
-                         entropy_coef=args.entropy_coef, epochs=args.epochs)
-        train_pool(args.out, cfg, parse_shooter_ids(args.pairs, "--pairs"), args.workers, argv)
-        return 0
-    from mpr_ros import football_report
-    football_report.report(args.pool, args.out, args.episodes, args.seed)
-    return 0
-
-
-if __name__ == "__main__":
-    try:
-        raise SystemExit(main())
-    except football.FootballNotInstalledError as e:
-        raise SystemExit(str(e)) from None

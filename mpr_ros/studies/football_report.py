@@ -1,6 +1,7 @@
 """How diverse the shooter pool is: scoring rates against fixed goalkeepers, joint-action heatmaps, d2.
 
-    python -m mpr_ros.football_pool report --pool mpr_ros/data/football_pool --out results/football_pool
+    python -m mpr_ros.studies.football_pool report --pool mpr_ros/data/football_pool \
+        --out results/football_pool
 
 Goalkeepers, fixed for the whole report: ``idle`` (never moves: what a shooter scores unopposed),
 ``random`` (uniform over the 12 actions: the goalkeeper of d2's NoRS estimate) and three goalkeepers of the
@@ -23,10 +24,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mpr_ros import football_pool
 from mpr_ros.checkpoint import atomic_write
 from mpr_ros.distance import joint_action_table, kl_d2_matrix
 from mpr_ros.envs import football
+from mpr_ros.envs.football_shooters import POOL_SIZE, TRAIN_SHOOTERS, load_shooter
+from mpr_ros.studies.football_pool_train import load_goalkeeper
 
 KEEPER_POOL_IDS = (0, 5, 9)
 NUM_KEEPER_ACTIONS = len(football.GOALKEEPER_ACTIONS)
@@ -36,7 +38,7 @@ def _keepers(pool: Path, rng: np.random.Generator) -> dict:
     """Named goalkeepers: obs -> action index."""
     keepers = {"idle": lambda obs: 0, "random": lambda obs: int(rng.integers(NUM_KEEPER_ACTIONS))}
     for i in KEEPER_POOL_IDS:
-        learner = football_pool.load_goalkeeper(i, pool)
+        learner = load_goalkeeper(i, pool)
         keepers[f"gk_{i}"] = lambda obs, learner=learner: int(learner.act(obs[None], None)[0][0])
     return keepers
 
@@ -67,8 +69,8 @@ def report(pool: Path, out: Path, episodes: int, seed: int) -> list[dict]:
     match = football.FootballMatch(seed=seed)
     keepers = _keepers(pool, rng)
     rows, tables, self_d2 = [], [], []
-    for i in range(football_pool.POOL_SIZE):
-        shooter = football_pool.load_shooter(i, pool, seed=int(rng.integers(2**31)))
+    for i in range(POOL_SIZE):
+        shooter = load_shooter(i, pool, seed=int(rng.integers(2**31)))
         for name, keeper in keepers.items():
             rounds, goals, k_act, s_act = play(match, shooter, keeper, episodes, rng)
             rows.append({"shooter": f"pi_{i}", "goalkeeper": name, "episodes": episodes, "rounds": rounds,
@@ -87,9 +89,9 @@ def report(pool: Path, out: Path, episodes: int, seed: int) -> list[dict]:
         w.writerows(rows)
     names = list(keepers)
     lines = ["| shooter | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-    for i in range(football_pool.POOL_SIZE):
+    for i in range(POOL_SIZE):
         rates = {r["goalkeeper"]: r["goal_rate"] for r in rows if r["shooter"] == f"pi_{i}"}
-        role = "train" if i in football_pool.TRAIN_SHOOTERS else "test"
+        role = "train" if i in TRAIN_SHOOTERS else "test"
         lines.append(f"| pi_{i} ({role}) | " + " | ".join(f"{rates[n]:.2f}" for n in names) + " |")
     intro = (f"Goal rate (goals per round) of each shooter against each goalkeeper, {episodes} episodes of "
              f"150 steps per pairing.\n\n")
@@ -110,7 +112,7 @@ def report(pool: Path, out: Path, episodes: int, seed: int) -> list[dict]:
                header=",".join(f"pi_{i}" for i in range(len(d2))), comments="")
     _plots(out, tables, d2)
     meta = {"pool": str(pool), "episodes": episodes, "seed": seed, "goalkeepers": names, **noise,
-            "command": "python -m mpr_ros.football_pool " + " ".join(sys.argv[1:])}
+            "command": "python -m mpr_ros.studies.football_pool " + " ".join(sys.argv[1:])}
     atomic_write(out / "report.json", lambda tmp: Path(tmp).write_text(json.dumps(meta, indent=2)))
     return rows
 
@@ -121,7 +123,7 @@ def _plots(out: Path, tables: np.ndarray, d2: np.ndarray) -> None:
     fig, axes = plt.subplots(2, 5, figsize=(16, 6.8))
     for i, (ax, table) in enumerate(zip(axes.ravel(), tables)):
         ax.imshow(table / table.sum(), cmap="viridis")
-        role = "train" if i in football_pool.TRAIN_SHOOTERS else "test"
+        role = "train" if i in TRAIN_SHOOTERS else "test"
         ax.set_title(f"pi_{i} ({role})", fontsize=9)
         ax.set_xticks(range(len(football.SHOOTER_ACTION_LABELS)))
         ax.set_xticklabels(football.SHOOTER_ACTION_LABELS, rotation=90, fontsize=5)

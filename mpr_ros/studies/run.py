@@ -1,0 +1,274 @@
+"""One run of a study (Algorithm 1 and the paper's test protocol), the same loop for every env, and the runner
+of a study's runs.
+
+One run = one method and one seed. The ego trains against opponents drawn uniformly per episode from the
+training set and is tested against the unseen test opponent(s) every ``test_every`` env steps; the learning
+curve is the moving average of the last ``moving_average`` tests (paper).
+
+Each iteration collects one batch of episodes (an opponent drawn per episode), stores them in phi's buffer B
+and makes the learner's updates. d2 is estimated before training with a uniformly random ego (NoRS; every
+method logs it, MPR fits phi to it); MPR-RS re-estimates it with the current ego every ``resample_every`` env
+steps. The env's module (mpr_ros.studies.push, keep, football) provides what differs, as an ``EnvRun``: its
+envs, learner and random streams, one iteration, the d2 estimate, one test and the representations of the
+MDS picture.
+"""
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from mpr_ros import plots
+from mpr_ros.buffer import EpisodeBatch
+from mpr_ros.checkpoint import atomic_write, save_checkpoint
+from mpr_ros.distance import joint_action_table
+from mpr_ros.envs import env_spec, spec_dict
+from mpr_ros.learners.ppo import Collection
+from mpr_ros.methods import Method, get_method
+from mpr_ros.studies.config import StudyConfig
+from mpr_ros.studies.folders import log_invocation, prepare_folder, run_dir, save_npz, write_csv, write_json
+
+
+# --- episodes ---------------------------------------------------------------------------------------
+
+@dataclass
+class Rollout:
+    """Episodes played against opponents, with phi's representations when the ego has phi."""
+
+    episodes: EpisodeBatch
+    z: np.ndarray | None
+    """(N, T+1, D) representation after each observation."""
+    collection: Collection | None = None
+    """What PPO trains on (a PPO ego's episodes)."""
+    goals: np.ndarray | None = None
+    """Football: goals conceded per episode."""
+
+    @property
+    def returns(self) -> np.ndarray:
+        return self.episodes.rewards.sum(axis=1)
+
+
+class Trajectories:
+    """The arrays of ``n`` episodes of ``horizon`` steps, filled as they are played."""
+
+    def __init__(self, n: int, horizon: int, obs_dim: int, action_shape: tuple = (), action_dtype=np.int64):
+        self.n, self.horizon = n, horizon
+        self.obs = np.empty((n, horizon + 1, obs_dim), np.float32)
+        self.actions = np.empty((n, horizon, *action_shape), action_dtype)
+        self.opponent_actions = np.empty((n, horizon, *action_shape), action_dtype)
+        self.rewards = np.empty((n, horizon), np.float32)
+        self.logprobs = np.empty((n, horizon), np.float32)
+        self.values = np.empty((n, horizon + 1), np.float32)
+        self.z = None
+
+    def encode(self, learner, obs: np.ndarray, state, rows, t: int):
+        """phi's step on ``obs`` (the episodes ``rows``, step t), recorded; returns (z or None, state)."""
+        z, state = learner.encode_step(obs, state)
+        if z is not None:
+            if self.z is None:
+                self.z = np.empty((self.n, self.horizon + 1, z.shape[1]), np.float32)
+            self.z[rows, t] = z.numpy()
+        return z, state
+
+    def episodes(self, labels: np.ndarray) -> EpisodeBatch:
+        return EpisodeBatch(self.obs, self.actions, self.opponent_actions, self.rewards, labels)
+
+    def collection(self, raw_actions: np.ndarray | None = None) -> Collection:
+        """What PPO trains on; ``raw_actions``: the actions as sampled (default: the actions)."""
+        return Collection(self.obs, self.z, self.actions if raw_actions is None else raw_actions,
+                          self.logprobs, self.values, self.rewards)
+
+
+def sample_labels(k: int, num_sample: int) -> np.ndarray:
+    """Labels of d2's sampling episodes: episode k * num_sample + i plays training opponent k."""
+    return np.repeat(np.arange(k), num_sample)
+
+
+def joint_action_tables(episodes: EpisodeBatch, k: int, num_actions: int, num_opponent_actions: int
+                        ) -> np.ndarray:
+    """Joint-action tables (K, A, A_o) of discrete episodes, one per training label."""
+    labels = episodes.labels
+    return np.stack([joint_action_table(episodes.actions[labels == i], episodes.opponent_actions[labels == i],
+                                        num_actions, num_opponent_actions) for i in range(k)])
+
+
+def scaled_d2(d2: np.ndarray, normalize: bool) -> np.ndarray:
+    """d2, divided by its largest entry when normalize is set (not in the paper)."""
+    return d2 / d2.max() if normalize and d2.max() > 0 else d2
+
+
+# --- one run ----------------------------------------------------------------------------------------
+
+class EnvRun:
+    """What one run needs from its env. A subclass builds, from (cfg, method, seed), its envs, ``learner`` and
+    random streams, ``steps_per_iteration`` and ``opponent_labels``; ``initial_tables`` (None, or the
+    joint-action tables of the first estimate) goes into the run's analysis."""
+
+    learner = None
+    steps_per_iteration: int
+    opponent_labels: list[str]
+    initial_tables: np.ndarray | None = None
+
+    def __init__(self, cfg: StudyConfig, method: Method, seed: int):
+        raise NotImplementedError
+
+    def estimate_d2(self, learner) -> np.ndarray:
+        """d2 between the training opponents (unscaled), from episodes with ``learner`` as the ego, or a
+        uniformly random ego for None."""
+        raise NotImplementedError
+
+    def iterate(self, step: int, d2: np.ndarray) -> dict | None:
+        """One iteration from env step ``step``: collect, store in B, update; the updates' logs, or None
+        when none was made (the last logs stand)."""
+        raise NotImplementedError
+
+    def test(self) -> tuple[float, dict]:
+        """One test: (mean return, the metrics row's other test columns)."""
+        raise NotImplementedError
+
+    def representations(self) -> tuple[dict, list]:
+        """phi's representations for the MDS picture (analysis arrays) and each training label's reference
+        representation (the checkpoint's)."""
+        raise NotImplementedError
+
+    def metadata(self) -> dict:
+        """The checkpoint's env-specific metadata: the learner's config, the labels of its values."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+
+def train_run(make: type[EnvRun], cfg: StudyConfig, method_name: str, seed: int, out: Path, progress=None
+              ) -> dict:
+    """Algorithm 1 for one method and seed of ``make``'s env; writes the run's folder, returns its result."""
+    torch.set_num_threads(1)
+    torch.manual_seed(seed)
+    method = get_method(method_name)
+    env = make(cfg, method, seed)
+    folder = run_dir(out, method_name, seed)
+    folder.mkdir(parents=True, exist_ok=True)
+
+    # Lines 2-8 of Algorithm 1: the initial estimate with a uniformly random ego.
+    d2 = scaled_d2(env.estimate_d2(None), cfg.normalize_d2)
+    d2_history = [(0, d2)]
+
+    test_returns, rows, logs = [], [], {}
+    step = 0
+    next_test, next_resample = cfg.test_every, cfg.resample_every
+    start = time.time()
+    while step < cfg.total_steps:
+        new_logs = env.iterate(step, d2)
+        logs = logs if new_logs is None else new_logs
+        step += env.steps_per_iteration
+        if method.resample and step >= next_resample:
+            d2 = scaled_d2(env.estimate_d2(env.learner), cfg.normalize_d2)
+            d2_history.append((step, d2))
+            next_resample += cfg.resample_every
+        while step >= next_test:
+            test_return, columns = env.test()
+            test_returns.append(test_return)
+            rows.append({"step": next_test, "test_return": test_return,
+                         "test_return_ma": float(np.mean(test_returns[-cfg.moving_average:])), **columns,
+                         "wall_s": round(time.time() - start, 2), **logs})
+            next_test += cfg.test_every
+        if progress is not None:
+            progress.put(env.steps_per_iteration)
+
+    analysis = {"d2_steps": np.array([s for s, _ in d2_history]), "d2": np.stack([m for _, m in d2_history])}
+    if env.initial_tables is not None:
+        analysis["initial_tables"] = env.initial_tables
+    reference = None
+    if env.learner.phi is not None:
+        arrays, reference = env.representations()
+        analysis.update(arrays)
+    env.close()
+    save_checkpoint(folder / "checkpoint.safetensors", env.learner.state_dict(), {
+        "env": cfg.env, "method": method_name, "seed": seed, **env.metadata(),
+        "opponents": env.opponent_labels, "d2": d2.tolist(), "reference_representations": reference,
+        "spec": spec_dict(env_spec(cfg.env), env.opponent_labels)})
+    atomic_write(folder / "analysis.npz", lambda tmp: save_npz(tmp, analysis))
+    write_csv(folder / "metrics.csv", rows)
+    result = {"method": method_name, "seed": seed, "final_test_return": rows[-1]["test_return_ma"],
+              "wall_s": round(time.time() - start, 1), "steps": step}
+    write_json(folder / "result.json", result)
+    return result
+
+
+# --- the study --------------------------------------------------------------------------------------
+
+def run_study(cfg: StudyConfig, out: Path, train: Callable, workers: int = 2, quiet: bool = False
+              ) -> list[dict]:
+    """Run every (method, seed) not yet done in ``out`` with ``train`` (the env's one-run function,
+    train(cfg, method, seed, out, progress)), ``workers`` at a time, then write the summary and plots."""
+    from tqdm import tqdm
+
+    cfg.validate()
+    out = Path(out)
+    prepare_folder(out, cfg)
+    # seed by seed: a study stopped early has every method at the same number of seeds
+    todo = [(m, s) for s in cfg.seeds for m in cfg.methods
+            if not (run_dir(out, m, s) / "result.json").exists()]
+    failures = []
+    started = time.time()
+    if todo:
+        ctx = mp.get_context("spawn")
+        queue = ctx.Manager().Queue()
+        per_iteration = cfg.num_envs * env_spec(cfg.env).episode_length
+        total = len(todo) * math.ceil(cfg.total_steps / per_iteration) * per_iteration
+        with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool, \
+                tqdm(total=total, unit="step", unit_scale=True, disable=quiet,
+                     desc=f"{len(todo)} runs") as bar:
+            futures = {pool.submit(train, cfg, m, s, out, queue): (m, s) for m, s in todo}
+            pending = set(futures)
+            while pending:
+                while not queue.empty():
+                    bar.update(queue.get())
+                finished = [f for f in pending if f.done()]
+                for f in finished:
+                    pending.discard(f)
+                    m, s = futures[f]
+                    try:
+                        r = f.result()
+                        bar.write(f"{m} seed {s}: final test return {r['final_test_return']:.2f} "
+                                  f"({r['wall_s']:.0f} s)")
+                    except Exception as e:  # one failed run must not lose the others
+                        failures.append((m, s, e))
+                        bar.write(f"{m} seed {s} FAILED: {e!r}")
+                time.sleep(0.2)
+            while not queue.empty():
+                bar.update(queue.get())
+        log_invocation(out, started, len(todo) - len(failures), workers)
+    results = summarize(out, cfg)
+    if failures:
+        raise RuntimeError(f"{len(failures)} run(s) failed: " +
+                           "; ".join(f"{m} seed {s}: {e!r}" for m, s, e in failures))
+    return results
+
+
+def summarize(out: Path, cfg: StudyConfig) -> list[dict]:
+    """summary.csv (final test return per method, mean +- std over seeds) and the plots."""
+    done = {}
+    for m in cfg.methods:
+        for s in cfg.seeds:
+            f = run_dir(out, m, s) / "result.json"
+            if f.exists():
+                done.setdefault(m, []).append(json.loads(f.read_text())["final_test_return"])
+    rows = [{"method": m, "seeds": len(v), "final_test_return_mean": float(np.mean(v)),
+             "final_test_return_std": float(np.std(v))} for m, v in done.items()]
+    write_csv(out / "summary.csv", rows)
+    plots.learning_curves(out, cfg)
+    distances = None
+    for name in env_spec(cfg.env).plots:  # the last one's distances (MDS) go into mds_distances.json
+        distances = getattr(plots, name)(out, cfg)
+    if distances is not None:
+        write_json(out / "mds_distances.json", distances)
+    return rows
