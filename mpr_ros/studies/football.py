@@ -42,12 +42,9 @@ def rollout(match: football.FootballMatch, learner: PPO | None, shooters: list, 
     for i, shooter in enumerate(shooters):
         shooter.reset()
         shooter_obs, obs = match.reset(seed=int(rng.integers(2**31)))
-        state = None
+        played.state = None
         for t in range(horizon + 1):
-            played.obs[i, t] = obs
-            z = None
-            if learner is not None:
-                z, state = played.encode(learner, obs[None], state, slice(i, i + 1), t)
+            z = played.observe(learner, obs[None], t, slice(i, i + 1))
             if t == horizon:
                 if learner is not None:
                     played.values[i, t] = learner.bootstrap_value(obs[None], z)[0]

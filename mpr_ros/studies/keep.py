@@ -36,12 +36,8 @@ def rollout(env: keep.KeepBatch, learner: PPO | None, opponents: np.ndarray, lab
     played = Trajectories(n, horizon, keep.OBS_DIM, (keep.ACTION_DIM,), np.float32)
     raw = np.empty((n, horizon, keep.ACTION_DIM), np.float32)
     obs = env.reset()
-    state = None
-    played.obs[:, 0] = obs
     for t in range(horizon + 1):
-        z = None
-        if learner is not None:
-            z, state = played.encode(learner, obs, state, slice(None), t)
+        z = played.observe(learner, obs, t)
         if t == horizon:
             if learner is not None:
                 played.values[:, t] = learner.bootstrap_value(obs, z)
@@ -53,7 +49,6 @@ def rollout(env: keep.KeepBatch, learner: PPO | None, opponents: np.ndarray, lab
              played.values[:, t]) = learner.act(obs, z, deterministic)
         played.opponent_actions[:, t] = keep.puller_force(obs, opponents)
         obs, played.rewards[:, t], _ = env.step(played.actions[:, t], played.opponent_actions[:, t])
-        played.obs[:, t + 1] = obs
     return Rollout(played.episodes(labels), played.z, None if learner is None else played.collection(raw))
 
 

@@ -29,12 +29,8 @@ def rollout(env: push.PushBatch, learner: DQN | None, d: np.ndarray, labels: np.
     n, horizon = env.num_envs, env.config.episode_length
     played = Trajectories(n, horizon, push.OBS_DIM)
     obs, opp_obs = env.reset()
-    state = None
-    played.obs[:, 0] = obs
     for t in range(horizon + 1):
-        z = None
-        if learner is not None:
-            z, state = played.encode(learner, obs, state, slice(None), t)
+        z = played.observe(learner, obs, t)
         if t == horizon:
             break
         if learner is None:
@@ -43,7 +39,6 @@ def rollout(env: push.PushBatch, learner: DQN | None, d: np.ndarray, labels: np.
             played.actions[:, t] = learner.act(obs, z, epsilon, rng)
         played.opponent_actions[:, t] = push.defender_action(opp_obs, d)
         obs, opp_obs, played.rewards[:, t], _ = env.step(played.actions[:, t], played.opponent_actions[:, t])
-        played.obs[:, t + 1] = obs
     return Rollout(played.episodes(labels), played.z)
 
 

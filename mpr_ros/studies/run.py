@@ -68,15 +68,21 @@ class Trajectories:
         self.logprobs = np.empty((n, horizon), np.float32)
         self.values = np.empty((n, horizon + 1), np.float32)
         self.z = None
+        self.state = None
+        """phi's recurrent state in the episodes being played (None at their start)."""
 
-    def encode(self, learner, obs: np.ndarray, state, rows, t: int):
-        """phi's step on ``obs`` (the episodes ``rows``, step t), recorded; returns (z or None, state)."""
-        z, state = learner.encode_step(obs, state)
+    def observe(self, learner, obs: np.ndarray, t: int, rows=slice(None)):
+        """Observation t of the episodes ``rows`` (a batch of them), recorded, and phi's step on it when the
+        ego is a learner with phi: its representation z, recorded too; None otherwise."""
+        self.obs[rows, t] = obs
+        if learner is None:
+            return None
+        z, self.state = learner.encode_step(obs, self.state)
         if z is not None:
             if self.z is None:
                 self.z = np.empty((self.n, self.horizon + 1, z.shape[1]), np.float32)
             self.z[rows, t] = z.numpy()
-        return z, state
+        return z
 
     def episodes(self, labels: np.ndarray) -> EpisodeBatch:
         return EpisodeBatch(self.obs, self.actions, self.opponent_actions, self.rewards, labels)
