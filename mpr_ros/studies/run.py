@@ -18,6 +18,7 @@ import json
 import math
 import multiprocessing as mp
 import time
+from abc import ABC, abstractmethod
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,7 +33,7 @@ from mpr_ros.checkpoint import atomic_write, save_checkpoint
 from mpr_ros.distance import joint_action_table
 from mpr_ros.envs import env_spec, spec_dict
 from mpr_ros.learners.ppo import Collection
-from mpr_ros.methods import Method, get_method
+from mpr_ros.methods import get_method
 from mpr_ros.studies.config import StudyConfig
 from mpr_ros.studies.folders import log_invocation, prepare_folder, run_dir, save_npz, write_csv, write_json
 
@@ -113,44 +114,41 @@ def scaled_d2(d2: np.ndarray, normalize: bool) -> np.ndarray:
 
 # --- one run ----------------------------------------------------------------------------------------
 
-class EnvRun:
-    """What one run needs from its env. A subclass builds, from (cfg, method, seed), its envs, ``learner`` and
-    random streams, ``steps_per_iteration`` and ``opponent_labels``; ``initial_tables`` (None, or the
-    joint-action tables of the first estimate) goes into the run's analysis."""
+class EnvRun(ABC):
+    """What one run needs from its env. A subclass is made with (cfg, method, seed) and builds its envs,
+    ``learner`` and random streams, ``steps_per_iteration`` and ``opponent_labels``; ``initial_tables`` (None,
+    or the joint-action tables of the first estimate) goes into the run's analysis."""
 
     learner = None
     steps_per_iteration: int
     opponent_labels: list[str]
     initial_tables: np.ndarray | None = None
 
-    def __init__(self, cfg: StudyConfig, method: Method, seed: int):
-        raise NotImplementedError
-
+    @abstractmethod
     def estimate_d2(self, learner) -> np.ndarray:
         """d2 between the training opponents (unscaled), from episodes with ``learner`` as the ego, or a
         uniformly random ego for None."""
-        raise NotImplementedError
 
+    @abstractmethod
     def iterate(self, step: int, d2: np.ndarray) -> dict | None:
         """One iteration from env step ``step``: collect, store in B, update; the updates' logs, or None
         when none was made (the last logs stand)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def test(self) -> tuple[float, dict]:
         """One test: (mean return, the metrics row's other test columns)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def representations(self) -> tuple[dict, list]:
         """phi's representations for the MDS picture (analysis arrays) and each training label's reference
         representation (the checkpoint's)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def metadata(self) -> dict:
         """The checkpoint's env-specific metadata: the learner's config, the labels of its values."""
-        raise NotImplementedError
 
     def close(self) -> None:
-        pass
+        """Release the env (Football's engine)."""
 
 
 def train_run(make: type[EnvRun], cfg: StudyConfig, method_name: str, seed: int, out: Path, progress=None
