@@ -211,7 +211,7 @@ FOOTBALL_DEFAULTS: dict = dict(
     test_episodes=7, moving_average=5, num_sample=10, resample_every=25_600, mds_episodes=5,
     ppo=football_ppo_config())
 PUSH_PRESETS: dict[str, dict] = {
-    # The README's main job: MPR against plain DQN, one seed, a few minutes on 2 cores.
+    # The quick look: MPR against plain DQN, one seed, a shorter budget.
     "demo": dict(methods=("dqn", "dqn+mpr-nors"), seeds=(0,), total_steps=20_000),
     # The paper's Push study at the default budget.
     "paper": dict(),
