@@ -600,7 +600,7 @@ CHECKS = [
           "results/football_v2/ (summary.csv, runs/*/seed_*/result.json), results/football_baselines.csv"),
     Text("football-ppo", FOOTBALL, "Appendix D's PPO ({updates} updates of batch {batch} and {enc_updates} "
          "encoder updates of batch {enc_batch} per {num_envs} episodes, learning rate {lr}). Two settings "
-         "the paper does not give (`config.json`, `ppo`; `football_pool.football_ppo_config`): the "
+         "the paper does not give (`config.json`, `ppo`; `envs.builtin.football_ppo_config`): the "
          "goalkeeper's policy loss has an entropy bonus of {entropy_coef:g} (`entropy_coef`; Keep's PPO has "
          "none), and phi's episode buffer keeps the last {buffer} episodes (`buffer_episodes`, "
          "{collections} collections of {num_envs}).", _football_text_values,

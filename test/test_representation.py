@@ -11,12 +11,12 @@ from mpr_ros.buffer import EpisodeBatch
 from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.encoder import Phi, PhiGRU
 from mpr_ros.fit import FitConfig
-from mpr_ros.football_pool import PoolConfig
+from mpr_ros.studies.football_pool_train import PoolConfig
 from mpr_ros.learners.dqn import DQNConfig
 from mpr_ros.learners.ppo import PPOConfig
 from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
 from mpr_ros.representation import PhiConfig, metric_loss, representation_loss
-from mpr_ros.study import StudyConfig
+from mpr_ros.studies.config import StudyConfig
 
 REPO = Path(__file__).resolve().parents[1]
 STORED_CHECKPOINTS = sorted([*(REPO / "mpr_ros" / "data").rglob("*.safetensors"),
