@@ -38,7 +38,7 @@ setup(
             'study = mpr_ros.study:main',
             'trainer_node = mpr_ros.nodes.trainer_node:main',
             'graph_monitor = mpr_ros.nodes.graph_monitor:main',
-            'mpr_graph = mpr_ros.launch:main',
+            'mpr_graph = mpr_ros.nodes.launch:main',
             'simulator_bridge = mpr_ros.nodes.simulator_bridge:main',
             'encoder_node = mpr_ros.nodes.encoder_node:main',
             'agent_node = mpr_ros.nodes.agent_node:main',

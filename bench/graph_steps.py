@@ -1,6 +1,6 @@
 """Lockstep steps/s of the whole graph against raw two-process rclpy ping-pong, in one run.
 
-graph: mpr_ros.launch starts simulator_bridge, encoder_node and agent_node (separate processes) with no
+graph: mpr_ros.nodes.launch starts simulator_bridge, encoder_node and agent_node (separate processes) with no
 monitor; steps/s = env steps / time between the end of episode ``--warmup`` and the end of the last one, from
 the time stamps of the bridge's 'episode N complete' log lines (the first episodes pay for the processes'
 first calls). One lockstep step is observation -> representation -> action -> (joint_action, reward, next
@@ -111,7 +111,7 @@ def graph(kind: str, episodes: int, warmup: int, env: dict) -> tuple[float, int]
 
     length = PushConfig().episode_length  # the launcher's default Push
     executor = "events" if kind == "composed" else kind
-    launcher = subprocess.run([sys.executable, "-m", "mpr_ros.launch", "--episodes", str(episodes),
+    launcher = subprocess.run([sys.executable, "-m", "mpr_ros.nodes.launch", "--episodes", str(episodes),
                                "--ns", f"/bench_{kind}", "--no-monitor", "--opponents", "train",
                                "--executor", executor] + (["--compose"] if kind == "composed" else []),
                               env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -66,3 +67,16 @@ def load_checkpoint(path: Path) -> tuple[dict[str, torch.Tensor], dict]:
         return tensors, json.loads(header["metadata"])
     except (KeyError, json.JSONDecodeError) as e:
         raise CheckpointError(f"checkpoint {path} has no readable metadata: {e}") from e
+
+
+def versioned_path(output: Path, n: int) -> Path:
+    """Version n of output: <stem>_<n>.safetensors beside it, a new name per version, so that a reader keeps
+    the file it loaded while the next one is written."""
+    return output.with_name(f"{output.stem}_{n}{output.suffix or '.safetensors'}")
+
+
+def next_version(output: Path) -> int:
+    """1 + the highest version already written beside output, so that nothing is written over."""
+    pattern = re.compile(rf"^{re.escape(output.stem)}_(\d+){re.escape(output.suffix or '.safetensors')}$")
+    found = [int(m.group(1)) for p in output.parent.glob(f"{output.stem}_*") if (m := pattern.match(p.name))]
+    return max(found, default=0) + 1

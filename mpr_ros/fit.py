@@ -1,6 +1,7 @@
 """The one fitting routine of phi, shared by online training (live topics) and offline training (bags).
 
-    from mpr_ros.fit import Episode, FitConfig, fit, write_checkpoint
+    from mpr_ros.episodes import Episode
+    from mpr_ros.fit import FitConfig, fit, write_checkpoint
     result = fit(episodes, FitConfig(epochs=20), start="runs/.../checkpoint.safetensors")
     write_checkpoint("phi_1.safetensors", result)
 
@@ -65,26 +66,9 @@ from mpr_ros.distance import (DEFAULT_NUM_PROJECTIONS, DEFAULT_PSEUDO_COUNT, joi
                               random_projections)
 from mpr_ros.encoder import Phi, PhiGRU, l2_distance, metric_loss
 from mpr_ros.envs import env_spec, spec_dict
+from mpr_ros.episodes import Episode
 from mpr_ros.learners.dqn import DQNConfig
 from mpr_ros.learners.ppo import PPOConfig
-
-
-@dataclass(frozen=True)
-class Episode:
-    """One complete episode, as the fitting routine needs it."""
-
-    obs: np.ndarray
-    """The ego's observation history o_0..o_T, shape (T+1, obs_dim)."""
-    actions: np.ndarray
-    """The ego's actions a_0..a_{T-1}, shape (T,), integers; continuous actions: (T, action_size) floats."""
-    opponent_actions: np.ndarray
-    """The opponent's actions, shape (T,), integers; continuous actions: (T, opponent_action_size) floats."""
-    label: str
-    """The opponent's label, e.g. "d=0.3" (Defender.label)."""
-    episode_id: int | None = None
-    """Where the episode came from (episode id of a graph run or a bag), for messages only."""
-    ret: float | None = None
-    """The ego's return, when known (the episode_end event's); fitting does not use it."""
 
 
 @dataclass(frozen=True)
@@ -196,7 +180,7 @@ def check_episodes(episodes: Sequence[Episode], what: str = "episodes", spec=Non
         name = f"{what}[{i}]" + (f" (episode id {ep.episode_id})" if getattr(ep, "episode_id", None)
                                  is not None else "")
         if not isinstance(ep, Episode):
-            raise ValueError(f"{name} is a {type(ep).__name__}, expected an mpr_ros.fit.Episode")
+            raise ValueError(f"{name} is a {type(ep).__name__}, expected an mpr_ros.episodes.Episode")
         if not isinstance(ep.label, str) or not ep.label.strip():
             raise ValueError(f"{name} has no opponent label (got {ep.label!r}); every episode needs the "
                              f"label of the opponent it was played against")

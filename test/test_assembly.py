@@ -1,7 +1,7 @@
-"""EpisodeAssembler (mpr_ros/assembly.py), plain pytest: complete episodes from records in any order."""
+"""EpisodeAssembler (mpr_ros/episodes.py), plain pytest: complete episodes from records in any order."""
 import numpy as np
 
-from mpr_ros.assembly import EpisodeAssembler
+from mpr_ros.episodes import EpisodeAssembler
 
 T = 3  # steps per episode
 

@@ -26,7 +26,7 @@ from msg_bridge.contract import episode_event, pack_step
 from msg_bridge.qos import STEP_QOS
 from mpr_ros.envs.push import EGO_OBS_LABELS
 from mpr_ros.fit import FitConfig, estimate_d2, group_by_label
-from mpr_ros.nodes.trainer_node import fit_from_bags
+from mpr_ros.nodes.bag_training import fit_from_bags
 from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
 from mpr_ros.simulation import Simulation
 

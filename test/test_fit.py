@@ -8,7 +8,8 @@ from thresholds import threshold
 
 from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
 from mpr_ros.envs import push
-from mpr_ros.fit import Episode, FitConfig, fit, write_checkpoint
+from mpr_ros.episodes import Episode
+from mpr_ros.fit import FitConfig, fit, write_checkpoint
 from mpr_ros.learners.dqn import DQN, DQNConfig
 from mpr_ros.methods import get_method
 from mpr_ros.policy import load_learner

@@ -19,11 +19,13 @@ from msg_bridge.qos import STEP_QOS
 from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
 from mpr_ros.encoder import PhiGRU
 from mpr_ros.envs import env_spec, keep
-from mpr_ros.fit import Episode, FitConfig, fit, write_checkpoint
+from mpr_ros.episodes import Episode
+from mpr_ros.fit import FitConfig, fit, write_checkpoint
 from mpr_ros.learners.dqn import DQN, DQNConfig
 from mpr_ros.learners.ppo import PPO, PPOConfig
 from mpr_ros.methods import get_method
-from mpr_ros.nodes.trainer_node import fit_from_bags, fit_labels
+from mpr_ros.nodes.bag_training import fit_from_bags
+from mpr_ros.offline import fit_labels
 from mpr_ros.policy import load_learner
 from mpr_ros.simulation import Simulation
 from mpr_ros.study_keep import policy_distance, rollout, sample_scale

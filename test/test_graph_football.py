@@ -17,7 +17,7 @@ from std_msgs.msg import Float64MultiArray
 from football_helpers import HIDE_GFOOTBALL, damaged_pool, make_ego_checkpoint, make_pool, needs_gfootball
 from msg_bridge.contract import pack_step
 from msg_bridge.qos import EVENT_QOS, STEP_QOS
-from mpr_ros import launch
+from mpr_ros.nodes import launch
 from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs import football
 from mpr_ros.policy import load_learner
@@ -177,7 +177,7 @@ def test_launcher_refuses_what_football_cannot_do(setup, tmp_path, capsys, monke
 def test_mpr_graph_runs_football(setup, tmp_path):
     """The README's command: the monitor prints the same returns as the in-process evaluation."""
     pool, ckpt, reference, opponents = setup
-    proc = subprocess.run([sys.executable, "-m", "mpr_ros.launch", "--env", "football",
+    proc = subprocess.run([sys.executable, "-m", "mpr_ros.nodes.launch", "--env", "football",
                            "--checkpoint", str(ckpt), "--pool", str(pool), "--opponents", "test",
                            "--seed", str(SEED), "--episodes", "2", "--ns", "/football_launch"],
                           cwd=tmp_path, env=launcher_env(DOMAIN + 2), capture_output=True, text=True,
@@ -199,7 +199,7 @@ def test_mpr_graph_trains_the_goalkeepers_phi_online(setup, tmp_path):
     (symmetric KL over 12 x 11 joint-action tables), writes a checkpoint that keeps the policy, and the
     encoder switches to it at an episode start."""
     pool, ckpt = setup[0], setup[1]
-    proc = subprocess.run([sys.executable, "-m", "mpr_ros.launch", "--env", "football",
+    proc = subprocess.run([sys.executable, "-m", "mpr_ros.nodes.launch", "--env", "football",
                            "--checkpoint", str(ckpt), "--pool", str(pool), "--opponents", "test",
                            "--seed", str(SEED), "--episodes", "7", "--train", "--refit-every", "4",
                            "--epochs", "2", "--train-output", str(tmp_path / "phi.safetensors"),

@@ -162,7 +162,7 @@ def test_mpr_graph_runs_a_pettingzoo_env_with_a_scripted_ego(tmp_path):
     """mpr_graph --env pettingzoo passes the env's options to the bridge and agent_node; without a
     checkpoint for the env it runs no encoder; its returns are the in-process run's."""
     kwargs = {"continuous_actions": True}
-    cmd = [sys.executable, "-m", "mpr_ros.launch", "--env", "pettingzoo", "--factory", TAG,
+    cmd = [sys.executable, "-m", "mpr_ros.nodes.launch", "--env", "pettingzoo", "--factory", TAG,
            "--env-kwargs", json.dumps(kwargs), "--ego", "agent_0", "--opponent", "adversary_0",
            "--opponents", OPPONENTS, "--others", tag.OTHERS, "--policy", "mpr_ros.envs.tag_opponents:FleeEgo",
            "--episodes", "2", "--seed", "5", "--ns", "/tag_launch"]
@@ -181,7 +181,7 @@ def test_mpr_graph_trains_phi_online_on_a_pettingzoo_env(tmp_path):
     spec from the bridge's env_spec topic and refits a fresh phi on the live episodes; the outputs are
     representation-only checkpoints of simple_tag_v3 that encoder_node's loader takes with no env code."""
     out_path = tmp_path / "phi.safetensors"
-    cmd = [sys.executable, "-m", "mpr_ros.launch", "--env", "pettingzoo", "--factory", TAG,
+    cmd = [sys.executable, "-m", "mpr_ros.nodes.launch", "--env", "pettingzoo", "--factory", TAG,
            "--ego", "agent_0", "--opponent", "adversary_0", "--opponents", OPPONENTS, "--others", tag.OTHERS,
            "--policy", "mpr_ros.envs.tag_opponents:FleeEgo", "--episodes", "12", "--seed", "2",
            "--train", "--refit-every", "8", "--epochs", "2", "--train-output", str(out_path),

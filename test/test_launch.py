@@ -1,4 +1,5 @@
-"""The launcher (mpr_ros.launch): real node processes; a finished run and a Ctrl-C leave no process behind."""
+"""The launcher (mpr_ros.nodes.launch): real node processes; a finished run and a Ctrl-C leave no process
+behind."""
 import os
 import re
 import signal
@@ -41,8 +42,9 @@ def gone(pid: int) -> bool:
 
 
 def test_launcher_runs_episodes_to_completion_and_leaves_no_child(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "mpr_ros.launch", "--episodes", "3", "--ns", "/t_launch"],
-                          cwd=tmp_path, env=launcher_env(71), capture_output=True, text=True, timeout=240)
+    proc = subprocess.run([sys.executable, "-m", "mpr_ros.nodes.launch", "--episodes", "3", "--ns",
+                           "/t_launch"], cwd=tmp_path, env=launcher_env(71), capture_output=True, text=True,
+                          timeout=240)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out
     pids = started_pids(out)
@@ -56,8 +58,8 @@ def test_launcher_runs_episodes_to_completion_and_leaves_no_child(tmp_path):
 
 
 def test_sigint_mid_run_stops_every_node_cleanly(tmp_path):
-    proc = subprocess.Popen([sys.executable, "-m", "mpr_ros.launch", "--episodes", "0", "--ns", "/t_sigint"],
-                            cwd=tmp_path, env=launcher_env(72), stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-m", "mpr_ros.nodes.launch", "--episodes", "0", "--ns",
+                             "/t_sigint"], cwd=tmp_path, env=launcher_env(72), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     lines = []
     deadline = time.monotonic() + 180
@@ -87,9 +89,9 @@ def test_composed_encoder_and_agent_play_as_the_separate_nodes_do(tmp_path):
     from mpr_ros.simulation import Simulation, evaluate_in_process
 
     episodes = 4
-    proc = subprocess.run([sys.executable, "-m", "mpr_ros.launch", "--compose", "--episodes", str(episodes),
-                           "--ns", "/t_compose", "--seed", "0"], cwd=tmp_path, env=launcher_env(73),
-                          capture_output=True, text=True, timeout=240)
+    proc = subprocess.run([sys.executable, "-m", "mpr_ros.nodes.launch", "--compose", "--episodes",
+                           str(episodes), "--ns", "/t_compose", "--seed", "0"], cwd=tmp_path,
+                          env=launcher_env(73), capture_output=True, text=True, timeout=240)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out
     pids = started_pids(out)

@@ -31,7 +31,7 @@ from msg_bridge.contract import TOPIC_TYPES
 from msg_bridge.qos import LATCHED_QOS
 from mpr_ros.envs import env_spec, spec_dict
 from mpr_ros.fit import FitConfig
-from mpr_ros.nodes.trainer_node import fit_from_bags
+from mpr_ros.nodes.bag_training import fit_from_bags
 from mpr_ros.policy import SHIPPED_CHECKPOINT, episode_readouts, load_learner, readings_in_process
 from mpr_ros.simulation import Simulation, evaluate_in_process
 from test_graph import _env as graph_env
@@ -77,8 +77,9 @@ def recorded(tmp_path_factory):
     rec_b = _popen(["-m", "mpr_ros.nodes.recorder", "--ros-args", "-r", "__ns:=/mpr",
                     "-p", f"output:={killed}", "-p", "flush_interval:=0.1",
                     "-p", "topics:=observation,joint_action,reward,episode"], log_b)
-    graph = _popen(["-m", "mpr_ros.launch", "--opponents", "train", "--episodes", str(EPISODES), "--seed",
-                    str(SEED), "--record", str(clean), "--min-subscribers", "4", "--no-monitor"], log_graph)
+    graph = _popen(["-m", "mpr_ros.nodes.launch", "--opponents", "train", "--episodes", str(EPISODES),
+                    "--seed", str(SEED), "--record", str(clean), "--min-subscribers", "4", "--no-monitor"],
+                   log_graph)
     snapshot, deadline = None, time.monotonic() + 180
     try:
         while graph.poll() is None and time.monotonic() < deadline:
@@ -205,9 +206,9 @@ def test_offline_training_from_sample_bags_drives_the_graph(tmp_path):
     stats = push_readout_stats(learner, meta, seed=0)
     assert stats["balanced_accuracy"] >= threshold("offline_fit", "balanced_accuracy"), stats
     episodes = 8
-    proc = subprocess.run([sys.executable, "-m", "mpr_ros.launch", "--checkpoint", str(out), "--opponents",
-                           "test", "--episodes", str(episodes), "--seed", "0"], cwd=REPO, env=_env(),
-                          capture_output=True, text=True, timeout=180)
+    proc = subprocess.run([sys.executable, "-m", "mpr_ros.nodes.launch", "--checkpoint", str(out),
+                           "--opponents", "test", "--episodes", str(episodes), "--seed", "0"], cwd=REPO,
+                          env=_env(), capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stdout[-3000:]
     assert f"checkpoint {out} (dqn+mpr-nors)" in proc.stdout  # encoder_node loaded it unchanged
     readouts = re.findall(r"\[monitor\] episode (\d+) vs d=0.5: return (\S+), nearest known opponent (\S+)",

@@ -20,8 +20,10 @@ from mpr_ros.distance import kl_d2_matrix, sw_d2_matrix
 from mpr_ros.envs import (Box, Discrete, EnvDescription, SpecError, check_spec, checkpoint_spec,
                           describe_spec, description_from_spec, env_names, env_spec, resolve_spec, spec_dict,
                           spec_identity)
-from mpr_ros.fit import Episode, FitConfig
-from mpr_ros.nodes.trainer_node import bag_specs, fit_from_bags, offline_main
+from mpr_ros.episodes import Episode
+from mpr_ros.fit import FitConfig
+from mpr_ros.nodes.bag_training import bag_specs, fit_from_bags
+from mpr_ros.nodes.trainer_node import offline_main
 from mpr_ros.policy import REPRESENTATION_ONLY, SHIPPED_CHECKPOINT, load_encoder, load_learner
 
 REPO = Path(__file__).resolve().parents[1]

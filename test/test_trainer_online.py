@@ -105,8 +105,8 @@ def test_online_training_switches_phi_without_losing_an_observation(tmp_path):
         # episodes without end, stopped with Ctrl-C once three episodes have ended after the first refit:
         # how many episodes a refit takes depends on the machine, what is checked does not
         proc = subprocess.Popen(
-            [sys.executable, "-m", "mpr_ros.launch", "--opponents", "train", "--episodes", "0", "--ns", NS,
-             "--train", "--refit-every", "16", "--epochs", "2", "--train-output", str(out_path),
+            [sys.executable, "-m", "mpr_ros.nodes.launch", "--opponents", "train", "--episodes", "0", "--ns",
+             NS, "--train", "--refit-every", "16", "--epochs", "2", "--train-output", str(out_path),
              "--min-subscribers", "4"],
             cwd=tmp_path, env=launcher_env(DOMAIN), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             text=True)

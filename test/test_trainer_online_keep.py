@@ -28,9 +28,9 @@ def test_online_training_of_keep_switches_the_encoder_to_the_refitted_phi(tmp_pa
     start = keep_study_checkpoint(tmp_path / "start.safetensors")
     out_path = tmp_path / "train" / "phi.safetensors"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "mpr_ros.launch", "--env", "keep", "--checkpoint", str(start), "--opponents",
-         "train", "--episodes", "0", "--ns", NS, "--train", "--refit-every", "8", "--epochs", "2",
-         "--train-output", str(out_path)],
+        [sys.executable, "-m", "mpr_ros.nodes.launch", "--env", "keep", "--checkpoint", str(start),
+         "--opponents", "train", "--episodes", "0", "--ns", NS, "--train", "--refit-every", "8", "--epochs",
+         "2", "--train-output", str(out_path)],
         cwd=tmp_path, env=launcher_env(DOMAIN), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     output = []
     reader = threading.Thread(target=lambda: output.extend(proc.stdout), daemon=True)

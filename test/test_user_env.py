@@ -78,7 +78,7 @@ def _node(name, args, log):
 def test_a_user_env_from_test_goes_through_bridge_bag_trainer_and_encoder(tmp_path):
     assert "corridor" not in env_names()  # registered only by the nodes, from the factory's import path
     bag, phi = tmp_path / "bag", tmp_path / "phi.safetensors"
-    _run([sys.executable, "-m", "mpr_ros.launch", *ENV, "--opponents", ",".join(OPPONENTS),
+    _run([sys.executable, "-m", "mpr_ros.nodes.launch", *ENV, "--opponents", ",".join(OPPONENTS),
           "--policy", "user_envs:RandomEgo", "--episodes", "45", "--seed", "1", "--ns", NS,
           "--record", str(bag)],
          tmp_path / "record.log", 180)

@@ -96,7 +96,7 @@ def one(source: str, bag: Path, seed: int, epochs: int, readout_episodes: int, w
 
     from mpr_ros.checkpoint import load_checkpoint
     from mpr_ros.fit import FitConfig
-    from mpr_ros.nodes.trainer_node import fit_from_bags
+    from mpr_ros.nodes.bag_training import fit_from_bags
     from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
     from readouts import push_readout_stats
 

@@ -38,7 +38,7 @@ def one_seed(seed: int, episodes: int, epochs: int) -> dict:
 
     from mpr_ros.fit import FitConfig
     from mpr_ros.checkpoint import load_checkpoint
-    from mpr_ros.nodes.trainer_node import fit_from_bags
+    from mpr_ros.nodes.bag_training import fit_from_bags
     from test_fit_keep import keep_bag, keep_study_checkpoint
 
     torch.set_num_threads(1)

@@ -105,7 +105,7 @@ class Graph:
 
     def mpr_graph(self, name: str, kind: str, opponents: tuple[str, ...], seed: int, episodes: int,
                   extra: list[str], timeout: float) -> str:
-        cmd = [sys.executable, "-m", "mpr_ros.launch", "--env", "pettingzoo", "--factory", FACTORY,
+        cmd = [sys.executable, "-m", "mpr_ros.nodes.launch", "--env", "pettingzoo", "--factory", FACTORY,
                "--ego", "agent_0", "--opponent", "adversary_0", "--others", tag.OTHERS,
                "--policy", f"{tag.MODULE}:FleeEgo", "--opponents", ",".join(opponents),
                "--seed", str(seed), "--episodes", str(episodes), "--ns", "/tag",
@@ -133,7 +133,8 @@ def bag_figures(train_bag: Path, held_bag: Path) -> dict:
     from msg_bridge.bag import load_episodes
     from mpr_ros.envs import resolve_spec
     from mpr_ros.fit import FitConfig, action_sizes, estimate_d2
-    from mpr_ros.nodes.trainer_node import bag_specs, choose_spec
+    from mpr_ros.nodes.bag_training import bag_specs
+    from mpr_ros.offline import choose_spec
 
     groups, unreadable = bag_specs([train_bag, held_bag])
     if unreadable:
@@ -174,7 +175,8 @@ def d2_probe(run_dir: Path) -> dict:
     from mpr_ros.distance import joint_action_table, kl_d2_matrix, random_projections, sw_d2_matrix
     from mpr_ros.envs import Box, resolve_spec
     from mpr_ros.fit import FitConfig, action_sizes, sample_scale
-    from mpr_ros.nodes.trainer_node import bag_specs, choose_spec
+    from mpr_ros.nodes.bag_training import bag_specs
+    from mpr_ros.offline import choose_spec
 
     bags = [run_dir / "train_bag", run_dir / "held_bag"]
     spec = resolve_spec(choose_spec(bag_specs(bags)[0], None)[0].spec)

@@ -106,7 +106,7 @@ def offline_fit(seed: int, variant: str) -> dict:
     import torch
 
     from mpr_ros.fit import FitConfig
-    from mpr_ros.nodes.trainer_node import fit_from_bags
+    from mpr_ros.nodes.bag_training import fit_from_bags
     from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
     from readouts import push_readout_stats
 

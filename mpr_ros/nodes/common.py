@@ -19,6 +19,7 @@ from msg_bridge.contract import (EPISODE_END, EPISODE_START, counters_status, di
 from msg_bridge.errors import ContractError
 from mpr_ros.checkpoint import CheckpointError
 from mpr_ros.envs.parallel import ParallelSetup
+from mpr_ros.nodes.graph import PETTINGZOO
 from msg_bridge.qos import DIAGNOSTICS_QOS
 
 EXECUTORS = {"events": EventsExecutor, "single": SingleThreadedExecutor}
@@ -36,10 +37,6 @@ def declare(node: Node, name: str, default, description: str, dynamic_typing: bo
     """
     descriptor = ParameterDescriptor(description=description, dynamic_typing=dynamic_typing)
     return node.declare_parameter(name, default, descriptor).value
-
-
-PETTINGZOO = "pettingzoo"
-"""The env parameter's value for a PettingZoo ParallelEnv named by the factory parameters."""
 
 
 def declare_parallel_setup(node: Node, env: str) -> ParallelSetup | None:
@@ -80,7 +77,7 @@ class CountedNode(Node):
         self.executor_kind = declare(
             self, "executor", executor,
             "rclpy executor that spins this node: 'events' (rclpy.experimental.EventsExecutor, whose wait "
-            "and dispatch run in C++; the lockstep's hops cost about half) or 'single' "
+            "and dispatch run in C++, so the lockstep's hops cost less) or 'single' "
             "(SingleThreadedExecutor).")
         if self.executor_kind not in EXECUTORS:
             raise ValueError(f"executor must be one of {sorted(EXECUTORS)}, got {self.executor_kind!r}")
@@ -203,8 +200,8 @@ def run_nodes(node_classes, args=None) -> int:
     (parameter ``executor``).
 
     rclpy's own signal handlers are not installed: they shut the context down from another thread while the
-    executor runs, and with the EventsExecutor that raced the main loop (a CI run saw agent_node hang on
-    SIGINT and then ignore SIGTERM). A stop signal here only sets a flag; the loop, which returns from
+    executor runs, which with the EventsExecutor races the main loop (a node can hang on SIGINT and then
+    ignore SIGTERM). A stop signal here only sets a flag; the loop, which returns from
     ``spin_once`` at least every 0.1 s, sees it between callbacks, and the nodes are destroyed and the context
     shut down from the main thread, in order. Returns the largest exit code of the nodes; 1 when a
     constructor raised StartupError (already logged)."""

@@ -8,7 +8,8 @@ after ``grace_s``), one line:
     distance 0.012)
 
 The readout is the majority of the last ``window`` readings (message field: a training label or "unknown").
-Used in-process by mpr_ros.launch; also runnable alone: python -m mpr_ros.nodes.graph_monitor.
+Used in-process by the launcher (mpr_ros.nodes.launch); also runnable alone:
+python -m mpr_ros.nodes.graph_monitor.
 """
 from __future__ import annotations
 

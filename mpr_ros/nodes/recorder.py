@@ -9,12 +9,12 @@ and is written as it is (never deserialized or re-serialized), with log_time = t
 time and publish_time = the publisher's source time (int ns). Each topic's channel is added at its first
 message, with the offered QoS profiles of the publishers then matched (as rosbag2 records them). QoS of the
 subscriptions: the reliability and durability the contract gives each topic (msg_bridge.qos.TOPIC_QOS),
-with a queue of at least ``RECORD_DEPTH`` (a recorder must not drop what a busy moment brings: with /clock's
-keep_last 10 it lost messages in a test).
+with a queue of at least ``RECORD_DEPTH`` (a recorder must not drop what a busy moment brings, which a
+topic's own shallow keep_last queue would).
 
-Discovery between the recorder and each other node takes its own time (under load a representation
-publisher matched 0.4 s after the first episode began), so with ``wait_for`` the recorder logs
-``RECORDER_READY`` once every listed topic has a matched publisher, and mpr_graph starts the bridge only then.
+Discovery between the recorder and each other node takes its own time (under load, longer than the start of
+the first episode), so with ``wait_for`` the recorder logs ``RECORDER_READY`` (mpr_ros.nodes.graph) once every
+listed topic has a matched publisher, and mpr_graph starts the bridge only then.
 
 The writer closes a chunk at ``chunk_size`` bytes or ``flush_interval`` seconds, so a killed recorder loses
 at most that; on shutdown (Ctrl-C, SIGINT from the launcher) it closes the bag: summary, footer,
@@ -34,8 +34,8 @@ from msg_bridge.bag.schema import message_class
 from msg_bridge.bag.writer import COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL
 from msg_bridge.contract import TOPIC_TYPES
 from msg_bridge.qos import TOPIC_QOS, describe
-from mpr_ros.launch import RECORDER_READY
 from mpr_ros.nodes.common import CountedNode, declare, run
+from mpr_ros.nodes.graph import RECORDER_READY
 
 NODE_NAME = "recorder"
 RECORD_DEPTH = 1000

@@ -8,7 +8,8 @@ Offline, from bags (directories, bare .mcap files, or folders of them; ours, ros
 It reads the bags' episodes (msg_bridge.bag.load_episodes: the online trainer's EpisodeAssembler), estimates
 d2 per opponent label from their joint actions (the bags' episodes are the sampling episodes: record them
 with a fixed ego policy, e.g. ``mpr_graph --epsilon 1`` for the paper's uniformly random ego), fits phi on
-the episodes of the ``opponents`` labels with ``fit.fit`` and writes one checkpoint that encoder_node and
+the episodes of the ``opponents`` labels with ``fit.fit`` (mpr_ros.nodes.bag_training reads the bags,
+mpr_ros.offline decides and fits without ROS) and writes one checkpoint that encoder_node and
 agent_node load unchanged (the starting checkpoint's q.* carried over), plus ``<output stem>.json``: the
 bags used or skipped (each with its problem), loss and rank correlation with d2 per epoch, and for the
 episodes of other labels (e.g. the test opponent d = 0.5) the nearest known opponent of each. A bag that
@@ -62,212 +63,27 @@ file, and the file it loaded stays). Each fit starts from the previous one's phi
 from __future__ import annotations
 
 import argparse
-import json
-import re
 import sys
 import threading
 import time
 from collections import Counter, deque
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
 
 import torch
 from diagnostic_msgs.msg import DiagnosticStatus
 from std_msgs.msg import Float64MultiArray, String
 
 from msg_bridge import contract, qos
-from msg_bridge.errors import BagError, ContractError
-from mpr_ros.assembly import EpisodeAssembler
-from mpr_ros.checkpoint import CheckpointError, load_checkpoint
-from mpr_ros.fit import FitConfig, action_sizes, fit, nearest_labels, write_checkpoint
+from msg_bridge.errors import ContractError
+from mpr_ros.checkpoint import CheckpointError, load_checkpoint, next_version, versioned_path
+from mpr_ros.episodes import EpisodeAssembler
+from mpr_ros.fit import FitConfig, action_sizes, fit, write_checkpoint
+from mpr_ros.nodes.bag_training import fit_from_bags
 from mpr_ros.nodes.common import CountedNode, declare, run
 from mpr_ros.envs import (SpecError, check_spec, checkpoint_spec, describe_spec, env_spec, resolve_spec,
                           spec_dict, spec_identity)
 
 NODE_NAME = "trainer_node"
-
-
-def versioned_path(output: Path, n: int) -> Path:
-    return output.with_name(f"{output.stem}_{n}{output.suffix or '.safetensors'}")
-
-
-def next_version(output: Path) -> int:
-    """1 + the highest version already written beside output, so that nothing is written over."""
-    pattern = re.compile(rf"^{re.escape(output.stem)}_(\d+){re.escape(output.suffix or '.safetensors')}$")
-    found = [int(m.group(1)) for p in output.parent.glob(f"{output.stem}_*") if (m := pattern.match(p.name))]
-    return max(found, default=0) + 1
-
-
-def fit_labels(env, opponents: str, found: Sequence[str]) -> list[str]:
-    """'train' (the env's training opponents, labelled as its description labels them: Push's "d=0.1",
-    Keep's "(45,1,0.5)"; an env known from its spec only: the spec's opponents, those of the bags' runs),
-    'all' (every label in the bags) or a comma list of labels. env: a name or an EnvDescription."""
-    if opponents == "all":
-        return sorted(found)
-    if opponents == "train":
-        spec = env_spec(env) if isinstance(env, str) else env
-        return list(dict.fromkeys(spec.opponent_label(o) for o in spec.train_opponents))
-    return [x.strip() for x in opponents.split(",") if x.strip()]
-
-
-@dataclass
-class SpecGroup:
-    """Bags of one spec identity (spec_identity): one env that phi can be fitted on."""
-
-    spec: dict
-    """The spec, its opponents the union of the bags'."""
-    bags: list[Path]
-
-    def describe(self) -> str:
-        return f"{describe_spec(self.spec)} in {len(self.bags)} bag(s): {', '.join(map(str, self.bags))}"
-
-
-def bag_specs(paths: Sequence, namespace: str | None = None
-              ) -> tuple[list[SpecGroup], list[tuple[Path, str]]]:
-    """The bags under paths grouped by spec, and the bags that could not be read ([(path, problem)]).
-
-    A bag's spec is its env_spec topic's; a bag without one (recorded before the topic existed) takes the
-    registered description of its episode events' env."""
-    from msg_bridge.bag import expand, read_spec
-
-    groups: dict[str, SpecGroup] = {}
-    failures = []
-    for path in expand(paths):
-        try:
-            found = read_spec(path, namespace)
-            if found.spec is not None:
-                spec = check_spec(found.spec)
-            elif found.env is not None:
-                spec = spec_dict(env_spec(found.env), [])
-            else:
-                raise ValueError(f"{path}: no env_spec and no episode event: nothing says which env it holds")
-        except (BagError, OSError, ValueError) as e:  # SpecError is a ValueError
-            failures.append((path, str(e)))
-            continue
-        key = json.dumps(spec_identity(spec), sort_keys=True)
-        group = groups.setdefault(key, SpecGroup({**spec, "opponents": []}, []))
-        group.spec["opponents"] = list(dict.fromkeys(group.spec["opponents"] + spec["opponents"]))
-        group.bags.append(path)
-    return list(groups.values()), failures
-
-
-def choose_spec(groups: list[SpecGroup], name: str | None) -> tuple[SpecGroup, list[SpecGroup]]:
-    """(the group to fit, the groups left out): the only one, or the one named ``name``; ValueError naming
-    each spec and its bags when that does not pick exactly one."""
-    listing = "".join(f"\n  spec {g.describe()}" for g in groups)
-    if not groups:
-        raise ValueError("no bag could be read (each is listed with its problem above)")
-    chosen = [g for g in groups if name is None or g.spec["name"] == name]
-    if not chosen:
-        raise ValueError(f"no bag holds env {name!r}; the bags hold:{listing}")
-    if len(chosen) > 1:
-        how = ("choose one with --spec NAME (-p spec:=NAME)" if name is None else
-               f"several specs are named {name!r}: choose their bags by --namespace or by path")
-        raise ValueError(f"the bags hold {len(chosen)} env specs; phi fits one:"
-                         + "".join(f"\n  spec {g.describe()}" for g in chosen) + f"\n{how}")
-    return chosen[0], [g for g in groups if g is not chosen[0]]
-
-
-def fit_from_bags(paths: Sequence, output: Path, config: FitConfig, start=None, env: str | None = None,
-                  opponents: str = "train", namespace: str | None = None, overwrite: bool = False,
-                  log: Callable[[str], None] = print, spec_name: str | None = None,
-                  default_start: bool = False, representation_only: bool = False) -> dict:
-    """Offline training (module docstring): bags -> spec -> episodes -> fit.fit -> checkpoint + JSON report.
-
-    The env is the one the bags' specs describe (bag_specs, choose_spec): ``spec_name`` (or ``env``) picks
-    one when they hold several. start: a checkpoint path, (tensors, metadata), or None (a fresh phi; with
-    default_start, the env's shipped checkpoint when it has one); a start of another spec is refused naming
-    both. representation_only: write no policy weights (write_checkpoint). Returns the report; ValueError
-    when no bag gives episodes of at least two of the requested labels, or when output exists.
-    """
-    from msg_bridge.bag import load_episodes
-
-    if env is not None and spec_name is not None and env != spec_name:
-        raise ValueError(f"env {env!r} and spec {spec_name!r} name different envs; give one")
-    output = Path(output).absolute()
-    report_path = output.with_suffix(".json")
-    for p in (output, report_path):
-        if p.exists() and not overwrite:
-            raise ValueError(f"{p} exists; nothing is written over (choose another --output, or --overwrite)")
-    groups, unreadable = bag_specs(paths, namespace)
-    for path, problem in unreadable:
-        log(f"skipped bag {path}: {problem}")
-    group, others = choose_spec(groups, spec_name or env)
-    for other in others:
-        for path in other.bags:
-            log(f"skipped bag {path}: of env spec {describe_spec(other.spec)}, not the chosen "
-                f"{group.spec['name']!r}")
-    spec = resolve_spec(group.spec)
-    log(f"env spec {describe_spec(group.spec)}"
-        f"{'' if spec.simulator is not None else ' (known from the bags only)'}")
-    if start is None and default_start:
-        start = spec.shipped_checkpoint
-        if start is None:
-            log(f"env {spec.name!r} ships no checkpoint: phi starts fresh and the output is "
-                f"representation-only (give --checkpoint <a {spec.name} checkpoint> for one that agent_node "
-                f"loads)")
-    if isinstance(start, (str, Path)):
-        start = load_checkpoint(Path(start))
-    if start is not None:
-        start_spec = checkpoint_spec(start[1], "the starting checkpoint")
-        if spec_identity(start_spec) != spec_identity(group.spec):
-            raise ValueError(f"the starting checkpoint is of env spec {describe_spec(start_spec)}, the bags "
-                             f"are of {describe_spec(group.spec)}; start from a checkpoint of the bags' env "
-                             f"(or --fresh)")
-    found = load_episodes(group.bags, env=spec.name, obs_labels=spec.obs_labels, namespace=namespace,
-                          joint_action_labels=spec.joint_action_labels, action_sizes=action_sizes(spec))
-    for bag in found.bags:
-        log(f"bag {bag.describe()}")
-    for path, problem in found.failures:
-        log(f"skipped bag {path}: {problem}")
-    skipped = unreadable + found.failures + [(p, f"of env spec {describe_spec(g.spec)}") for g in others
-                                             for p in g.bags]
-    episodes = found.episodes
-    labels = fit_labels(spec, opponents, {e.label for e in episodes})
-    train = [e for e in episodes if e.label in labels]
-    held_out = [e for e in episodes if e.label not in labels]
-    if len({e.label for e in train}) < 2:
-        raise ValueError(f"the bags give {len(train)} episodes of the labels {labels} "
-                         f"({dict(Counter(e.label for e in episodes))} in all); fitting needs two or more "
-                         f"labels" + "".join(f"\n  skipped {p}: {m}" for p, m in skipped))
-    log(f"fitting phi on {len(train)} episodes {dict(sorted(Counter(e.label for e in train).items()))} "
-        f"for {config.epochs} epochs; {len(held_out)} episodes of other labels held out")
-
-    def progress(epoch: int, loss: float, correlation: float) -> None:
-        log(f"epoch {epoch}/{config.epochs}: loss {loss:.6f}, rank correlation with d2 {correlation:.3f}")
-
-    result = fit(train, config, start=start, progress=progress, spec=spec)
-    log(f"rank correlation of embedding distances with d2: {result.correlations[0]:.3f} before, "
-        f"{result.correlations[-1]:.3f} after ({result.wall_s:.1f} s)")
-    readout = {}
-    for label in sorted({e.label for e in held_out}):
-        nearest = Counter(nearest_labels(result, [e for e in held_out if e.label == label]))
-        readout[label] = dict(nearest.most_common())
-        log(f"held-out episodes vs {label}: nearest known opponent {readout[label]}")
-    if output.exists() and not overwrite:  # appeared while fitting
-        raise ValueError(f"{output} appeared while fitting; nothing is written over")
-    written = write_checkpoint(output, result, env=spec.name, obs_labels=spec.obs_labels,
-                               representation_only=representation_only)
-    metadata = load_checkpoint(written)[1]
-    report = {
-        "checkpoint": str(written), "env": spec.name, "spec": metadata["spec"],
-        "representation_only": bool(metadata.get("representation_only")), "opponents": labels,
-        "config": result.report()["config"],
-        "bags": [{"path": str(b.path), "episodes": len(b.episodes), "namespace": b.namespace,
-                  "labels": dict(Counter(e.label for e in b.episodes)), "counters": b.counters,
-                  "warnings": b.warnings} for b in found.bags],
-        "skipped": [{"path": str(p), "problem": m} for p, m in skipped],
-        "d2": {"labels": result.labels, "matrix": result.d2.tolist()},
-        "losses": result.losses, "eval_losses": result.eval_losses, "correlations": result.correlations,
-        "held_out_nearest": readout, "fit_s": result.wall_s,
-    }
-    tmp = report_path.with_name(f".{report_path.name}.tmp")
-    tmp.write_text(json.dumps(report, indent=1) + "\n")
-    tmp.replace(report_path)
-    log(f"wrote {written}{' (representation-only)' if report['representation_only'] else ''} and "
-        f"{report_path}")
-    return report
 
 
 class TrainerNode(CountedNode):

@@ -1,7 +1,7 @@
 """Episodes from bags: the topic contract read back through the online trainer's EpisodeAssembler.
 
     found = load_episodes(["bags/"], env="push", obs_labels=spec.obs_labels)
-    found.episodes      # mpr_ros.fit.Episode: observations o_0..o_T, joint actions, opponent label, return
+    found.episodes      # mpr_ros.episodes.Episode: observations o_0..o_T, joint actions, label, return
     found.failures      # [(path, message)]: bags that could not be used, each named with its problem
     found.bags          # per bag: episodes, counters of what was dropped and why, recovery of each file
     found.bags[0].spec  # the env's spec the bag carries on its env_spec topic (a dict), or None
@@ -32,6 +32,7 @@ from msg_bridge.bag.schema import full_type
 from msg_bridge.contract import (EPISODE_START, parse_env_spec, parse_episode_event, step_labels,
                                  unpack_step_cdr)
 from msg_bridge.errors import BagError, ContractError
+from mpr_ros.episodes import EpisodeAssembler
 
 FLOAT_ARRAY = "std_msgs/msg/Float64MultiArray"
 STATUS = "diagnostic_msgs/msg/DiagnosticStatus"
@@ -171,8 +172,6 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
     joint_action_labels / action_sizes: continuous joint actions (the env description's joint_action_labels
     and the (ego, opponent) value counts); None: the discrete ("ego_action", "opponent_action") pair.
     """
-    from mpr_ros.assembly import EpisodeAssembler
-
     reader, topics = _open(path)
     out = BagEpisodes(Path(path))
     ns = find_namespace(topics, namespace, reader.path)
@@ -219,8 +218,8 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
     spec_topic = f"{ns}/{SPEC_TOPIC}"
     wanted = list(names) + ([spec_topic] if out.spec is not None else [])
     contract = sorted(reader.messages(wanted), key=lambda m: m.publish_time)
-    # per-step messages are parsed straight from their CDR bytes (unpack_step_cdr: the checks of unpack_step,
-    # 4 us a message against 17 for rclpy's deserialization + unpack_step); episode events are rclpy messages
+    # per-step messages, the bulk of a bag, are parsed straight from their CDR bytes (unpack_step_cdr: the
+    # checks of unpack_step without rclpy's deserialization); episode events are rclpy messages
     spec_bytes = None
     for m in contract:
         if m.topic == spec_topic:

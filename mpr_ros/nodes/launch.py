@@ -1,8 +1,8 @@
 """mpr_graph: the whole graph in one command (there is no ros2 launch on PyPI, so the package brings its own).
 
-    python -m mpr_ros.launch --opponents test --episodes 10            # shipped checkpoint, d = 0.5
-    python -m mpr_ros.launch --opponents train --train --refit-every 10 --train-output /tmp/m/phi.safetensors
-    python -m mpr_ros.launch --opponents train --epsilon 1 --episodes 200 --record /tmp/m/sampling_bag
+    mpr_graph --opponents test --episodes 10            # shipped checkpoint, d = 0.5
+    mpr_graph --opponents train --train --refit-every 10 --train-output /tmp/m/phi.safetensors
+    mpr_graph --opponents train --epsilon 1 --episodes 200 --record /tmp/m/sampling_bag
     mpr_graph --env football --checkpoint CKPT --opponents test --episodes 5    # pool shooters, pi_3..pi_9
     mpr_graph --env pettingzoo --factory mpe2.simple_tag_v3:parallel_env --ego agent_0 \
         --opponent adversary_0 --opponents mpr_ros.envs.tag_opponents:Chase,mpr_ros.envs.tag_opponents:Guard \
@@ -26,7 +26,9 @@ SIGKILL to its process group after ``--stop-timeout`` s; each child also gets SI
 (PR_SET_PDEATHSIG), so no orphan is left. Exit code 0 when the bridge finished (or the user stopped the graph)
 and every node stopped cleanly; 1 when a node crashed or had to be killed; 2 for bad arguments.
 
-This module imports no ROS at import time (the core stays ROS-free); the listener is imported in main().
+(``python -m mpr_ros.nodes.launch`` is the same command.) The launcher sits above the nodes: it imports
+graph_monitor, and nothing but its entry point imports it; the names it shares with the nodes are in
+mpr_ros.nodes.graph.
 """
 from __future__ import annotations
 
@@ -41,22 +43,18 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
 from mpr_ros.envs import env_names, env_spec
 from mpr_ros.envs.parallel import ParallelSetup, register_parallel
+from mpr_ros.nodes.graph import COMPOSED, NODES, PETTINGZOO, PUBLISHES, RECORDER_READY
+from mpr_ros.nodes.graph_monitor import GraphMonitor
 
-PACKAGE_DIR = Path(__file__).resolve().parent
-NODES = ("encoder_node", "agent_node", "trainer_node", "recorder", "simulator_bridge")
-COMPOSED = "encoder_agent"
-"""With ``--compose``: encoder_node and agent_node in this one process (mpr_ros.nodes.encoder_agent)."""
-PUBLISHES = {"encoder_node": ("representation", "nearest_opponent"), "agent_node": ("action",),
-             "trainer_node": ("checkpoint",)}
-"""Topics of the nodes started before the bridge, which the recorder must have matched before it starts."""
-RECORDER_READY = "recorder ready: publishers matched on"
-"""The line the recorder logs once it has matched those publishers (the bridge starts after it)."""
+PACKAGE_DIR = Path(__file__).resolve().parents[1]
+"""mpr_ros/, whose parent goes first on the children's PYTHONPATH (they import the same mpr_ros)."""
 CLEAN_EXIT = (0, -signal.SIGINT, 128 + signal.SIGINT)
-PETTINGZOO = "pettingzoo"
-"""--env's value for a PettingZoo ParallelEnv (mpr_ros.envs.parallel), registered from the --factory
-options."""
 
 
 def default_params_file() -> Path:
@@ -373,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
 
-    monitor = _start_monitor(args, launcher) if not args.no_monitor else None
+    monitor = _Monitor(args, launcher) if not args.no_monitor else None
     names = [n for n in NODES if (n != "trainer_node" or args.train) and (n != "recorder" or args.record)]
     if args.compose:
         names = [COMPOSED] + [n for n in names if n not in ("encoder_node", "agent_node")]
@@ -440,13 +438,6 @@ class _Monitor:
     """graph_monitor spinning in a thread of this process, on its own context (no signal handlers)."""
 
     def __init__(self, args, launcher: Launcher):
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
-
-        from mpr_ros.nodes.graph_monitor import GraphMonitor
-
-        self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(args=["--ros-args", "-r", f"__ns:={args.ns}"], context=self.context,
                    signal_handler_options=SignalHandlerOptions.NO)
@@ -482,11 +473,7 @@ class _Monitor:
         self.thread.join(timeout=2.0)
         self.node.flush(force=True)
         self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.context)
-
-
-def _start_monitor(args, launcher: Launcher) -> _Monitor:
-    return _Monitor(args, launcher)
+        rclpy.try_shutdown(context=self.context)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,10 @@
-"""Complete episodes from a stream of per-step records and episode events, ROS-free.
+"""Episodes, the fitting routine's input, and their assembly from per-step records and episode events.
 
-The trainer node feeds it what arrives on observation, joint_action and episode; the bag reader feeds it
+Numpy only (no torch, no ROS): the bag library (msg_bridge.bag) and the trainer both build episodes here, and
+reading a bag must not import the learner.
+
+``Episode`` is one complete episode. ``EpisodeAssembler`` makes them from a stream of records: the trainer
+node feeds it what arrives on observation, joint_action and episode; the bag reader feeds it
 what a bag holds. Records of one episode may arrive in any order across topics (an observation before its
 episode_start, the episode_end before the last observation, whole later episodes before its last steps):
 the assembler waits for them. An episode is complete when its start and end events are in and it holds every
@@ -20,7 +24,23 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mpr_ros.fit import Episode
+
+@dataclass(frozen=True)
+class Episode:
+    """One complete episode, as the fitting routine (mpr_ros.fit) needs it."""
+
+    obs: np.ndarray
+    """The ego's observation history o_0..o_T, shape (T+1, obs_dim)."""
+    actions: np.ndarray
+    """The ego's actions a_0..a_{T-1}, shape (T,), integers; continuous actions: (T, action_size) floats."""
+    opponent_actions: np.ndarray
+    """The opponent's actions, shape (T,), integers; continuous actions: (T, opponent_action_size) floats."""
+    label: str
+    """The opponent's label, e.g. "d=0.3" (Defender.label)."""
+    episode_id: int | None = None
+    """Where the episode came from (episode id of a graph run or a bag), for messages only."""
+    ret: float | None = None
+    """The ego's return, when known (the episode_end event's); fitting does not use it."""
 
 
 @dataclass
@@ -35,7 +55,7 @@ class _Pending:
 
 
 class EpisodeAssembler:
-    """Collects records per episode id and hands out complete ``fit.Episode`` objects."""
+    """Collects records per episode id and hands out complete ``Episode`` objects."""
 
     def __init__(self, obs_dim: int, max_pending: int = 16, action_sizes: tuple[int, int] | None = None):
         self.obs_dim = obs_dim
