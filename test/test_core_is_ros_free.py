@@ -1,13 +1,18 @@
 """The core (every module of mpr_ros except mpr_ros.nodes) imports without ROS or msg_bridge.
 
 A subprocess installs a meta-path finder that refuses rclpy, rosidl*, std_msgs, sensor_msgs and msg_bridge,
-then imports every module found under mpr_ros/ (pkgutil, so new modules are covered automatically).
+then imports every module found under mpr_ros/ (pkgutil, so new modules are covered automatically). That
+cannot see an import inside a function the import does not call, so every import statement of the core's
+files, at any depth, is also read (ast) against the same blocked set.
 """
 from pathlib import Path
 import subprocess
 import sys
 
+from test_layers import imports, modules
+
 REPO = Path(__file__).resolve().parents[1]
+BLOCKED = {'rclpy', 'std_msgs', 'sensor_msgs', 'msg_bridge'}
 
 CHILD = r'''
 import importlib
@@ -16,7 +21,7 @@ import pkgutil
 import sys
 import traceback
 
-BLOCKED = {'rclpy', 'std_msgs', 'sensor_msgs', 'msg_bridge'}
+BLOCKED = %r
 
 
 def blocked(name):
@@ -70,7 +75,12 @@ for name, stack in attempts:
 for name, tb in failures:
     print(f'--- import of {name} failed:\n{tb}')
 sys.exit(1 if attempts or failures else 0)
-'''
+''' % (BLOCKED,)
+
+
+def blocked(name):
+    top = name.partition('.')[0]
+    return top in BLOCKED or top.startswith('rosidl')
 
 
 def test_core_imports_with_ros_blocked():
@@ -80,3 +90,11 @@ def test_core_imports_with_ros_blocked():
     assert 'imported: mpr_ros' in proc.stdout
     # the source tree was tested, not some installed copy
     assert str(REPO / 'mpr_ros') in proc.stdout
+
+
+def test_no_import_statement_of_the_core_names_ros():
+    found = modules(REPO)
+    core = {n: p for n, p in found.items() if n.startswith('mpr_ros') and not n.startswith('mpr_ros.nodes')}
+    bad = [f'{path.relative_to(REPO)}:{line}: {target}' for name, path in sorted(core.items())
+           for target, line in imports(path, name, found) if blocked(target)]
+    assert not bad, 'the core imports ROS or msg_bridge:\n' + '\n'.join(bad)
