@@ -1,8 +1,9 @@
 """Offline training from bags (trainer_node --bags): msg_bridge.bag reads them, mpr_ros.offline fits.
 
 Neither the core (it never imports msg_bridge) nor msg_bridge (it never imports the learner) can hold the
-join of the two, so it sits with the nodes; it imports no rclpy and no node, so a tool or a test trains
-from bags without starting one. trainer_node's docstring describes the command.
+join of the two, so it sits with the nodes. It imports no node and no rclpy of its own (msg_bridge.bag
+deserializes through rclpy's serialization, no node or context), so a tool or a test trains from bags
+without a graph. trainer_node's docstring describes the command.
 """
 from __future__ import annotations
 
