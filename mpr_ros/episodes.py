@@ -4,8 +4,8 @@ Numpy only (no torch, no ROS): the bag library (msg_bridge.bag) and the trainer 
 reading a bag must not import the learner.
 
 ``Episode`` is one complete episode. ``EpisodeAssembler`` makes them from a stream of records: the trainer
-node feeds it what arrives on observation, joint_action and episode; the bag reader feeds it
-what a bag holds. Records of one episode may arrive in any order across topics (an observation before its
+node feeds it what arrives on observation, joint_action and episode; the bag reader feeds it what a bag
+holds. Records of one episode may arrive in any order across topics (an observation before its
 episode_start, the episode_end before the last observation, whole later episodes before its last steps):
 the assembler waits for them. An episode is complete when its start and end events are in and it holds every
 observation o_0..o_T and every joint action (a_t, a_o,t) for t < T, where T is the end event's step count. It
