@@ -211,8 +211,8 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
 
     event_class = classes[f"{ns}/episode"]
     # In publish-time order: a recorder writes messages as its executor takes them, which across topics need
-    # not be the order they were published (bags/push_sampling, recorded live, holds episode 9's start and end
-    # before the last 22 step messages of episode 8). The sort is stable, so a bag whose publish times are all
+    # not be the order they were published (a bag recorded live can hold an episode's start and end before the
+    # last step messages of the episode before it). The sort is stable, so a bag whose publish times are all
     # equal or zero keeps its file order.
     out.spec = _spec_of(reader, ns, topics)
     spec_topic = f"{ns}/{SPEC_TOPIC}"
