@@ -231,8 +231,8 @@ def group_by_label(episodes: Sequence[Episode]) -> dict[str, list[int]]:
 
 def sample_scale(spec) -> np.ndarray:
     """Per-dimension scale of the (a, a_o) samples of a continuous env: the largest |bound| of each value of
-    each agent's Box, one per label (Keep: the keeper's max_force, the puller's MAX_OPPONENT_FORCE;
-    study_keep.sample_scale); a discrete agent's action values are not scaled."""
+    each agent's Box, one per label (Keep: the keeper's max_force, the puller's MAX_OPPONENT_FORCE,
+    as the Keep study scales them); a discrete agent's action values are not scaled."""
     out = []
     for space in (spec.action_space, spec.opponent_action_space):
         if space.discrete:

@@ -263,7 +263,7 @@ def test_bad_input_is_counted_dropped_and_the_graph_goes_on(tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_nodes_stop_cleanly_on_a_signal_while_observations_stream_in(tmp_path, sig):
     """A stop signal in the middle of the lockstep's traffic: encoder_node and agent_node exit 0 within 5 s,
-    with no traceback and no stuck-stack dump (one CI run saw agent_node ignore SIGINT, then SIGTERM)."""
+    with no traceback and no stuck-stack dump (a node that ignores SIGINT and SIGTERM fails it)."""
     domain = _domain(1)
     log_path = tmp_path / "nodes.log"
     with open(log_path, "w") as log:

@@ -1,7 +1,7 @@
 """DQN conditioned on the policy representation phi(h) (paper, Push; Appendix B).
 
 Read top to bottom: hyperparameters, the Q-network, then the learner (acting and one update).
-The study (mpr_ros/study.py) runs the loop of Algorithm 1 around it.
+The studies (mpr_ros/studies/run.py) run the loop of Algorithm 1 around it.
 
 The RL loss never reaches phi, except for DPIQN, where training phi with it is the method.
 """

@@ -2,7 +2,7 @@
 categorical one for discrete actions (1v1 Football; Appendix D).
 
 Read top to bottom: hyperparameters, the policy and value networks, then the learner (acting, one PPO
-update after each collection, and phi's updates). The study (mpr_ros/study_keep.py) runs the loop of
+update after each collection, and phi's updates). The studies (mpr_ros/studies/run.py) run the loop of
 Algorithm 1 around it.
 
 A collection is the episodes played between updates (the study's ``num_envs``, 64 in the paper). PPO is
