@@ -7,7 +7,7 @@ class BridgeError(ValueError):
 
 
 class ContractError(BridgeError):
-    """A message that does not follow the topic contract (ISSUE3_CONTRACT.md, README topic table).
+    """A message that does not follow the topic contract (the README's topic table).
 
     ``reason`` is a short stable key (``wrong_length``, ``non_finite``, ``bad_id``, ``wrong_labels``,
     ``bad_layout``, ``bad_event``) that nodes use as the name of their rejection counter.

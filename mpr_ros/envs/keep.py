@@ -31,12 +31,10 @@ The puller (paper: "pulls the ball towards the target with a force of *force*")
 Choices (the paper gives no numbers), and why
     dt 0.1, damping 0.25: MPE's values, shared with Push.
     mass 0.1, a light ball: with MPE's mass 1 the task is trivial for a memoryless keeper. A stiff
-    feedback law (force = -k x - c v, clipped) holds the ball within a hundredth of the origin whoever
-    pulls (best such law -0.70 per episode against random test opponents, cancelling the pull exactly
-    -0.18; plain PPO learned -0.5), so there is nothing for an opponent model to add. With mass 0.1 a
-    stiff law overshoots in discrete time: the best feedback law scores -4.7, a keeper that knows the
-    pull and cancels it -0.1, doing nothing -27.8 (README, "Choices where the paper is silent"). The
-    gap between the first two is what modelling the opponent can win.
+    feedback law (force = -k x - c v, clipped) holds the ball near the origin whoever pulls, so there is
+    nothing for an opponent model to add. With mass 0.1 a stiff law overshoots in discrete time, and the
+    gap between the best feedback law and a keeper that knows the pull and cancels it is what modelling
+    the opponent can win (both measured: docs/choices.md, bench/keep_baselines.py).
     episode_length 50: without a keeper any puller of the test range brings the ball to its target within
     a few steps, so each episode shows the opponent early; 50 steps leave most of the episode to act on
     what phi has read.
@@ -78,7 +76,7 @@ PULLER_REACH = 0.05
 
 @dataclass(frozen=True)
 class KeepConfig:
-    """Physics, action bound and episode length of Keep (README, "Choices where the paper is silent")."""
+    """Physics, action bound and episode length of Keep (docs/choices.md)."""
 
     episode_length: int = 50
     """Steps per episode before truncation."""

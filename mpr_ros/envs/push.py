@@ -108,9 +108,8 @@ class PushConfig:
     defender_start: str = "target"
     """Where the defender starts: "target" (on the target it guards) or "uniform" (like the attacker, MPE's
     spawn). Started on the target, a defender of threshold d stays there until the attacker comes within d,
-    so its joint-action table depends on d (d2 between the training defenders 0.08-4.5 by symmetric KL under
-    a random ego); started uniformly, every defender first walks to the target whatever its d, and the
-    tables differ by 0.01-0.05, hardly more than two samples of one table (README, "Choices")."""
+    so its joint-action table depends on d; started uniformly, every defender first walks to the target
+    whatever its d, and the tables hardly differ (the measured d2 of both: docs/choices.md)."""
     touch_reward: float = 2.0
     """Attacker bonus per step while touching the target."""
     collision_penalty: float = 2.0

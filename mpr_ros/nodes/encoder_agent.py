@@ -3,7 +3,7 @@
 ROS 2's composition, for Python nodes: the two nodes keep their names, parameters (the params file's
 ``encoder_node`` and ``agent_node`` blocks; a ``-p`` override reaches each node that declares it), topics and
 diagnostics, but the representation they pass each step stays inside the process's DDS participant, so a
-lockstep step wakes two processes instead of three (README, "Benchmarks"). The planner-facing topics
+lockstep step wakes two processes instead of three (docs/benchmarks.md). The planner-facing topics
 (``representation``, ``nearest_opponent``) are published as before.
 
     ros2 run mpr_ros encoder_agent --ros-args -r __ns:=/mpr --params-file config/graph.yaml

@@ -8,7 +8,7 @@ Startup: no episode starts before ``min_subscribers`` subscriptions match observ
 ``min_episode_subscribers``, for listeners of episode events only) match episode, and an action publisher
 matches (so nothing of the first episode is lost); ``startup_timeout`` s at most.
 
-Timeout (README, "Lockstep timeout"): when no action for the current step arrives within ``action_timeout`` s,
+Timeout (the README's contract): when no action for the current step arrives within ``action_timeout`` s,
 the bridge logs, counts ``action_timeouts`` and re-publishes the same observation (and episode_start at
 t = 0); the encoder and agent answer a repeated step from their cache, never by re-running phi. After
 ``max_retries`` re-publications the episode ends as ``status=aborted`` with the return so far; the env never
