@@ -19,6 +19,8 @@ import numpy as np
 from safetensors import safe_open
 from safetensors.numpy import load_file
 
+from mpr_ros.studies.folders import write_csv
+
 UNCOMPARED = {"wall_s", "pool"}
 
 
@@ -118,10 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{verdict:9} {r['file']} {r['final_test_return']} {r['first_difference']}")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        with open(args.out, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
+        write_csv(args.out, rows)
     return 0 if all(r["same"] for r in rows) else 1
 
 
