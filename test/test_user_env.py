@@ -140,8 +140,11 @@ def test_a_user_env_from_test_goes_through_bridge_bag_trainer_and_encoder(tmp_pa
                                                 "-p", f"episodes:={LIVE_EPISODES}", "-p", "seed:=7",
                                                 "-p", "min_subscribers:=3"], log))
         assert obs_sub is not None
+        # every message the assertions read: topics arrive in no fixed order across subscriptions
         spin_until(lambda: len(ended) == LIVE_EPISODES and all(
-            STEPS in readings.get(e, {}) for e in range(LIVE_EPISODES)), 90, "the live episodes' readings")
+            STEPS in readings.get(e, {}) for e in range(LIVE_EPISODES))
+            and len(observations) == len(reps) == LIVE_EPISODES * (STEPS + 1), 90,
+            "the live episodes' readings, observations and representations")
         assert procs[-1].wait(timeout=30) == 0
     finally:
         stop_all(procs)

@@ -286,7 +286,7 @@ class SimulatorBridge(CountedNode):
         self.publish_diagnostics()
         # the final counters too: listeners read the bridge's totals from its last diagnostics
         for pub in (self.episode_pub, self.obs_pub, self.reward_pub, self.joint_pub, self._diag_pub):
-            pub.wait_for_all_acked(Duration(seconds=2.0))
+            pub.wait_for_all_acked(Duration(seconds=5.0))
         self.get_logger().info(f"done: {self.episodes_done} episodes, {dict(self.counters)}")
         self.done = True
 
