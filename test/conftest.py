@@ -32,7 +32,7 @@ KINDS = {
     "unit": ("test_adapter", "test_assembly", "test_buffer", "test_contract", "test_core_is_ros_free",
              "test_distance", "test_dqn", "test_encoder", "test_envs", "test_flake8", "test_football",
              "test_football_simulation", "test_keep_env", "test_keep_simulation", "test_layers",
-             "test_parallel_env", "test_push_env", "test_readme_results", "test_representation",
+             "test_parallel_env", "test_push_env", "test_readme_results", "test_representation", "test_reproduction",
              "test_simulation", "test_spec", "test_thresholds"),
     "graph": ("test_adapter_graph", "test_graph", "test_graph_football", "test_graph_keep",
               "test_graph_pettingzoo", "test_launch", "test_recorder", "test_spec_graph",
