@@ -21,18 +21,23 @@ class EpisodeBatch:
     opponent_actions: np.ndarray
     rewards: np.ndarray
     labels: np.ndarray
+    told: np.ndarray | None = None
+    """(B, T+1, C): what an oracle ego was told after each observation (mpr_ros.methods), None for the
+    others."""
 
 
 class EpisodeBuffer:
     """Ring buffer of at most ``capacity`` episodes of ``episode_length`` steps.
 
     Discrete actions are stored as int64 scalars per step (the defaults); continuous ones with
-    ``action_shape=(action_dim,)`` and a float dtype.
+    ``action_shape=(action_dim,)`` and a float dtype. ``told_dim`` > 0 keeps an oracle's told vectors too:
+    its Q-network trains on the vector it was told at each step.
     """
 
     def __init__(self, capacity: int, episode_length: int, obs_dim: int,
                  action_dtype=np.int64, opponent_action_dtype=np.int64,
-                 action_shape: tuple[int, ...] = (), opponent_action_shape: tuple[int, ...] = ()):
+                 action_shape: tuple[int, ...] = (), opponent_action_shape: tuple[int, ...] = (),
+                 told_dim: int = 0):
         if capacity < 1 or episode_length < 1 or obs_dim < 1:
             raise ValueError(f"capacity, episode_length and obs_dim must be >= 1, got "
                              f"{capacity}, {episode_length}, {obs_dim}")
@@ -43,6 +48,7 @@ class EpisodeBuffer:
                                          opponent_action_dtype)
         self.rewards = np.zeros((capacity, episode_length), np.float32)
         self.labels = np.zeros(capacity, np.int64)
+        self.told = np.zeros((capacity, episode_length + 1, told_dim), np.float32) if told_dim else None
         self.size = 0
         self._next = 0
 
@@ -60,12 +66,15 @@ class EpisodeBuffer:
         self.opponent_actions[idx] = batch.opponent_actions
         self.rewards[idx] = batch.rewards
         self.labels[idx] = batch.labels
+        if self.told is not None:
+            self.told[idx] = batch.told
         self._next = (self._next + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
     def get(self, idx: np.ndarray) -> EpisodeBatch:
+        told = None if self.told is None else self.told[idx]
         return EpisodeBatch(self.obs[idx], self.actions[idx], self.opponent_actions[idx],
-                            self.rewards[idx], self.labels[idx])
+                            self.rewards[idx], self.labels[idx], told)
 
     def sample_indices(self, batch_size: int, rng: np.random.Generator) -> np.ndarray:
         """Uniformly sampled stored episodes (with replacement)."""

@@ -36,7 +36,8 @@ def learner_metadata(spec) -> tuple[str, ...]:
 def load_learner(path: str | Path, env: str = "push") -> tuple[DQN | PPO, dict]:
     """(DQN (Push) or PPO (Keep, Football) with the checkpoint's weights, its metadata). CheckpointError for
     a damaged file, a representation-only checkpoint (no policy), a checkpoint of another env or with other
-    observation or action labels, or weights that do not fit the method's networks."""
+    observation or action labels, an oracle method's (its policy needs what the graph does not know), or
+    weights that do not fit the method's networks."""
     tensors, metadata = load_checkpoint(Path(path))
     if metadata.get("representation_only"):
         raise CheckpointError(f"checkpoint {path}: {REPRESENTATION_ONLY}")
@@ -63,6 +64,14 @@ def load_learner(path: str | Path, env: str = "push") -> tuple[DQN | PPO, dict]:
                                   f"expected None ({spec.display_name}'s actions are discrete)")
     try:
         method = get_method(metadata["method"])
+    except ValueError as e:
+        raise CheckpointError(f"checkpoint {path} does not fit method {metadata['method']!r}: {e}") from e
+    if method.oracle:
+        told = ", ".join(metadata.get("told_labels", []))
+        raise CheckpointError(f"checkpoint {path}: method {method.name!r} is an oracle: its policy takes "
+                              f"what it is told of the opponent ({told}) in place of phi's representation, "
+                              f"and only a study knows that, so agent_node cannot run it")
+    try:
         ego, opponent = spec.action_space, spec.opponent_action_space
         if spec.learner == "ppo":
             config = PPOConfig.from_dict(metadata["ppo"])

@@ -16,10 +16,12 @@ overwritten, and a folder holding the same study resumes where it stopped.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
 from mpr_ros.envs import env_names, env_spec, push
+from mpr_ros.learners.dqn import Z_INPUTS
 from mpr_ros.methods import METHODS
 from mpr_ros.studies.config import StudyConfig, preset_names
 from mpr_ros.studies.run import run_study
@@ -62,6 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="scale d2 so that its largest entry is 1 (not in the paper)")
     p.add_argument("--defender-start", choices=push.DEFENDER_STARTS,
                    help="Push: where the defender starts (default target; uniform is MPE's spawn)")
+    p.add_argument("--z-input", choices=Z_INPUTS,
+                   help="DQN envs (Push): how phi's representation joins the Q-network (default raw, the "
+                        "paper's; layernorm: normalised without learned affine, not in the paper)")
     p.add_argument("--workers", type=int, default=2,
                    help="runs in parallel (default 2; no effect on results)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -81,6 +86,12 @@ def config_from_args(args: argparse.Namespace) -> StudyConfig:
         if value is not None:
             settings[key] = value
     settings.update(description.study_opponents_from_args(args.train_opponents, args.test_opponent))
+    if args.z_input is not None:
+        if description.learner != "dqn":
+            raise ValueError(f"--z-input is for the DQN envs (push); {env} trains {description.learner}, "
+                             f"whose networks take z as phi gives it")
+        dqn = settings.get("dqn", StudyConfig.for_env(env).dqn)
+        settings["dqn"] = dataclasses.replace(dqn, z_input=args.z_input)
     if args.pool is not None:
         if not description.takes_pool:
             raise ValueError("--pool is for --env football")

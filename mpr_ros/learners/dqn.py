@@ -20,6 +20,11 @@ from mpr_ros.methods import Method
 from mpr_ros.representation import PhiConfig, StoredFlat, representation_loss
 
 
+Z_INPUTS = ("raw", "layernorm")
+LAYERNORM_EPS = 1e-5
+"""torch's LayerNorm default; QStepper uses the same."""
+
+
 @dataclass(frozen=True)
 class DQNConfig(StoredFlat):
     """DQN hyperparameters and phi's; paper values where the paper gives them."""
@@ -50,14 +55,25 @@ class DQNConfig(StoredFlat):
     phi: PhiConfig = field(default_factory=PhiConfig)
     """phi's: each of its 2 LSTM layers of 128 units, a 32-d representation, Adam step size 1e-3 (paper).
     phi trains on the Q-network's batch, one step per update."""
+    z_input: str = "raw"
+    """How phi's representation joins the Q-network: "raw" (paper), or "layernorm", a LayerNorm without
+    learned affine over z's dimensions, so that the Q-network sees z at one scale whatever the scale of
+    d2 that phi was fitted to (not in the paper). Methods without phi ignore it."""
+
+    def __post_init__(self) -> None:
+        if self.z_input not in Z_INPUTS:
+            raise ValueError(f"z_input must be one of {', '.join(Z_INPUTS)}, got {self.z_input!r}")
 
 
 class QNetwork(nn.Module):
-    """4 fully connected layers of 128 with ReLU; the representation joins after the first."""
+    """4 fully connected layers of 128 with ReLU; the representation (or an oracle's told vector) joins
+    after the first, normalised first when ``z_input`` is "layernorm"."""
 
-    def __init__(self, obs_dim: int, num_actions: int, hidden_size: int, embedding_dim: int):
+    def __init__(self, obs_dim: int, num_actions: int, hidden_size: int, embedding_dim: int,
+                 z_input: str = "raw"):
         super().__init__()
         self.embedding_dim = embedding_dim
+        self.z_input = z_input
         self.fc1 = nn.Linear(obs_dim, hidden_size)
         self.body = nn.Sequential(
             nn.Linear(hidden_size + embedding_dim, hidden_size), nn.ReLU(),
@@ -68,6 +84,8 @@ class QNetwork(nn.Module):
     def forward(self, obs: torch.Tensor, z: torch.Tensor | None) -> torch.Tensor:
         x = F.relu(self.fc1(obs))
         if self.embedding_dim:
+            if self.z_input == "layernorm":
+                z = F.layer_norm(z, (self.embedding_dim,), eps=LAYERNORM_EPS)
             x = torch.cat([x, z], dim=-1)
         return self.body(x)
 
@@ -85,13 +103,18 @@ class QStepper:
         names = ["fc1", "body.0", "body.2", "body.4"]
         self._layers = [(w[f"{n}.weight"].T.copy(), w[f"{n}.bias"]) for n in names]
         self.embedding_dim = q.embedding_dim
+        self.z_input = q.z_input
 
     def values(self, obs: np.ndarray, z: np.ndarray | None = None) -> np.ndarray:
         """Q-values (num_actions,) for one observation (obs_dim,) and its representation (embedding_dim,)."""
         (w1, b1), (w2, b2), (w3, b3), (w4, b4) = self._layers
         x = np.maximum(np.asarray(obs, np.float32) @ w1 + b1, 0.0)
         if self.embedding_dim:
-            x = np.concatenate((x, np.asarray(z, np.float32)))
+            z = np.asarray(z, np.float32)
+            if self.z_input == "layernorm":
+                centred = z - z.mean()
+                z = centred / np.sqrt(np.mean(centred * centred) + np.float32(LAYERNORM_EPS))
+            x = np.concatenate((x, z))
         x = np.maximum(x @ w2 + b2, 0.0)
         x = np.maximum(x @ w3 + b3, 0.0)
         return x @ w4 + b4
@@ -119,18 +142,23 @@ def linear_schedule(start_e: float, end_e: float, duration: float, t: int) -> fl
 
 
 class DQN:
-    """The ego learner: Q-network, its target, and phi when the method has one."""
+    """The ego learner: Q-network, its target, and phi when the method has one.
+
+    An oracle method (mpr_ros.methods) has no phi; its Q-network takes a ``told_dim``-d vector in z's place,
+    which the caller passes to ``act`` and stores with the episodes (EpisodeBuffer's ``told``).
+    """
 
     def __init__(self, obs_dim: int, num_actions: int, num_opponent_actions: int,
-                 method: Method, config: DQNConfig = DQNConfig()):
+                 method: Method, config: DQNConfig = DQNConfig(), told_dim: int = 0):
         if method.learner != "dqn":
             raise ValueError(f"method {method.name!r} is for the {method.learner} learner, not dqn")
         self.method = method
         self.config = config
         self.num_actions = num_actions
-        embedding_dim = config.phi.embedding_dim if method.representation else 0
-        self.q = QNetwork(obs_dim, num_actions, config.hidden_size, embedding_dim)
-        self.target_q = QNetwork(obs_dim, num_actions, config.hidden_size, embedding_dim)
+        embedding_dim = method.z_dim(config.phi.embedding_dim, told_dim)
+        z_input = config.z_input if method.representation else "raw"
+        self.q = QNetwork(obs_dim, num_actions, config.hidden_size, embedding_dim, z_input)
+        self.target_q = QNetwork(obs_dim, num_actions, config.hidden_size, embedding_dim, z_input)
         self.target_q.load_state_dict(self.q.state_dict())
         self.q_optimizer = torch.optim.Adam(self.q.parameters(), lr=config.learning_rate)
         self.phi: Phi | None = None
@@ -174,6 +202,9 @@ class DQN:
 
         z = z_now = z_next = None
         rep_loss = torch.zeros(())
+        if self.method.oracle:
+            told = torch.as_tensor(batch.told)
+            z_now, z_next = told[rows, t], told[rows, t + 1]
         if self.phi is not None:
             z, _ = self.phi(obs)
             z_now = z[rows, t] if self.method.rl_into_phi else z[rows, t].detach()

@@ -111,7 +111,8 @@ def gae(rewards: np.ndarray, values: np.ndarray, gamma: float, lam: float) -> np
 
 @dataclass
 class Collection:
-    """One collection of episodes as PPO needs it: (B, T+1, ...) observations and representations, (B, T)
+    """One collection of episodes as PPO needs it: (B, T+1, ...) observations and representations (an
+    oracle's told vectors), (B, T)
     rewards, log-probabilities and values; the actions as sampled: (B, T, action_dim) unclipped Gaussian
     samples, or (B, T) action indices."""
 
@@ -130,18 +131,20 @@ class PPO:
     ``action_bound`` set: continuous actions, ``action_dim`` forces in [-bound, bound] (Gaussian policy).
     ``action_bound`` None: discrete actions, ``action_dim`` of them (categorical policy). PPO+ActPred's
     head likewise regresses continuous opponent actions or classifies ``opponent_action_dim`` discrete
-    ones, as the buffer's opponent actions are float or int.
+    ones, as the buffer's opponent actions are float or int. An oracle method (mpr_ros.methods) has no
+    phi; its networks take a ``told_dim``-d vector in z's place, passed to ``act`` and carried in the
+    Collection's ``z``.
     """
 
     def __init__(self, obs_dim: int, action_dim: int, opponent_action_dim: int, action_bound: float | None,
-                 method: Method, config: PPOConfig = PPOConfig()):
+                 method: Method, config: PPOConfig = PPOConfig(), told_dim: int = 0):
         if method.learner != "ppo":
             raise ValueError(f"method {method.name!r} is for the {method.learner} learner, not ppo")
         self.method = method
         self.config = config
         self.discrete = action_bound is None
         self.action_bound = None if self.discrete else float(action_bound)
-        embedding_dim = config.phi.embedding_dim if method.representation else 0
+        embedding_dim = method.z_dim(config.phi.embedding_dim, told_dim)
         self.policy = Network(obs_dim, action_dim, config.hidden_sizes, embedding_dim, 0.01)
         self.log_std = None if self.discrete else nn.Parameter(torch.full((action_dim,),
                                                                           config.initial_log_std))

@@ -30,6 +30,17 @@ from mpr_ros.studies.run import Rollout, Trajectories
 
 NUM_ACTIONS = len(football.GOALKEEPER_ACTIONS)
 NUM_OPPONENT_ACTIONS = len(football.SHOOTER_ACTIONS)
+TOLD_LABELS = tuple(f"previous_{name}" for name in football.SHOOTER_ACTION_LABELS)
+
+
+def told_previous_action(opponent_actions: np.ndarray, t: int) -> np.ndarray:
+    """ppo+oracle's told vector (N, 11) at observation t: the one-hot of each shooter's action at step t - 1
+    of ``opponent_actions`` (N, >= t), all zeros at t = 0, before it has acted. A shooter's identity says
+    nothing about an unseen one; its last action is what PPO+ActPred learns to predict."""
+    told = np.zeros((len(opponent_actions), NUM_OPPONENT_ACTIONS), np.float32)
+    if t > 0:
+        told[np.arange(len(told)), opponent_actions[:, t - 1]] = 1.0
+    return told
 
 
 def rollout(match: football.FootballMatch, learner: PPO | None, shooters: list, labels: np.ndarray,
@@ -43,7 +54,8 @@ def rollout(match: football.FootballMatch, learner: PPO | None, shooters: list, 
         shooter_obs, obs = match.reset(seed=int(rng.integers(2**31)))
         played.state = None
         for t in range(horizon + 1):
-            z = played.observe(learner, obs[None], t, slice(i, i + 1))
+            z = played.observe(learner, obs[None], t, slice(i, i + 1),
+                               told_previous_action(played.opponent_actions[i:i + 1], t))
             if t == horizon:
                 if learner is not None:
                     played.values[i, t] = learner.bootstrap_value(obs[None], z)[0]
@@ -93,7 +105,9 @@ class FootballRun(run.EnvRun):
                               for i in self.test_ids]
         self.k = len(self.train)
         horizon = self.match.config.episode_steps
-        self.learner = PPO(football.OBS_DIM, NUM_ACTIONS, NUM_OPPONENT_ACTIONS, None, method, cfg.ppo)
+        self.told_labels = TOLD_LABELS if method.oracle else ()
+        self.learner = PPO(football.OBS_DIM, NUM_ACTIONS, NUM_OPPONENT_ACTIONS, None, method, cfg.ppo,
+                           len(self.told_labels))
         self.buffer = EpisodeBuffer(cfg.ppo.buffer_episodes, horizon, football.OBS_DIM)
         self.steps_per_iteration = cfg.num_envs * horizon
         self.opponent_labels = [f"pi_{i}" for i in self.train_ids]

@@ -27,6 +27,31 @@ from mpr_ros.studies.run import Rollout, Trajectories
 SAMPLE_DIM = 2 * keep.ACTION_DIM
 
 
+def _span(values, drawn_from: tuple[float, float]) -> tuple[float, float]:
+    return min(*values, drawn_from[0]), max(*values, drawn_from[1])
+
+
+_PAPER_OPPONENTS = (*keep.TRAIN_OPPONENTS, *keep.UNSEEN_OPPONENTS)
+ORACLE_DISTANCE_RANGE = _span([o[1] for o in _PAPER_OPPONENTS], keep.TEST_DISTANCE_RANGE)
+"""The target distances that ppo+oracle's told vector maps onto [0, 1]: those of the paper's opponents,
+training, unseen and test ranges together ([0, 2])."""
+ORACLE_FORCE_RANGE = _span([o[2] for o in _PAPER_OPPONENTS], keep.TEST_FORCE_RANGE)
+"""The pulls that ppo+oracle's told vector maps onto [0, 1], likewise ([0.2, 1.7])."""
+TOLD_LABELS = ("sin_angle", "cos_angle", "distance_scaled", "force_scaled")
+
+
+def told_pullers(opponents: np.ndarray) -> np.ndarray:
+    """ppo+oracle's told vector (N, 4) of pullers (N, 3) (angle in degrees, distance, force): the angle as
+    its sine and cosine (no seam at +-180), distance and force mapped linearly from ORACLE_DISTANCE_RANGE and
+    ORACLE_FORCE_RANGE onto [0, 1] (a puller outside the paper's ranges is told outside [0, 1], not
+    clipped)."""
+    o = np.asarray(opponents, np.float64).reshape(-1, 3)
+    rad = np.radians(o[:, 0])
+    (d_lo, d_hi), (f_lo, f_hi) = ORACLE_DISTANCE_RANGE, ORACLE_FORCE_RANGE
+    return np.stack([np.sin(rad), np.cos(rad), (o[:, 1] - d_lo) / (d_hi - d_lo),
+                     (o[:, 2] - f_lo) / (f_hi - f_lo)], axis=1).astype(np.float32)
+
+
 def rollout(env: keep.KeepBatch, learner: PPO | None, opponents: np.ndarray, labels: np.ndarray,
             rng: np.random.Generator, deterministic: bool = False) -> Rollout:
     """One episode in each env against opponents (N, 3); learner None plays a uniformly random ego."""
@@ -34,9 +59,10 @@ def rollout(env: keep.KeepBatch, learner: PPO | None, opponents: np.ndarray, lab
     bound = env.config.max_force
     played = Trajectories(n, horizon, keep.OBS_DIM, (keep.ACTION_DIM,), np.float32)
     raw = np.empty((n, horizon, keep.ACTION_DIM), np.float32)
+    told = told_pullers(opponents)
     obs = env.reset()
     for t in range(horizon + 1):
-        z = played.observe(learner, obs, t)
+        z = played.observe(learner, obs, t, told=told)
         if t == horizon:
             if learner is not None:
                 played.values[:, t] = learner.bootstrap_value(obs, z)
@@ -86,8 +112,9 @@ class KeepRun(run.EnvRun):
         self.projections = random_projections(SAMPLE_DIM, cfg.num_projections, np.random.default_rng(seed))
         self.scale = sample_scale(env_spec(cfg.env))
         horizon = self.train_env.config.episode_length
+        self.told_labels = TOLD_LABELS if method.oracle else ()
         self.learner = PPO(keep.OBS_DIM, keep.ACTION_DIM, keep.ACTION_DIM, self.train_env.config.max_force,
-                           method, cfg.ppo)
+                           method, cfg.ppo, len(self.told_labels))
         self.buffer = EpisodeBuffer(cfg.ppo.buffer_episodes, horizon, keep.OBS_DIM, np.float32, np.float32,
                                     (keep.ACTION_DIM,), (keep.ACTION_DIM,))
         self.steps_per_iteration = cfg.num_envs * horizon

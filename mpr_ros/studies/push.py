@@ -22,14 +22,29 @@ from mpr_ros.studies import run
 from mpr_ros.studies.run import Rollout, Trajectories
 
 
+ORACLE_D_RANGE = (0.0, max(*push.TRAIN_THRESHOLDS, push.TEST_THRESHOLD))
+"""The thresholds d that dqn+oracle's told vector maps onto [0, 1]: from d's least value to the largest of the
+paper's training and test defenders (1.0)."""
+TOLD_LABELS = ("d_scaled",)
+
+
+def told_d(d: np.ndarray) -> np.ndarray:
+    """dqn+oracle's told vector (N, 1) of defenders of thresholds d (N,): ORACLE_D_RANGE mapped linearly onto
+    [0, 1], which on the paper's range is d itself (the test defender's 0.5 is told 0.5). A d beyond the
+    range is told beyond [0, 1], not clipped, so that no two defenders are told alike."""
+    lo, hi = ORACLE_D_RANGE
+    return ((np.asarray(d, np.float64) - lo) / (hi - lo)).astype(np.float32).reshape(-1, 1)
+
+
 def rollout(env: push.PushBatch, learner: DQN | None, d: np.ndarray, labels: np.ndarray,
             epsilon: float, rng: np.random.Generator) -> Rollout:
     """Play one episode in each env; learner None plays a uniformly random ego (the sampling policy)."""
     n, horizon = env.num_envs, env.config.episode_length
     played = Trajectories(n, horizon, push.OBS_DIM)
+    told = told_d(d)
     obs, opp_obs = env.reset()
     for t in range(horizon + 1):
-        z = played.observe(learner, obs, t)
+        z = played.observe(learner, obs, t, told=told)
         if t == horizon:
             break
         if learner is None:
@@ -81,9 +96,11 @@ class PushRun(run.EnvRun):
                                          seed=int(seeds[3].generate_state(1)[0]))
         self.sample_rng = np.random.default_rng(seeds[4])
         self.train_d = np.asarray(cfg.train_opponents)
-        self.learner = DQN(push.OBS_DIM, push.NUM_ACTIONS, push.NUM_ACTIONS, method, cfg.dqn)
+        self.told_labels = TOLD_LABELS if method.oracle else ()
+        told_dim = len(self.told_labels)
+        self.learner = DQN(push.OBS_DIM, push.NUM_ACTIONS, push.NUM_ACTIONS, method, cfg.dqn, told_dim)
         horizon = self.train_env.config.episode_length
-        self.buffer = EpisodeBuffer(cfg.dqn.buffer_episodes, horizon, push.OBS_DIM)
+        self.buffer = EpisodeBuffer(cfg.dqn.buffer_episodes, horizon, push.OBS_DIM, told_dim=told_dim)
         self.steps_per_iteration = cfg.num_envs * horizon
         self.opponent_labels = [push.Defender(d).label for d in self.train_d]
         self.exploration_steps = cfg.dqn.exploration_fraction * cfg.total_steps

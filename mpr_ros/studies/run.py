@@ -46,7 +46,7 @@ class Rollout:
 
     episodes: EpisodeBatch
     z: np.ndarray | None
-    """(N, T+1, D) representation after each observation."""
+    """(N, T+1, D) representation after each observation (an oracle's: what it was told)."""
     collection: Collection | None = None
     """What PPO trains on (a PPO ego's episodes)."""
     goals: np.ndarray | None = None
@@ -69,16 +69,22 @@ class Trajectories:
         self.logprobs = np.empty((n, horizon), np.float32)
         self.values = np.empty((n, horizon + 1), np.float32)
         self.z = None
+        self.told = False
+        """Whether z holds an oracle's told vectors (then they go with the episodes) rather than phi's."""
         self.state = None
         """phi's recurrent state in the episodes being played (None at their start)."""
 
-    def observe(self, learner, obs: np.ndarray, t: int, rows=slice(None)):
-        """Observation t of the episodes ``rows`` (a batch of them), recorded, and phi's step on it when the
-        ego is a learner with phi: its representation z, recorded too; None otherwise."""
+    def observe(self, learner, obs: np.ndarray, t: int, rows=slice(None), told: np.ndarray | None = None):
+        """Observation t of the episodes ``rows`` (a batch of them), recorded, and what the ego's networks
+        take beside it, recorded too: ``told`` for an oracle ego (mpr_ros.methods), phi's representation
+        z for a learner with phi; None otherwise."""
         self.obs[rows, t] = obs
         if learner is None:
             return None
-        z, self.state = learner.encode_step(obs, self.state)
+        if learner.method.oracle:
+            z, self.told = torch.as_tensor(told, dtype=torch.float32), True
+        else:
+            z, self.state = learner.encode_step(obs, self.state)
         if z is not None:
             if self.z is None:
                 self.z = np.empty((self.n, self.horizon + 1, z.shape[1]), np.float32)
@@ -86,7 +92,8 @@ class Trajectories:
         return z
 
     def episodes(self, labels: np.ndarray) -> EpisodeBatch:
-        return EpisodeBatch(self.obs, self.actions, self.opponent_actions, self.rewards, labels)
+        return EpisodeBatch(self.obs, self.actions, self.opponent_actions, self.rewards, labels,
+                            self.z if self.told else None)
 
     def collection(self, raw_actions: np.ndarray | None = None) -> Collection:
         """What PPO trains on; ``raw_actions``: the actions as sampled (default: the actions)."""
@@ -117,12 +124,15 @@ def scaled_d2(d2: np.ndarray, normalize: bool) -> np.ndarray:
 class EnvRun(ABC):
     """What one run needs from its env. A subclass is made with (cfg, method, seed) and builds its envs,
     ``learner`` and random streams, ``steps_per_iteration`` and ``opponent_labels``; ``initial_tables`` (None,
-    or the joint-action tables of the first estimate) goes into the run's analysis."""
+    or the joint-action tables of the first estimate) goes into the run's analysis. For an oracle method
+    (mpr_ros.methods) it tells the learner about the opponents, a vector whose entries ``told_labels``
+    names."""
 
     learner = None
     steps_per_iteration: int
     opponent_labels: list[str]
     initial_tables: np.ndarray | None = None
+    told_labels: tuple[str, ...] = ()
 
     @abstractmethod
     def estimate_d2(self, learner) -> np.ndarray:
@@ -197,6 +207,7 @@ def train_run(make: type[EnvRun], cfg: StudyConfig, method_name: str, seed: int,
     env.close()
     save_checkpoint(folder / "checkpoint.safetensors", env.learner.state_dict(), {
         "env": cfg.env, "method": method_name, "seed": seed, **env.metadata(),
+        **({"told_labels": list(env.told_labels)} if method.oracle else {}),
         "opponents": env.opponent_labels, "d2": d2.tolist(), "reference_representations": reference,
         "spec": spec_dict(env_spec(cfg.env), env.opponent_labels)})
     atomic_write(folder / "analysis.npz", lambda tmp: save_npz(tmp, analysis))
