@@ -112,9 +112,8 @@ def gae(rewards: np.ndarray, values: np.ndarray, gamma: float, lam: float) -> np
 @dataclass
 class Collection:
     """One collection of episodes as PPO needs it: (B, T+1, ...) observations and representations (an
-    oracle's told vectors), (B, T)
-    rewards, log-probabilities and values; the actions as sampled: (B, T, action_dim) unclipped Gaussian
-    samples, or (B, T) action indices."""
+    oracle's: its told vectors), (B, T) rewards, log-probabilities and values; the actions as sampled:
+    (B, T, action_dim) unclipped Gaussian samples, or (B, T) action indices."""
 
     obs: np.ndarray
     z: np.ndarray | None
