@@ -1,11 +1,13 @@
 """The oracle methods: what each env tells the ego, that its networks take it where z joins, that a study runs
-them, and that the graph's loader refuses their checkpoints."""
+them, and that the graph refuses their checkpoints (the loader, and agent_node at start)."""
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 import torch
-from conftest import needs_gfootball
+from conftest import REPO, graph_env, needs_gfootball
 
 from mpr_ros.buffer import EpisodeBuffer
 from mpr_ros.checkpoint import CheckpointError, load_checkpoint
@@ -19,12 +21,15 @@ from mpr_ros.studies import keep as keep_study
 from mpr_ros.studies import push as push_study
 from mpr_ros.studies.config import StudyConfig
 
+DOMAIN = 221  # this module's one node process (the other graph tests use 1..214)
 PUSH_TINY = dict(total_steps=3000, test_every=1000, test_episodes=4, num_sample=20, mds_episodes=3,
                  dqn=DQNConfig(learning_starts=400, buffer_episodes=200))
 KEEP_TINY = dict(total_steps=3200, num_envs=16, test_every=1600, test_episodes=8, num_sample=4,
                  mds_episodes=2, num_projections=10,
                  ppo=PPOConfig(update_iterations=4, minibatch_size=128, encoder_updates=2,
                                buffer_episodes=64))
+FOOTBALL_TINY = dict(total_steps=600, num_envs=4, test_every=600, test_episodes=2, num_sample=2,
+                     mds_episodes=1)
 
 
 # --- what each env tells --------------------------------------------------------------------------
@@ -151,11 +156,17 @@ def refused(checkpoint, env):
     return str(caught.value)
 
 
-@pytest.mark.study
-def test_push_oracle_study_run_writes_its_folder_and_is_refused_by_the_graph(tmp_path):
+@pytest.fixture(scope="module")
+def push_oracle_run(tmp_path_factory):
+    """(result, run folder) of a short dqn+oracle run."""
+    out = tmp_path_factory.mktemp("push_oracle")
     cfg = StudyConfig(methods=("dqn+oracle",), seeds=(0,), **PUSH_TINY)
-    result = push_study.train_run(cfg, "dqn+oracle", 0, tmp_path)
-    run = tmp_path / "runs" / "dqn+oracle" / "seed_0"
+    return push_study.train_run(cfg, "dqn+oracle", 0, out), out / "runs" / "dqn+oracle" / "seed_0"
+
+
+@pytest.mark.study
+def test_push_oracle_study_run_writes_its_folder_and_is_refused_by_the_graph(push_oracle_run):
+    result, run = push_oracle_run
     assert result["steps"] >= 3000 and json.loads((run / "result.json").read_text()) == result
     assert len((run / "metrics.csv").read_text().splitlines()) == 1 + 3
     with np.load(run / "analysis.npz") as a:
@@ -168,25 +179,27 @@ def test_push_oracle_study_run_writes_its_folder_and_is_refused_by_the_graph(tmp
     assert "'dqn+oracle' is an oracle" in message and "agent_node cannot run it" in message
 
 
-@pytest.mark.study
-def test_keep_oracle_study_run_writes_its_folder_and_is_refused_by_the_graph(tmp_path):
-    cfg = StudyConfig.for_env("keep", methods=("ppo+oracle",), seeds=(0,), **KEEP_TINY)
-    result = keep_study.train_run(cfg, "ppo+oracle", 0, tmp_path)
-    run = tmp_path / "runs" / "ppo+oracle" / "seed_0"
-    assert result["steps"] == 3200 and (run / "metrics.csv").is_file()
-    _, meta = load_checkpoint(run / "checkpoint.safetensors")
-    assert meta["told_labels"] == list(keep_study.TOLD_LABELS)
-    assert "'ppo+oracle' is an oracle" in refused(run / "checkpoint.safetensors", "keep")
+@pytest.mark.graph
+def test_agent_node_refuses_an_oracle_checkpoint_at_start_in_one_line(push_oracle_run):
+    _, run = push_oracle_run
+    proc = subprocess.run([sys.executable, "-m", "mpr_ros.nodes.agent_node", "--ros-args",
+                           "-p", f"checkpoint:={run / 'checkpoint.safetensors'}"], cwd=REPO,
+                          env=graph_env(DOMAIN), capture_output=True, text=True, timeout=60)
+    out = proc.stdout + proc.stderr
+    errors = [line for line in out.splitlines() if "[ERROR]" in line]
+    assert proc.returncode == 1 and "Traceback" not in out, out
+    assert len(errors) == 1 and "method 'dqn+oracle' is an oracle" in errors[0], out
 
 
-@needs_gfootball
 @pytest.mark.study
-def test_football_oracle_study_run_writes_its_folder_and_is_refused_by_the_graph(tmp_path):
-    cfg = StudyConfig.for_env("football", methods=("ppo+oracle",), seeds=(0,), total_steps=600, num_envs=4,
-                              test_every=600, test_episodes=2, num_sample=2, mds_episodes=1)
-    result = football_study.train_run(cfg, "ppo+oracle", 0, tmp_path)
+@pytest.mark.parametrize("env, study, tiny", [("keep", keep_study, KEEP_TINY),
+                                              pytest.param("football", football_study, FOOTBALL_TINY,
+                                                           marks=needs_gfootball)])
+def test_ppo_oracle_study_run_writes_its_folder_and_is_refused_by_the_graph(tmp_path, env, study, tiny):
+    cfg = StudyConfig.for_env(env, methods=("ppo+oracle",), seeds=(0,), **tiny)
+    result = study.train_run(cfg, "ppo+oracle", 0, tmp_path)
     run = tmp_path / "runs" / "ppo+oracle" / "seed_0"
-    assert result["steps"] == 600 and (run / "metrics.csv").is_file()
+    assert result["steps"] == tiny["total_steps"] and (run / "metrics.csv").is_file()
     _, meta = load_checkpoint(run / "checkpoint.safetensors")
-    assert meta["told_labels"] == list(football_study.TOLD_LABELS)
-    assert "'ppo+oracle' is an oracle" in refused(run / "checkpoint.safetensors", "football")
+    assert meta["told_labels"] == list(study.TOLD_LABELS)
+    assert "'ppo+oracle' is an oracle" in refused(run / "checkpoint.safetensors", env)

@@ -67,7 +67,11 @@ class AgentNode(EpisodeNode):
             self.z_labels = ()
         else:
             self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
-            self.learner, _ = load_learner(self.checkpoint_path, self.env)
+            try:
+                self.learner, _ = load_learner(self.checkpoint_path, self.env)
+            except CheckpointError as err:
+                self.get_logger().error(f"cannot start with env {self.env}: {err}")
+                raise StartupError(str(err)) from None
             self.actor = make_actor(self.learner)
             # fixed for the node's life: a checkpoint of another embedding size is rejected (load_checkpoint)
             self.z_labels = tuple(f"z_{i}" for i in range(self.learner.config.phi.embedding_dim))
