@@ -1,6 +1,7 @@
-"""Does the policy use phi's representation? Each phi run's checkpoint of a Push or Keep study is played
-against its test opponents twice: as trained, and with the representation held at the mean of its training
-opponents' reference representations (the same input every step of every episode: no opponent information).
+"""Does the policy use phi's representation, or what an oracle is told? Each phi or oracle run's checkpoint of
+a Push or Keep study is played against its test opponents twice: as trained, and with the representation held
+at the mean of its training opponents' reference representations (an oracle: at the mean of what it is told of
+them), the same input every step of every episode: no opponent information.
 Also against the training opponents. Greedy actions (Keep: the mean); the same opponents and starts for both.
 Push's test opponent is the unseen d = 0.5 defender, Keep's a new random puller per episode.
 
@@ -18,22 +19,49 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from mpr_ros.checkpoint import load_checkpoint  # noqa: E402
 from mpr_ros.envs import keep, push  # noqa: E402
+from mpr_ros.learners.dqn import DQN, DQNConfig  # noqa: E402
+from mpr_ros.learners.ppo import PPO, PPOConfig  # noqa: E402
+from mpr_ros.methods import get_method  # noqa: E402
 from mpr_ros.policy import load_learner  # noqa: E402
 from mpr_ros.studies import keep as keep_study, push as push_study  # noqa: E402
 
 
 class FrozenRepresentation:
-    """A learner whose phi outputs one fixed representation."""
+    """A learner that acts on one fixed representation (or told vector) in place of the one it gets."""
 
     def __init__(self, learner, z):
         self.learner, self.z = learner, torch.as_tensor(np.asarray(z, np.float32))
 
-    def encode_step(self, obs, state):
-        return self.z.expand(len(obs), -1), None
+    def act(self, obs, z, *args):
+        return self.learner.act(obs, self.z.expand(len(obs), -1), *args)
 
     def __getattr__(self, name):
         return getattr(self.learner, name)
+
+
+def load(path: Path, env_name: str):
+    """(learner, metadata, the frozen input: the mean of the training opponents' references or told
+    vectors), or None for a run without either. The graph's loader refuses an oracle, so it is built here."""
+    tensors, meta = load_checkpoint(path)
+    method = get_method(meta["method"])
+    if method.oracle:
+        told_dim = len(meta["told_labels"])
+        if env_name == "push":
+            learner = DQN(push.OBS_DIM, push.NUM_ACTIONS, push.NUM_ACTIONS, method,
+                          DQNConfig.from_dict(meta["dqn"]), told_dim)
+            told = push_study.told_d(np.array(push.TRAIN_THRESHOLDS))
+        else:
+            learner = PPO(keep.OBS_DIM, keep.ACTION_DIM, keep.ACTION_DIM, meta["action_bound"], method,
+                          PPOConfig.from_dict(meta["ppo"]), told_dim)
+            told = keep_study.told_pullers(np.array(keep.TRAIN_OPPONENTS))
+        learner.load_state_dict(tensors)
+        return learner, meta, told.mean(axis=0)
+    learner, meta = load_learner(path, env_name)
+    if learner.phi is None:
+        return None
+    return learner, meta, np.mean(meta["reference_representations"], axis=0)
 
 
 def mean_return(env_name, learner, opponents, seed):
@@ -72,10 +100,11 @@ def main() -> None:
         parser.error(f"no runs/*/seed_*/checkpoint.safetensors under {args.study} (weights are not "
                      f"committed: run the study on this machine first)")
     for ckpt in checkpoints:
-        learner, meta = load_learner(ckpt, args.env)
-        if learner.phi is None:
+        loaded = load(ckpt, args.env)
+        if loaded is None:
             continue
-        frozen = FrozenRepresentation(learner, np.mean(meta["reference_representations"], axis=0))
+        learner, meta, frozen_input = loaded
+        frozen = FrozenRepresentation(learner, frozen_input)
         returns = [round(mean_return(args.env, ln, opp, args.seed), 3)
                    for opp in (test, train) for ln in (learner, frozen)]
         row = [meta["method"], meta["seed"], *returns]

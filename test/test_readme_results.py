@@ -492,6 +492,27 @@ def _keep_offline_values() -> dict:
             "after_std": after.std(ddof=1), "n": len(rows), "rose": int(np.sum(after > before))}
 
 
+REPRODUCTION = {name: Place("docs/reproduction.md", title) for name, title in (
+    ("push", "Push, 50,000 steps"), ("push_200k", "Push at 4x the budget"), ("keep", "Keep,"),
+    ("football", "Football,"))}
+REPRODUCTION_HEADER = ("what", "final test return", "95% interval", "seeds")
+
+
+def _reproduction_rows(name: str) -> dict:
+    """The rows of a docs/reproduction.md table from results/reproduction/<name>.csv: the mean and the
+    bootstrap interval to 2 decimals, the seeds; rows not run yet, and fractions the gain cannot give."""
+    rows = {}
+    for r in read_csv(RESULTS / "reproduction" / f"{name}.csv"):
+        if r["role"] == "fixed":
+            rows[r["label"]] = [f2(float(r["mean"])), "", "not learned"]
+        elif r["mean"] == "":
+            rows[r["label"]] = [r["note"] or "not run yet", "", r["seeds"]]
+        else:
+            span = f"[{f2(float(r['ci_low']))}, {f2(float(r['ci_high']))}]" if r["ci_low"] else ""
+            rows[r["label"]] = [f2(float(r["mean"])), span, r["seeds"]]
+    return rows
+
+
 SUMMARY = Place("README.md", "What the studies found")
 SUMMARY_HEADER = ("study", "plain RL", "MPR-NoRS", "MPR-RS", "best other baseline", "not learned")
 
@@ -514,6 +535,10 @@ def _summary_rows() -> dict:
 
 
 CHECKS = [
+    # ---- docs/reproduction.md: the oracle bound
+    *(Table(f"reproduction-{name}", place, REPRODUCTION_HEADER, lambda name=name: _reproduction_rows(name),
+            f"results/reproduction/{name}.csv (tools/reproduction_report.py)")
+      for name, place in REPRODUCTION.items()),
     # ---- the README's summary of the three studies
     Table("summary-table", SUMMARY, SUMMARY_HEADER, _summary_rows,
           "results/{push,keep,football_v2}/summary.csv, results/push_baselines.csv, "
@@ -690,7 +715,7 @@ def test_every_result_table_of_the_results_sections_is_checked():
     """A new table in a results section must be tied to its files (an entry of CHECKS)."""
     texts = documents()
     checked = {(c.section, c.header, c.index) for c in CHECKS if isinstance(c, Table)}
-    for place in (PUSH, KEEP, FOOTBALL, POOL, SUMMARY):
+    for place in (PUSH, KEEP, FOOTBALL, POOL, SUMMARY, *REPRODUCTION.values()):
         seen: dict = {}
         for t in tables(section(texts[place.doc], place.title)):
             header = tuple(t[0])

@@ -220,8 +220,8 @@ def main(argv: list[str] | None = None) -> int:
         curves(args.results, name, rows, args.out / f"{name}_curves.png")
         for r in rows:
             span = f" [{r['ci_low']}, {r['ci_high']}]" if "ci_low" in r else ""
-            print(f"{name:>10} {r['role']:>9} {r['label']:<45} {r.get('mean', 'not run')}{span}"
-                  f" {r.get('note', '')}")
+            value = r.get("mean", "" if "note" in r else "not run")
+            print(f"{name:>10} {r['role']:>9} {r['label']:<45} {value}{span} {r.get('note', '')}")
     return 0
 
 
