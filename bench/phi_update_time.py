@@ -9,7 +9,9 @@ training kernel (oneDNN) in the same process, alternating, on the same batch:
   matrix product over all steps (``WrittenLSTM`` below; values and gradients checked against nn.LSTM first);
 - ``inference``: nn.LSTM's forward alone without autograd, the cheapest pass over the batch (a floor, not a
   way to train);
-- the whole ``DQN.update`` of dqn, dqn+mpr-nors and dpiqn, with Adam's default (foreach) and ``fused=True``.
+- the whole ``DQN.update`` of dqn, dqn+mpr-nors and dpiqn, with Adam's default (foreach) and ``fused=True``;
+- with ``--compile``: the recurrence as plain torch ops, unrolled, through ``torch.compile`` (inductor's C++
+  kernels; its compile time is reported apart).
 ``--threads 2`` shows what a run would gain from the second core, which a study's second worker already uses.
 
 Usage: python bench/phi_update_time.py [--repeats 5] [--iters 20] [--threads 1]
@@ -95,6 +97,25 @@ def written_lstm(lstm: torch.nn.LSTM, x: torch.Tensor) -> torch.Tensor:
     return out.transpose(0, 1)
 
 
+def unrolled_lstm(lstm: torch.nn.LSTM, x: torch.Tensor) -> torch.Tensor:
+    """nn.LSTM's outputs (B, T, H) from a zero state as plain torch ops, step by step (what torch.compile
+    fuses)."""
+    out = x.transpose(0, 1)
+    for k in range(lstm.num_layers):
+        w_ih, w_hh = getattr(lstm, f"weight_ih_l{k}"), getattr(lstm, f"weight_hh_l{k}")
+        bias = getattr(lstm, f"bias_ih_l{k}") + getattr(lstm, f"bias_hh_l{k}")
+        gx = torch.nn.functional.linear(out, w_ih, bias)
+        h = c = x.new_zeros(x.shape[0], lstm.hidden_size)
+        steps = []
+        for t in range(gx.shape[0]):
+            i, f, g, o = (gx[t] + h @ w_hh.t()).chunk(4, dim=1)
+            c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+            h = torch.sigmoid(o) * torch.tanh(c)
+            steps.append(h)
+        out = torch.stack(steps)
+    return out.transpose(0, 1)
+
+
 def check_written(lstm: torch.nn.LSTM, x: torch.Tensor) -> float:
     """Largest relative difference of written_lstm's outputs and weight gradients from nn.LSTM's."""
     weight = torch.randn(x.shape[0], x.shape[1], lstm.hidden_size)
@@ -147,6 +168,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5, help="rounds over every way, alternating")
     parser.add_argument("--iters", type=int, default=20, help="calls per way per round")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (a study run uses 1)")
+    parser.add_argument("--compile", action="store_true",
+                        help="also time the unrolled LSTM under torch.compile")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", help="optional CSV file for the figures")
     args = parser.parse_args()
@@ -176,6 +199,14 @@ def main() -> None:
     ways = {"lstm onednn": train_step(lambda: lstm(x)[0]), "lstm native": native,
             "lstm written": train_step(lambda: written_lstm(lstm, x)), "lstm inference only": inference,
             **update_ways(rng)}
+    compile_s = None
+    if args.compile:
+        compiled = torch.compile(unrolled_lstm)
+        start = time.perf_counter()
+        compiled(lstm, x).sum().backward()
+        compile_s = round(time.perf_counter() - start, 1)
+        print(f"torch.compile of the unrolled LSTM, forward and backward: {compile_s} s")
+        ways["lstm compiled"] = train_step(lambda: compiled(lstm, x))
     times = {name: [] for name in ways}
     for _ in range(args.repeats):
         for name, fn in ways.items():
@@ -186,6 +217,7 @@ def main() -> None:
         ms = float(np.median(t)) * 1e3
         rows.append({"way": name, "ms_median": round(ms, 2), "ms_min": round(min(t) * 1e3, 2),
                      "vs_lstm_onednn": round(ms / (reference * 1e3), 3), "threads": args.threads,
+                     "compile_s": compile_s if name == "lstm compiled" else "",
                      "torch": torch.__version__, "cpu": platform.processor() or platform.machine()})
         print(f"{name:>28}: {ms:7.2f} ms median ({rows[-1]['vs_lstm_onednn']:.2f}x the oneDNN LSTM step)")
     if args.out:
