@@ -513,6 +513,27 @@ def _reproduction_rows(name: str) -> dict:
     return rows
 
 
+def _oracle_values() -> dict:
+    """The README's and docs/reproduction.md's sentences on the oracle bound, from the reproduction CSVs."""
+    rows = {(r["table"], r["label"]): r for name in REPRODUCTION
+            for r in read_csv(RESULTS / "reproduction" / f"{name}.csv")}
+
+    def v(table, label, key="mean"):
+        return float(rows[table, label][key])
+    return {"push_gain": v("push", "oracle - plain"), "push_lo": v("push", "oracle - plain", "ci_low"),
+            "push_hi": v("push", "oracle - plain", "ci_high"), "keep_gain": v("keep", "oracle - plain"),
+            "keep_nors": v("keep", "captured by ppo+mpr-nors"),
+            "keep_d2max": v("keep", "captured by ppo+mpr-nors, d2 normalised"),
+            "keep_seeds": rows["keep", "ppo+oracle"]["seeds"],
+            "keep_lo": v("keep", "oracle - plain", "ci_low"),
+            "keep_hi": v("keep", "oracle - plain", "ci_high"),
+            "nors_lo": v("keep", "captured by ppo+mpr-nors", "ci_low"),
+            "nors_hi": v("keep", "captured by ppo+mpr-nors", "ci_high"),
+            "d2max_lo": v("keep", "captured by ppo+mpr-nors, d2 normalised", "ci_low"),
+            "d2max_hi": v("keep", "captured by ppo+mpr-nors, d2 normalised", "ci_high"),
+            "keep_rs": v("keep", "captured by ppo+mpr-rs")}
+
+
 SUMMARY = Place("README.md", "What the studies found")
 SUMMARY_HEADER = ("study", "plain RL", "MPR-NoRS", "MPR-RS", "best other baseline", "not learned")
 
@@ -536,6 +557,26 @@ def _summary_rows() -> dict:
 
 CHECKS = [
     # ---- docs/reproduction.md: the oracle bound
+    Text("summary-oracle", Place("README.md", "What the studies found"),
+         "told the opponent, DQN gains {push_gain:.2f} [{push_lo:.2f}, {push_hi:.2f}] on Push, so no "
+         "opponent model can gain there at this budget; PPO gains {keep_gain:.2f} on Keep ({keep_seeds} "
+         "oracle seeds so far), of which MPR-NoRS captures {keep_nors:.2f} and, with d2 normalised, "
+         "{keep_d2max:.2f}",
+         _oracle_values, "results/reproduction/push.csv, results/reproduction/keep.csv"),
+    Text("reproduction-keep-text", REPRODUCTION["keep"],
+         "by {keep_gain:.2f} [{keep_lo:.2f}, {keep_hi:.2f}], and beats the best memoryless feedback law",
+         _oracle_values, "results/reproduction/keep.csv"),
+    Text("reproduction-keep-captured", REPRODUCTION["keep"],
+         "MPR-NoRS captures {keep_nors:.2f} [{nors_lo:.2f}, {nors_hi:.2f}] of the oracle's gain",
+         _oracle_values, "results/reproduction/keep.csv"),
+    Text("reproduction-keep-d2max", REPRODUCTION["keep"],
+         "With d2 normalised, MPR-NoRS captures {keep_d2max:.2f} [{d2max_lo:.2f}, {d2max_hi:.2f}]",
+         _oracle_values, "results/reproduction/keep.csv"),
+    Text("reproduction-keep-rs", REPRODUCTION["keep"], "(captured {keep_rs:.2f})", _oracle_values,
+         "results/reproduction/keep.csv"),
+    Text("reproduction-push-gain", REPRODUCTION["push"],
+         "ends where plain DQN ends (gain {push_gain:.2f}, interval [{push_lo:.2f}, {push_hi:.2f}])",
+         _oracle_values, "results/reproduction/push.csv"),
     *(Table(f"reproduction-{name}", place, REPRODUCTION_HEADER, lambda name=name: _reproduction_rows(name),
             f"results/reproduction/{name}.csv (tools/reproduction_report.py)")
       for name, place in REPRODUCTION.items()),
