@@ -192,7 +192,8 @@ def curves(results: Path, name: str, rows: list[dict], path: Path) -> None:
                            np.array([float(r["test_return_ma"]) for r in data])))
         n = min(len(s[0]) for s in series)
         mean = np.mean([s[1][:n] for s in series], axis=0)
-        style = {"oracle": dict(linestyle="--", linewidth=2.2, color="black")}.get(row.role, {})
+        style = {"oracle": dict(linestyle="--", linewidth=2.2, color="black"),
+                 "plain": dict(linewidth=2.2, color="gray")}.get(row.role, {})
         ax.plot(series[0][0][:n], mean, label=f"{row.label} ({len(series)})", **style)
     fixed = next(r for r in rows if r["role"] == "fixed")
     ax.axhline(fixed["mean"], linestyle=":", color="gray", label=fixed["label"])
