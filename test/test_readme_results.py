@@ -560,7 +560,7 @@ CHECKS = [
     Text("summary-oracle", Place("README.md", "What the studies found"),
          "told the opponent, DQN gains {push_gain:.2f} [{push_lo:.2f}, {push_hi:.2f}] on Push, so no "
          "opponent model can gain there at this budget; PPO gains {keep_gain:.2f} on Keep ({keep_seeds} "
-         "oracle seeds so far), of which MPR-NoRS captures {keep_nors:.2f} and, with d2 normalised, "
+         "oracle seeds), of which MPR-NoRS captures {keep_nors:.2f} and, with d2 normalised, "
          "{keep_d2max:.2f}",
          _oracle_values, "results/reproduction/push.csv, results/reproduction/keep.csv"),
     Text("reproduction-keep-text", REPRODUCTION["keep"],

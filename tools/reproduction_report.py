@@ -103,8 +103,6 @@ def final_returns(results: Path, study: str, method: str) -> dict[int, float]:
 
 def interval(samples: tuple[np.ndarray, ...], statistic, seed: int) -> tuple[float, float]:
     """95% percentile bootstrap interval of statistic(*samples), each sample resampled on its own."""
-    if any(len(s) < 2 for s in samples):
-        return float("nan"), float("nan")
     res = stats.bootstrap(samples, statistic, n_resamples=RESAMPLES, confidence_level=CONFIDENCE,
                           method="percentile", vectorized=True, paired=False,
                           rng=np.random.default_rng(seed))
@@ -141,22 +139,23 @@ def table(results: Path, name: str) -> list[dict]:
         entry = {"table": name, "role": row.role, "label": row.label, "study": row.study,
                  "method": row.method, "seeds": len(v)}
         if v:
-            low, high = interval((values[row.label],), _mean, k)
-            entry.update(mean=float(np.mean(values[row.label])), ci_low=low, ci_high=high,
+            entry.update(mean=float(np.mean(values[row.label])),
                          per_seed=" ".join(f"{x:.4f}" for x in v.values()))
+        if len(v) > 1:  # one seed has no interval
+            entry["ci_low"], entry["ci_high"] = interval((values[row.label],), _mean, k)
         out.append(entry)
     out.append({"table": name, "role": "fixed", "label": fixed.label, "study": fixed.csv, "method": "",
                 "seeds": 0, "mean": fixed_value(results, fixed)})
     plain = values[next(r.label for r in rows if r.role == "plain")]
     oracle = values[next(r.label for r in rows if r.role == "oracle")]
-    if len(plain) and len(oracle):
+    if len(plain) > 1 and len(oracle) > 1:
         low, high = interval((plain, oracle), _gain, 100)
         out.append({"table": name, "role": "gain", "label": "oracle - plain", "study": "", "method": "",
                     "seeds": min(len(plain), len(oracle)), "mean": float(_gain(plain, oracle)),
                     "ci_low": low, "ci_high": high})
         resolved = low > 0 or high < 0
         for k, row in enumerate(rows):
-            if row.role not in ("mpr", "ablation") or not len(values[row.label]):
+            if row.role not in ("mpr", "ablation") or len(values[row.label]) < 2:
                 continue
             entry = {"table": name, "role": "captured", "label": f"captured by {row.label}", "study": "",
                      "method": row.method, "seeds": len(values[row.label])}
