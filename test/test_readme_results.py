@@ -534,6 +534,17 @@ def _oracle_values() -> dict:
             "keep_rs": v("keep", "captured by ppo+mpr-rs")}
 
 
+def _freezing_costs(name: str) -> dict:
+    """The range of what freezing the representation (or told vector) costs, per bench/representation_use.py's
+    csv: test and train return as trained minus frozen, and the train returns."""
+    rows = read_csv(RESULTS / name)
+    test = [float(r["test"]) - float(r["test_frozen_z"]) for r in rows]
+    train = [float(r["train"]) - float(r["train_frozen_z"]) for r in rows]
+    trained = [float(r["train"]) for r in rows]
+    return {"test_lo": min(test), "test_hi": max(test), "train_lo": min(train), "train_hi": max(train),
+            "trained_lo": min(trained), "trained_hi": max(trained)}
+
+
 SUMMARY = Place("README.md", "What the studies found")
 SUMMARY_HEADER = ("study", "plain RL", "MPR-NoRS", "MPR-RS", "best other baseline", "not learned")
 
@@ -574,6 +585,16 @@ CHECKS = [
          _oracle_values, "results/reproduction/keep.csv"),
     Text("reproduction-keep-rs", REPRODUCTION["keep"], "(captured {keep_rs:.2f})", _oracle_values,
          "results/reproduction/keep.csv"),
+    Text("reproduction-keep-oracle-use", REPRODUCTION["keep"],
+         "it loses {test_lo:.2f} to {test_hi:.2f} against the test opponents and {train_lo:.2f} to "
+         "{train_hi:.2f} against the training ones, on which it scores {trained_lo:.2f} to {trained_hi:.2f}",
+         lambda: _freezing_costs("keep_oracle_representation_use.csv"),
+         "results/keep_oracle_representation_use.csv"),
+    Text("reproduction-push-d2max-use", Place("docs/reproduction.md", "The representation's scale"),
+         "changes their return by {test_lo:.2f} to {test_hi:.2f} against the test defender and "
+         "{train_lo:.2f} to {train_hi:.2f} against the training ones",
+         lambda: _freezing_costs("push_d2max_representation_use.csv"),
+         "results/push_d2max_representation_use.csv"),
     Text("reproduction-push-gain", REPRODUCTION["push"],
          "ends where plain DQN ends (gain {push_gain:.2f}, interval [{push_lo:.2f}, {push_hi:.2f}])",
          _oracle_values, "results/reproduction/push.csv"),
