@@ -64,8 +64,8 @@ TABLES: dict[str, tuple[list[Row], Fixed]] = {
     ], Fixed("scripted: head for the target and brake", "push_baselines.csv",
              {"defender_start": "target", "d": "0.5"}, "head_for_target")),
     "push_200k": ([
-        Row("plain", "dqn", "push_200k", "dqn"),
-        Row("oracle", "dqn+oracle", "push_200k", "dqn+oracle"),
+        Row("plain", "dqn", "push_200k_oracle", "dqn"),
+        Row("oracle", "dqn+oracle", "push_200k_oracle", "dqn+oracle"),
         Row("mpr", "dqn+mpr-nors", "push_200k", "dqn+mpr-nors"),
         Row("mpr", "dqn+mpr-rs", "push_200k", "dqn+mpr-rs"),
         Row("baseline", "dpiqn", "push_200k", "dpiqn"),
