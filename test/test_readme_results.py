@@ -531,7 +531,12 @@ def _oracle_values() -> dict:
             "nors_hi": v("keep", "captured by ppo+mpr-nors", "ci_high"),
             "d2max_lo": v("keep", "captured by ppo+mpr-nors, d2 normalised", "ci_low"),
             "d2max_hi": v("keep", "captured by ppo+mpr-nors, d2 normalised", "ci_high"),
-            "keep_rs": v("keep", "captured by ppo+mpr-rs")}
+            "keep_rs": v("keep", "captured by ppo+mpr-rs"),
+            "long_oracle": v("push_200k", "dqn+oracle"), "long_plain": v("push_200k", "dqn"),
+            "long_gain": v("push_200k", "oracle - plain"),
+            "long_lo": v("push_200k", "oracle - plain", "ci_low"),
+            "long_hi": v("push_200k", "oracle - plain", "ci_high"),
+            "long_seeds": rows["push_200k", "dqn+oracle"]["seeds"]}
 
 
 def _freezing_costs(name: str) -> dict:
@@ -572,7 +577,7 @@ CHECKS = [
          "told the opponent, DQN gains {push_gain:.2f} [{push_lo:.2f}, {push_hi:.2f}] on Push, so no "
          "opponent model can gain there at this budget; PPO gains {keep_gain:.2f} on Keep ({keep_seeds} "
          "oracle seeds), of which MPR-NoRS captures {keep_nors:.2f} and, with d2 normalised, "
-         "{keep_d2max:.2f}",
+         "{keep_d2max:.2f}. At 4x the budget on Push the told DQN gains {long_gain:.2f}",
          _oracle_values, "results/reproduction/push.csv, results/reproduction/keep.csv"),
     Text("reproduction-keep-text", REPRODUCTION["keep"],
          "by {keep_gain:.2f} [{keep_lo:.2f}, {keep_hi:.2f}], and beats the best memoryless feedback law",
@@ -595,6 +600,10 @@ CHECKS = [
          "{train_lo:.2f} to {train_hi:.2f} against the training ones",
          lambda: _freezing_costs("push_d2max_representation_use.csv"),
          "results/push_d2max_representation_use.csv"),
+    Text("reproduction-push-200k", REPRODUCTION["push_200k"],
+         "Told d, DQN ends at {long_oracle:.2f} against plain DQN's {long_plain:.2f} ({long_seeds} seeds "
+         "each): a gain of {long_gain:.2f} [{long_lo:.2f}, {long_hi:.2f}]", _oracle_values,
+         "results/reproduction/push_200k.csv"),
     Text("reproduction-push-gain", REPRODUCTION["push"],
          "ends where plain DQN ends (gain {push_gain:.2f}, interval [{push_lo:.2f}, {push_hi:.2f}])",
          _oracle_values, "results/reproduction/push.csv"),
