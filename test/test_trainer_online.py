@@ -152,7 +152,9 @@ def test_online_training_switches_phi_without_losing_an_observation(tmp_path):
     complete = {(e, t) for e in range(first, last + 1) for t in range(26)}
     assert complete <= set(probe.obs)
     assert {k for k in probe.reps if first <= k[0] <= last} == complete and probe.dup_reps == 0
-    assert set(probe.reps) <= set(probe.obs)
+    # the step in flight at Ctrl-C is left out: a reliable sample the dying bridge sent may reach the encoder
+    # and not the probe, so its representation can arrive without its observation
+    assert {k for k in probe.reps if k[0] <= last} <= set(probe.obs)
 
     # each episode was encoded by one phi; the last ones by a refitted phi, not the start's
     candidates = [start] + written
