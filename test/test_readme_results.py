@@ -494,7 +494,7 @@ def _keep_offline_values() -> dict:
 
 REPRODUCTION = {name: Place("docs/reproduction.md", title) for name, title in (
     ("push", "Push, 50,000 steps"), ("push_200k", "Push at 4x the budget"), ("keep", "Keep,"),
-    ("football", "Football,"))}
+    ("football", "Football,"), ("football_keep_schedule", "Football at Keep's update schedule"))}
 REPRODUCTION_HEADER = ("what", "final test return", "95% interval", "seeds")
 
 

@@ -89,6 +89,12 @@ TABLES: dict[str, tuple[list[Row], Fixed]] = {
         Row("baseline", "ppo+triplet", "football_v2", "ppo+triplet"),
     ], Fixed("fixed: stands still (idle)", "football_baselines.csv",
              {"pool": "v2", "goalkeeper": "idle", "shooters": "pi_3..pi_9"}, "reward_per_episode")),
+    "football_keep_schedule": ([
+        Row("plain", "ppo", "football_oracle_more_updates", "ppo"),
+        Row("oracle", "ppo+oracle", "football_oracle_more_updates", "ppo+oracle"),
+        Row("mpr", "ppo+mpr-nors", "football_more_updates", "ppo+mpr-nors"),
+    ], Fixed("fixed: stands still (idle)", "football_baselines.csv",
+             {"pool": "v2", "goalkeeper": "idle", "shooters": "pi_3..pi_9"}, "reward_per_episode")),
 }
 
 
