@@ -3,7 +3,9 @@ a Push or Keep study is played against its test opponents twice: as trained, and
 at the mean of its training opponents' reference representations (an oracle: at the mean of what it is told of
 them), the same input every step of every episode: no opponent information.
 Also against the training opponents. Greedy actions (Keep: the mean); the same opponents and starts for both.
-Push's test opponent is the unseen d = 0.5 defender, Keep's a new random puller per episode.
+Push's test opponent is the unseen d = 0.5 defender, Keep's a new random puller per episode. Plain runs (no
+representation, nothing told) are played once under the same protocol, their frozen columns left empty, as the
+peer the frozen returns are read against.
 
 Usage: python bench/representation_use.py [--env keep] [--study results/keep] [--episodes 500]
        [--out results/keep_representation_use.csv]
@@ -43,7 +45,7 @@ class FrozenRepresentation:
 
 def load(path: Path, env_name: str):
     """(learner, metadata, the frozen input: the mean of the training opponents' references or told
-    vectors), or None for a run without either. The graph's loader refuses an oracle, so it is built here."""
+    vectors, None for a plain run). The graph's loader refuses an oracle, so it is built here."""
     tensors, meta = load_checkpoint(path)
     method = get_method(meta["method"])
     if method.oracle:
@@ -60,7 +62,7 @@ def load(path: Path, env_name: str):
         return learner, meta, told.mean(axis=0)
     learner, meta = load_learner(path, env_name)
     if learner.phi is None:
-        return None
+        return learner, meta, None
     return learner, meta, np.mean(meta["reference_representations"], axis=0)
 
 
@@ -100,16 +102,13 @@ def main() -> None:
         parser.error(f"no runs/*/seed_*/checkpoint.safetensors under {args.study} (weights are not "
                      f"committed: run the study on this machine first)")
     for ckpt in checkpoints:
-        loaded = load(ckpt, args.env)
-        if loaded is None:
-            continue
-        learner, meta, frozen_input = loaded
-        frozen = FrozenRepresentation(learner, frozen_input)
-        returns = [round(mean_return(args.env, ln, opp, args.seed), 3)
-                   for opp in (test, train) for ln in (learner, frozen)]
-        row = [meta["method"], meta["seed"], *returns]
-        print(f"{row[0]:>13} seed {row[1]}: test {row[2]:.2f} (frozen z {row[3]:.2f}), "
-              f"train {row[4]:.2f} (frozen z {row[5]:.2f})")
+        learner, meta, frozen_input = load(ckpt, args.env)
+        played = [learner] if frozen_input is None else [learner, FrozenRepresentation(learner, frozen_input)]
+        returns = [[round(mean_return(args.env, ln, opp, args.seed), 3) for ln in played]
+                   for opp in (test, train)]
+        row = [meta["method"], meta["seed"], *[x for r in returns for x in r + [""] * (2 - len(r))]]
+        print(f"{row[0]:>13} seed {row[1]}: test {row[2]:.2f} (frozen z {row[3]}), "
+              f"train {row[4]:.2f} (frozen z {row[5]})")
         rows.append(row)
     if args.out:
         with open(args.out, "w", newline="") as f:

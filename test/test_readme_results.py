@@ -541,13 +541,29 @@ def _oracle_values() -> dict:
 
 def _freezing_costs(name: str) -> dict:
     """The range of what freezing the representation (or told vector) costs, per bench/representation_use.py's
-    csv: test and train return as trained minus frozen, and the train returns."""
-    rows = read_csv(RESULTS / name)
+    csv: test and train return as trained minus frozen, and the train returns (plain runs, played once,
+    left out)."""
+    rows = [r for r in read_csv(RESULTS / name) if r["test_frozen_z"] != ""]
     test = [float(r["test"]) - float(r["test_frozen_z"]) for r in rows]
     train = [float(r["train"]) - float(r["train_frozen_z"]) for r in rows]
     trained = [float(r["train"]) for r in rows]
     return {"test_lo": min(test), "test_hi": max(test), "train_lo": min(train), "train_hi": max(train),
             "trained_lo": min(trained), "trained_hi": max(trained)}
+
+
+def _held_against_plain(name: str) -> dict:
+    """bench/representation_use.py's csv of a study with plain runs: the mean returns of the plain runs and of
+    the phi or oracle runs held at the frozen input, and what the true input adds per seed on train."""
+    rows = read_csv(RESULTS / name)
+    plain = [r for r in rows if r["test_frozen_z"] == ""]
+    held = [r for r in rows if r["test_frozen_z"] != ""]
+
+    def mean(rs, key):
+        return float(np.mean([float(r[key]) for r in rs]))
+    return {"held_train": mean(held, "train_frozen_z"), "plain_train": mean(plain, "train"),
+            "held_test": mean(held, "test_frozen_z"), "plain_test": mean(plain, "test"),
+            "held_gain": mean(held, "train_frozen_z") - mean(plain, "train"),
+            "train_add": mean(held, "train") - mean(held, "train_frozen_z"), **_freezing_costs(name)}
 
 
 SUMMARY = Place("README.md", "What the studies found")
@@ -604,6 +620,16 @@ CHECKS = [
          "Told d, DQN ends at {long_oracle:.2f} against plain DQN's {long_plain:.2f} ({long_seeds} seeds "
          "each): a gain of {long_gain:.2f} [{long_lo:.2f}, {long_hi:.2f}]", _oracle_values,
          "results/reproduction/push_200k.csv"),
+    Text("reproduction-push-200k-held", REPRODUCTION["push_200k"],
+         "scores {held_train:.2f} against the training defenders, where plain DQN scores {plain_train:.2f} "
+         "under the same protocol; told the true d, it gains {train_lo:.2f} to {train_hi:.2f} more per seed. "
+         "Against the unseen d = 0.5 the held value (0.54) is nearly the truth, so that column says little "
+         "({held_test:.2f} held, {plain_test:.2f} plain). So being told the opponent *while learning* is "
+         "most of what the oracle is worth on Push: a policy trained with d, then denied it, still beats "
+         "plain DQN by {held_gain:.2f} on the training defenders "
+         "(the true d adds {train_add:.2f} on average)",
+         lambda: _held_against_plain("push_200k_oracle_representation_use.csv"),
+         "results/push_200k_oracle_representation_use.csv"),
     Text("reproduction-push-gain", REPRODUCTION["push"],
          "ends where plain DQN ends (gain {push_gain:.2f}, interval [{push_lo:.2f}, {push_hi:.2f}])",
          _oracle_values, "results/reproduction/push.csv"),
