@@ -45,6 +45,7 @@ setup(
             'encoder_agent = mpr_ros.nodes.encoder_agent:main',
             'recorder = mpr_ros.nodes.recorder:main',
             'adapter_node = mpr_ros.nodes.adapter_node:main',
+            'mpr_bag = msg_bridge.bag.cli:main',
         ],
     },
 )

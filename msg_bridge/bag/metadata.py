@@ -117,14 +117,18 @@ def dump(metadata: dict) -> str:
     return yaml.dump(metadata, Dumper=_DUMPER, sort_keys=False, default_flow_style=False)
 
 
-def write_metadata(bag_dir: Path, metadata: dict) -> Path:
-    """metadata.yaml written atomically (a temporary file renamed over nothing or an older version)."""
+def write_metadata(bag_dir: Path, metadata: dict, sync: bool = True) -> Path:
+    """metadata.yaml written atomically (a temporary file renamed over nothing or an older version).
+
+    sync=False leaves the data to the OS: a killed process loses nothing then, only a power cut can, which
+    is the price of rewriting the file at every chunk of a recording."""
     path = Path(bag_dir) / METADATA_FILE
     tmp = path.with_name(f".{METADATA_FILE}.tmp")
     with open(tmp, "w", encoding="utf-8") as f:
         f.write(dump(metadata))
-        f.flush()
-        os.fsync(f.fileno())
+        if sync:
+            f.flush()
+            os.fsync(f.fileno())
     os.replace(tmp, path)
     return path
 

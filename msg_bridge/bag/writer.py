@@ -9,12 +9,15 @@ The MCAP file: profile ``ros2``; one ``ros2msg`` schema per type, built from the
 their dependencies (schema.py); channels with message encoding ``cdr`` and the metadata rosbag2 writes
 (``offered_qos_profiles`` YAML, ``topic_type_hash``); messages in chunks, each followed by its message
 indexes; on close a ``rosbag2`` metadata record, the summary (schemas, channels, statistics, chunk and
-metadata indexes, summary offsets) and the footer, then metadata.yaml (written atomically).
+metadata indexes, summary offsets) and the footer (``summary_tail``), then metadata.yaml.
 
 Crash safety: a chunk is closed, written and handed to the OS (``flush``) once it holds ``chunk_size`` bytes
 or its first message is ``flush_interval`` seconds old (checked at each write, and by ``maybe_flush`` from a
 timer), so a killed writer loses at most the chunk in progress. Schemas and channels go to the file, outside
-chunks, when they are added. The reader (reader.py) recovers such a file up to its last whole record.
+chunks, when they are added. metadata.yaml is written (atomically) at open and after every flush, listing
+what the file then holds, so a killed writer's bag directory is a rosbag2 bag whose file lacks only its
+summary: the reader (reader.py) recovers it up to its last whole record, and ``mpr_bag reindex`` (cli.py)
+writes the summary and footer that other tools need.
 
 Speed: messages are appended to the chunk with one precompiled ``struct`` per message (the mcap library's
 writer builds a record object per message); every other record is the mcap library's own record class.
@@ -120,6 +123,7 @@ class BagWriter:
         self._channels: dict[int, Channel] = {}
         self._topics: dict[int, meta.TopicRecord] = {}
         self._counts: dict[int, int] = {}
+        self._flushed: dict[int, int] = {}
         self._chunk = bytearray()
         self._index: dict[int, list] = defaultdict(list)
         self._chunk_start = self._chunk_end = 0
@@ -133,6 +137,7 @@ class BagWriter:
         self._emit_record(Header(profile=PROFILE,
                                  library=f"mpr_ros msg_bridge.bag (mcap-python {MCAP_VERSION})"))
         self._file.flush()
+        meta.write_metadata(self.path, self._metadata(), sync=False)
 
     # --- low level --------------------------------------------------------------------------
 
@@ -177,7 +182,7 @@ class BagWriter:
         self._channels[channel.id] = channel
         self._topics[channel.id] = meta.TopicRecord(topic, type_name, [meta.qos_dict(q) if not isinstance(
             q, dict) else q for q in qos], digest)
-        self._counts[channel.id] = 0
+        self._counts[channel.id] = self._flushed[channel.id] = 0
         self._emit_record(channel)
         self._file.flush()
         return channel.id
@@ -185,8 +190,11 @@ class BagWriter:
     @property
     def topics(self) -> list[meta.TopicRecord]:
         """The topics so far, with their message counts."""
+        return self._topic_records(self._counts)
+
+    def _topic_records(self, counts: dict[int, int]) -> list[meta.TopicRecord]:
         for cid, t in self._topics.items():
-            t.message_count = self._counts[cid]
+            t.message_count = counts[cid]
         return list(self._topics.values())
 
     # --- messages ---------------------------------------------------------------------------
@@ -240,6 +248,7 @@ class BagWriter:
         for cid, records in self._index.items():
             offsets[cid] = self._offset
             self._emit(_message_index(cid, records))
+            self._flushed[cid] += len(records)
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=self._chunk_start, message_end_time=self._chunk_end,
             chunk_start_offset=chunk_start, chunk_length=chunk_length, message_index_offsets=offsets,
@@ -253,6 +262,7 @@ class BagWriter:
         self.stats.chunks += 1
         self.stats.messages += messages
         self.stats.bytes = self._offset
+        meta.write_metadata(self.path, self._metadata(), sync=False)
         if self.on_flush is not None:
             self.on_flush(self.stats)
 
@@ -263,11 +273,13 @@ class BagWriter:
             raise BagError(f"bag {self.path} is closed")
 
     def _metadata(self) -> dict:
-        count = sum(self._counts.values())
+        """metadata.yaml of what the file holds: the flushed chunks (every message, once closed)."""
+        count = sum(self._flushed.values())
         start = self._start if count else 0
         end = self._end if count else 0
         return meta.metadata_dict([{"path": self.file.name, "start_ns": start, "end_ns": end,
-                                    "message_count": count}], self.topics, start, end, self.custom_data)
+                                    "message_count": count}], self._topic_records(self._flushed), start, end,
+                                  self.custom_data)
 
     def close(self) -> Path:
         """Flush, write the summary and footer, then metadata.yaml. Returns the bag directory."""
@@ -275,43 +287,8 @@ class BagWriter:
             return self.path
         self.flush()
         info = self._metadata()
-        metadata_start = self._offset
-        metadata_length = self._emit_record(Metadata(
-            name="rosbag2", metadata={"serialized_metadata": meta.dump(info[meta.TOP_KEY])}))
-        self._emit_record(DataEnd(data_section_crc=0))
-        summary_start = self._offset
-        builder = RecordBuilder()
-        groups = []
-
-        def group(opcode, records):
-            start = builder.count
-            for r in records:
-                r.write(builder)
-            if records:
-                groups.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
-                                            group_length=builder.count - start))
-
-        count = sum(self._counts.values())
-        group(Opcode.SCHEMA, list(self._schemas.values()))
-        group(Opcode.CHANNEL, list(self._channels.values()))
-        group(Opcode.STATISTICS, [Statistics(
-            message_count=count, schema_count=len(self._schemas), channel_count=len(self._channels),
-            attachment_count=0, metadata_count=1, chunk_count=len(self._chunk_indexes),
-            message_start_time=self._start if count else 0, message_end_time=self._end if count else 0,
-            channel_message_counts=dict(self._counts))])
-        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
-        group(Opcode.METADATA_INDEX, [MetadataIndex(offset=metadata_start, length=metadata_length,
-                                                    name="rosbag2")])
-        summary_offset_start = summary_start + builder.count
-        for g in groups:
-            g.write(builder)
-        summary = builder.end()
-        footer_head = struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start)
-        crc = zlib.crc32(footer_head, zlib.crc32(summary))
-        self._emit(summary)
-        self._emit_record(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
-                                 summary_crc=crc))
-        self._emit(MCAP0_MAGIC)
+        self._emit(summary_tail(self._offset, info, list(self._schemas.values()),
+                                list(self._channels.values()), dict(self._counts), self._chunk_indexes))
         self._file.flush()
         os.fsync(self._file.fileno())
         self._file.close()
@@ -324,3 +301,49 @@ class BagWriter:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def summary_tail(offset: int, info: dict, schemas: list[Schema], channels: list[Channel],
+                 counts: dict[int, int], chunk_indexes: list[ChunkIndex], metadata_count: int = 0,
+                 metadata_indexes: Sequence[MetadataIndex] = ()) -> bytes:
+    """What closes an MCAP file whose data section ends at ``offset``: the ``rosbag2`` metadata record (of
+    ``info``, a metadata.yaml dict), the data end, the summary (schemas, channels, statistics, chunk and
+    metadata indexes, summary offsets), the footer and the magic. ``metadata_count`` and
+    ``metadata_indexes``: metadata records the data section holds already."""
+    out = RecordBuilder()
+    Metadata(name="rosbag2", metadata={"serialized_metadata": meta.dump(info[meta.TOP_KEY])}).write(out)
+    indexes = [*metadata_indexes, MetadataIndex(offset=offset, length=out.count, name="rosbag2")]
+    DataEnd(data_section_crc=0).write(out)
+    summary_start = offset + out.count
+    builder = RecordBuilder()
+    groups = []
+
+    def group(opcode, records):
+        start = builder.count
+        for r in records:
+            r.write(builder)
+        if records:
+            groups.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
+                                        group_length=builder.count - start))
+
+    count = sum(counts.values())
+    starts = [c.message_start_time for c in chunk_indexes]
+    ends = [c.message_end_time for c in chunk_indexes]
+    group(Opcode.SCHEMA, schemas)
+    group(Opcode.CHANNEL, channels)
+    group(Opcode.STATISTICS, [Statistics(
+        message_count=count, schema_count=len(schemas), channel_count=len(channels), attachment_count=0,
+        metadata_count=metadata_count + 1, chunk_count=len(chunk_indexes),
+        message_start_time=min(starts) if count else 0, message_end_time=max(ends) if count else 0,
+        channel_message_counts=dict(counts))])
+    group(Opcode.CHUNK_INDEX, chunk_indexes)
+    group(Opcode.METADATA_INDEX, indexes)
+    summary_offset_start = summary_start + builder.count
+    for g in groups:
+        g.write(builder)
+    summary = builder.end()
+    footer_head = struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start)
+    footer = RecordBuilder()
+    Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
+           summary_crc=zlib.crc32(footer_head, zlib.crc32(summary))).write(footer)
+    return out.end() + summary + footer.end() + MCAP0_MAGIC
