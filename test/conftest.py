@@ -37,7 +37,7 @@ KINDS = {
     "graph": ("test_adapter_graph", "test_graph", "test_graph_football", "test_graph_keep",
               "test_graph_pettingzoo", "test_launch", "test_recorder", "test_spec_graph",
               "test_trainer_online", "test_trainer_online_keep", "test_user_env"),
-    "bag": ("test_bag", "test_bag_foxglove", "test_bag_without_torch"),
+    "bag": ("test_bag", "test_bag_damage", "test_bag_foxglove", "test_bag_without_torch"),
     "study": ("test_fit", "test_fit_keep", "test_football_pool", "test_keep_study", "test_study"),
     "package": ("test_package",),
 }

@@ -310,17 +310,22 @@ def test_bad_bags_fail_alone_with_the_file_and_the_problem(tmp_path, our_bag, ep
     before = _digest(folder)
 
     found = load_episodes([folder], env="push", obs_labels=EGO_OBS_LABELS)
-    assert [b.path.name for b in found.bags] == ["bare.mcap", "good"]
-    assert [len(b.episodes) for b in found.bags] == [len(episodes)] * 2
+    assert [b.path.name for b in found.bags] == ["bare.mcap", "corrupt.mcap", "good"]
+    bare, corrupt, good_bag = found.bags
+    assert len(bare.episodes) == len(good_bag.episodes) == len(episodes)
+    # the damaged first chunk costs its own episodes only, and the warning names its bytes
+    assert 0 < len(corrupt.episodes) < len(episodes)
+    (warning,) = corrupt.warnings
+    chunk_end = first_chunk.chunk_start_offset + first_chunk.chunk_length
+    assert f"bytes {first_chunk.chunk_start_offset}-{chunk_end} damaged" in warning and "CRC" in warning
     problems = {Path(p).name: m for p, m in found.failures}
-    assert set(problems) == {"empty.mcap", "truncated.mcap", "corrupt.mcap", "text.mcap", "chatter",
-                             "wrong_type", "wrong_schema", "unlabelled"}
+    assert set(problems) == {"empty.mcap", "truncated.mcap", "text.mcap", "chatter", "wrong_type",
+                             "wrong_schema", "unlabelled"}
     for name, message in problems.items():
         assert name in message, message  # each message names its file
     assert "empty file" in problems["empty.mcap"]
     assert "not an MCAP file" in problems["text.mcap"]
     assert "truncated chunk record" in problems["truncated.mcap"]
-    assert "CRC mismatch" in problems["corrupt.mcap"] or "corrupt chunk" in problems["corrupt.mcap"]
     assert "no namespace holds the mpr_ros topics" in problems["chatter"]
     assert "/chatter" in problems["chatter"]
     assert "has type std_msgs/msg/String" in problems["wrong_type"]

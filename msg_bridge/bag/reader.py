@@ -520,8 +520,12 @@ class BagReader:
             for r in scan.records():
                 yield from r.messages
         stats = scan.statistics
-        if (rec.complete and stats is not None and wanted is None and not rec.damage
-                and stats.message_count != rec.messages):
+        if not (rec.complete and stats is not None and wanted is None):
+            return
+        unknown = [d for d in rec.damage if d.lost is None]
+        if len(unknown) == 1 and scan.index:  # the statistics of an intact summary say what the rest lost
+            unknown[0].lost = stats.message_count - rec.messages - sum(d.lost for d in rec.damage if d.lost)
+        if not rec.damage and stats.message_count != rec.messages:
             rec.notes.append(f"its statistics count {stats.message_count} messages, {rec.messages} were "
                              f"readable")
 
