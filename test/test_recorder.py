@@ -26,7 +26,9 @@ from readouts import push_readout_stats
 from thresholds import threshold
 
 from msg_bridge.bag import BagReader
+from msg_bridge.bag.cli import reindex
 from msg_bridge.bag.episodes import read_bag
+from msg_bridge.bag.metadata import read_metadata
 from msg_bridge.contract import TOPIC_TYPES
 from msg_bridge.qos import LATCHED_QOS
 from mpr_ros.envs import env_spec, spec_dict
@@ -159,11 +161,16 @@ def test_recorded_bag_has_every_topic_and_rosbags_reads_the_right_values(recorde
 
 def test_killed_recorder_loses_no_flushed_chunk_and_its_bag_trains(recorded, tmp_path):
     clean, killed, snapshot, snapshot_chunks, _ = recorded
-    assert not (killed / "metadata.yaml").exists()  # the writer died: no summary, no metadata
     reader = BagReader(killed)
     recovered = list(reader.messages())
     (rec,) = reader.recovery
     assert not rec.complete and rec.problem and rec.chunks >= snapshot_chunks >= 1
+    # the writer died: no summary, but metadata.yaml as of its last flushed chunk
+    assert 0 < read_metadata(killed)["message_count"] <= len(recovered)
+    # reindexed, it is a whole bag for rosbags too, holding every message recovered
+    repaired, _ = reindex(killed, tmp_path / "reindexed")
+    with AnyReader([repaired], default_typestore=TYPESTORE) as rosbags_reader:
+        assert sum(1 for _ in rosbags_reader.messages()) == len(recovered)
     # every message of every chunk flushed before the kill is there, in order, bytes unchanged
     assert recovered[:len(snapshot)] == snapshot
     # and per topic the recovered messages are exactly the first ones the clean recorder got
