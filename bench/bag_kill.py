@@ -64,10 +64,10 @@ def write_until_killed(bag: str, rate: float, written, last_ns) -> None:
         if ch is None:
             ch = channels[topic] = writer.add_topic(topic, type_name, [qos])
         now = time.time_ns()
-        writer.write(ch, data, now, now)
         i += 1
         last_ns.value = now
-        written.value = i
+        written.value = i  # before the write: a kill inside it counts that message as lost
+        writer.write(ch, data, now, now)
 
 
 def one_kill(tmp: Path, trial: int, rate: float, after_s: float) -> dict:

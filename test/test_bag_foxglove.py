@@ -91,3 +91,19 @@ def test_foxglove_decodes_other_chunk_compressions(node, tmp_path, compression):
         for t in range(26):
             w.write(obs, serialize_message(pack_step(7, t, ("x", "y"), [t / 3, -t * 1e-300])), 10 + t, 9 + t)
     assert check_same(node, bag, bag / "b_0.mcap") == 27
+
+
+def test_foxglove_reads_a_killed_writers_bag_once_reindexed(node, tmp_path):
+    """A writer that never closed its bag (its process died), repaired by ``mpr_bag reindex``: Foxglove's
+    indexed reader finds the summary and every message our reader recovers."""
+    from msg_bridge.bag.cli import reindex
+
+    bag = tmp_path / "killed"
+    w = BagWriter(bag, chunk_size=2000)
+    obs = w.add_topic("/mpr/observation", "std_msgs/msg/Float64MultiArray", [STEP_QOS])
+    for t in range(400):
+        w.write(obs, serialize_message(pack_step(3, t, ("x", "y"), [t / 7, t * 1e-3])), 10 + t, 9 + t)
+    recovered = sum(1 for _ in BagReader(bag).messages())
+    assert 0 < w.stats.messages == recovered < 400  # the open chunk is the writer's loss
+    out, _ = reindex(bag)
+    assert check_same(node, out, out / "killed_0.mcap") == recovered

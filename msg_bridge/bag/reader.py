@@ -29,7 +29,7 @@ import zlib
 from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
-from typing import Iterable, Iterator, NamedTuple
+from typing import Iterable, Iterator, NamedTuple, Sequence
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
@@ -242,7 +242,7 @@ class Record(NamedTuple):
     opcode: int
     body: bytes
     data: bytes = b""
-    messages: list = ()
+    messages: Sequence[RawMessage] = ()
 
 
 class _Copy(str):
@@ -289,7 +289,7 @@ class FileScan:
             self.rec.notes.append(f"the summary section (from byte {start}) fails its CRC, so the file was "
                                   f"read without it")
             return
-        schemas, channels, table, index, stats = {}, {}, {}, [], None
+        schemas, channels, index, stats = {}, {}, [], None
         pos = start
         try:
             while pos < foot:
@@ -299,7 +299,7 @@ class FileScan:
                     s = parse_record(Schema, body)
                     schemas[s.id] = s
                 elif opcode == Opcode.CHANNEL:
-                    _add_channel(parse_record(Channel, body), schemas, channels, table)
+                    _add_channel(parse_record(Channel, body), schemas, channels, self.table)
                 elif opcode == Opcode.CHUNK_INDEX:
                     index.append(parse_record(ChunkIndex, body))
                 elif opcode == Opcode.STATISTICS:
@@ -312,7 +312,6 @@ class FileScan:
         if not index or (stats is not None and stats.chunk_count != len(index)):
             return  # no complete chunk index: the records themselves say where the chunks are
         self.schemas, self.channels, self.statistics = schemas, channels, stats
-        self.table.update({k: v for k, v in table.items() if k not in self.table})
         self.index = sorted(index, key=lambda c: c.chunk_start_offset)
         self.data_end = start
 
@@ -342,7 +341,7 @@ class FileScan:
             if start < pos or end > self.data_end:
                 continue  # an index entry that overlaps another or runs past the data
             yield from self._sequential(pos, start, resync=False)
-            if _HEAD.unpack_from(self.mm, start) == (Opcode.CHUNK, end - start - 9):
+            if end - start >= 9 and _HEAD.unpack_from(self.mm, start) == (Opcode.CHUNK, end - start - 9):
                 got = self._record(start, end)
             else:
                 got = f"no chunk record at byte {start}, where the chunk index has one"
