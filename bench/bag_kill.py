@@ -121,12 +121,12 @@ def main(argv=None) -> int:
             print(", ".join(f"{k}={v}" for k, v in row.items()), flush=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    if args.out:
+        append_rows(args.out, rows)
     assert all(r["recovered"] <= r["written"] and r["flushed"] <= r["recovered"] for r in rows), rows
     print(f"{args.kills} kills at {args.rate:g} steps/s: lost at most {max(r['lost'] for r in rows)} "
           f"messages and {max(r['lost_s'] for r in rows if r['lost_s'] is not None):.3f} s (chunks of "
           f"{DEFAULT_CHUNK_SIZE} bytes or {DEFAULT_FLUSH_INTERVAL} s)")
-    if args.out:
-        append_rows(args.out, rows)
     return 0
 
 
