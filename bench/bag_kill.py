@@ -8,8 +8,9 @@ log_time = the wall clock at the write; it counts each message written in shared
 and counts what the repaired copy holds, and reads metadata.yaml as the killed writer left it.
 
 Per kill: written (messages the writer took), flushed (metadata.yaml's count), recovered (the reindexed
-copy's), lost = written - recovered, lost_s = the kill's time - the log_time of the last recovered message
-(how much of the recording's end is gone). The rows go to ``--out``; the printout ends with the maxima.
+copy's), lost = written - recovered, lost_s = the log_time of the last message written - that of the last
+recovered (the seconds of recording gone; 0 when nothing was lost). The rows go to ``--out``; the
+printout ends with the maxima.
 
 Usage: python bench/bag_kill.py [--kills 20] [--rate 1000] [--out results/bench_bag_kill.csv]
 """
@@ -85,16 +86,15 @@ def one_kill(tmp: Path, trial: int, rate: float, after_s: float) -> dict:
         time.sleep(0.01)
     time.sleep(after_s)
     os.kill(proc.pid, signal.SIGKILL)
-    kill_ns = time.time_ns()
     proc.join()
     flushed = read_metadata(bag)["message_count"]
     out, _ = reindex(bag)
     recovered = [m.log_time for m in BagReader(out).messages()]
-    last = max(recovered) if recovered else 0
+    last = max(recovered, default=0)
     return {"trial": trial, "rate_steps_s": rate, "killed_after_s": round(after_s, 3),
             "written": written.value, "flushed": flushed, "recovered": len(recovered),
             "lost": written.value - len(recovered),
-            "lost_s": round((kill_ns - last) / 1e9, 3) if recovered else None,
+            "lost_s": round((last_ns.value - last) / 1e9, 3) if len(recovered) < written.value else 0.0,
             "bag_bytes": sum(f.stat().st_size for f in bag.glob("*.mcap"))}
 
 
@@ -125,7 +125,7 @@ def main(argv=None) -> int:
         append_rows(args.out, rows)
     assert all(r["recovered"] <= r["written"] and r["flushed"] <= r["recovered"] for r in rows), rows
     print(f"{args.kills} kills at {args.rate:g} steps/s: lost at most {max(r['lost'] for r in rows)} "
-          f"messages and {max(r['lost_s'] for r in rows if r['lost_s'] is not None):.3f} s (chunks of "
+          f"messages and {max(r['lost_s'] for r in rows):.3f} s (chunks of "
           f"{DEFAULT_CHUNK_SIZE} bytes or {DEFAULT_FLUSH_INTERVAL} s)")
     return 0
 

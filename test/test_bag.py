@@ -235,12 +235,12 @@ def test_message_index_records_are_the_mcap_librarys():
     from mcap.data_stream import RecordBuilder
     from mcap.records import MessageIndex
 
-    from msg_bridge.bag.writer import _message_index
+    from msg_bridge.bag.writer import message_index
 
     records = [(10 ** 18 + i, 37 * i) for i in range(50)]
     builder = RecordBuilder()
     MessageIndex(channel_id=3, records=records).write(builder)
-    assert _message_index(3, records) == builder.end()
+    assert message_index(3, records) == builder.end()
 
 
 def test_bare_mcap_and_truncated_file_recover_every_whole_chunk(tmp_path, our_bag):

@@ -33,7 +33,7 @@ from mcap.writer import MCAP0_MAGIC
 
 from msg_bridge.bag import metadata as meta
 from msg_bridge.bag.reader import BagReader, FileScan, Recovery, bag_files, parse_record
-from msg_bridge.bag.writer import PROFILE, _message_index, summary_tail
+from msg_bridge.bag.writer import PROFILE, message_index, summary_tail
 from msg_bridge.errors import BagError
 
 _HEAD = struct.Struct("<BQ")
@@ -133,7 +133,7 @@ def _chunk_index(out: _Out, record: bytes, chunk: Chunk, data: bytes, counts: di
     offsets = {}
     for cid, records in index.items():
         offsets[cid] = out.offset
-        out.write(_message_index(cid, records))
+        out.write(message_index(cid, records))
     return ChunkIndex(message_start_time=chunk.message_start_time, message_end_time=chunk.message_end_time,
                       chunk_start_offset=start, chunk_length=len(record), message_index_offsets=offsets,
                       message_index_length=out.offset - start - len(record), compression=chunk.compression,

@@ -57,7 +57,7 @@ _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequen
 _MESSAGE_FIXED = 22  # channel id + sequence + log_time + publish_time
 
 
-def _message_index(channel_id: int, records: list[tuple[int, int]]) -> bytes:
+def message_index(channel_id: int, records: list[tuple[int, int]]) -> bytes:
     """A Message Index record (opcode, length, channel id, (log_time, offset) pairs) in one struct call:
     the mcap library's MessageIndex.write takes most of a flush otherwise. Same bytes (test_bag.py)."""
     n = len(records)
@@ -247,7 +247,7 @@ class BagWriter:
         offsets = {}
         for cid, records in self._index.items():
             offsets[cid] = self._offset
-            self._emit(_message_index(cid, records))
+            self._emit(message_index(cid, records))
             self._flushed[cid] += len(records)
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=self._chunk_start, message_end_time=self._chunk_end,
