@@ -8,9 +8,9 @@ log_time = the wall clock at the write; it counts each message written in shared
 and counts what the repaired copy holds, and reads metadata.yaml as the killed writer left it.
 
 Per kill: written (messages the writer took), flushed (metadata.yaml's count), recovered (the reindexed
-copy's), lost = written - recovered, lost_s = the log_time of the last message written - that of the last
-recovered (the seconds of recording gone; 0 when nothing was lost). The rows go to ``--out``; the
-printout ends with the maxima.
+copy's), lost = written - recovered, lost_s = the kill's time - the log_time of the first message lost (the
+age of the chunk that died: everything older was safe; 0 when nothing was lost). The rows go to ``--out``;
+the printout ends with the maxima.
 
 Usage: python bench/bag_kill.py [--kills 20] [--rate 1000] [--out results/bench_bag_kill.csv]
 """
@@ -45,8 +45,8 @@ def source_messages():
     return msgs, len(msgs) / steps
 
 
-def write_until_killed(bag: str, rate: float, written, last_ns) -> None:
-    """The writer process: paced writes until SIGKILL; ``written`` and ``last_ns`` say how far it got."""
+def write_until_killed(bag: str, rate: float, written, log_times) -> None:
+    """The writer process: paced writes until SIGKILL; ``written`` and ``log_times`` say how far it got."""
     from msg_bridge.bag import BagWriter
 
     msgs, per_step = source_messages()
@@ -65,8 +65,8 @@ def write_until_killed(bag: str, rate: float, written, last_ns) -> None:
         if ch is None:
             ch = channels[topic] = writer.add_topic(topic, type_name, [qos])
         now = time.time_ns()
+        log_times[i] = now
         i += 1
-        last_ns.value = now
         written.value = i  # before the write: a kill inside it counts that message as lost
         writer.write(ch, data, now, now)
 
@@ -79,22 +79,23 @@ def one_kill(tmp: Path, trial: int, rate: float, after_s: float) -> dict:
     bag = tmp / f"kill_{trial}"
     ctx = multiprocessing.get_context("spawn")
     written = ctx.Value(ctypes.c_longlong, 0, lock=False)
-    last_ns = ctx.Value(ctypes.c_longlong, 0, lock=False)
-    proc = ctx.Process(target=write_until_killed, args=(str(bag), rate, written, last_ns))
+    log_times = ctx.Array(ctypes.c_longlong, int(10 * (after_s + 10) * rate), lock=False)
+    proc = ctx.Process(target=write_until_killed, args=(str(bag), rate, written, log_times))
     proc.start()
     while written.value == 0:  # start-up (imports) is not recording time
         time.sleep(0.01)
     time.sleep(after_s)
     os.kill(proc.pid, signal.SIGKILL)
+    kill_ns = time.time_ns()
     proc.join()
     flushed = read_metadata(bag)["message_count"]
     out, _ = reindex(bag)
     recovered = [m.log_time for m in BagReader(out).messages()]
-    last = max(recovered, default=0)
+    n, kept = written.value, len(recovered)
+    assert recovered == list(log_times[:kept]), "the recovered messages are the first ones written"
     return {"trial": trial, "rate_steps_s": rate, "killed_after_s": round(after_s, 3),
-            "written": written.value, "flushed": flushed, "recovered": len(recovered),
-            "lost": written.value - len(recovered),
-            "lost_s": round((last_ns.value - last) / 1e9, 3) if len(recovered) < written.value else 0.0,
+            "written": n, "flushed": flushed, "recovered": kept, "lost": n - kept,
+            "lost_s": round((kill_ns - log_times[kept]) / 1e9, 3) if kept < n else 0.0,
             "bag_bytes": sum(f.stat().st_size for f in bag.glob("*.mcap"))}
 
 
@@ -125,7 +126,7 @@ def main(argv=None) -> int:
         append_rows(args.out, rows)
     assert all(r["recovered"] <= r["written"] and r["flushed"] <= r["recovered"] for r in rows), rows
     print(f"{args.kills} kills at {args.rate:g} steps/s: lost at most {max(r['lost'] for r in rows)} "
-          f"messages and {max(r['lost_s'] for r in rows):.3f} s (chunks of "
+          f"messages, the last {max(r['lost_s'] for r in rows):.3f} s before the kill (chunks of "
           f"{DEFAULT_CHUNK_SIZE} bytes or {DEFAULT_FLUSH_INTERVAL} s)")
     return 0
 
