@@ -616,6 +616,11 @@ CHECKS = [
          "{train_lo:.2f} to {train_hi:.2f} against the training ones",
          lambda: _freezing_costs("push_d2max_representation_use.csv"),
          "results/push_d2max_representation_use.csv"),
+    Text("reproduction-push-z-layernorm-use", Place("docs/reproduction.md", "The representation's scale"),
+         "freezing changes their return by {test_lo:.2f} to {test_hi:.2f} against the test defender and "
+         "{train_lo:.2f} to {train_hi:.2f} against the training ones",
+         lambda: _freezing_costs("push_z_layernorm_representation_use.csv"),
+         "results/push_z_layernorm_representation_use.csv"),
     Text("reproduction-push-200k", REPRODUCTION["push_200k"],
          "Told d, DQN ends at {long_oracle:.2f} against plain DQN's {long_plain:.2f} ({long_seeds} seeds "
          "each): a gain of {long_gain:.2f} [{long_lo:.2f}, {long_hi:.2f}]", _oracle_values,
