@@ -317,7 +317,7 @@ def test_bad_bags_fail_alone_with_the_file_and_the_problem(tmp_path, our_bag, ep
     assert 0 < len(corrupt.episodes) < len(episodes)
     (warning,) = corrupt.warnings
     chunk_end = first_chunk.chunk_start_offset + first_chunk.chunk_length
-    assert f"bytes {first_chunk.chunk_start_offset}-{chunk_end} damaged" in warning and "CRC" in warning
+    assert f"bytes {first_chunk.chunk_start_offset}-{chunk_end} damaged (corrupt chunk record" in warning
     problems = {Path(p).name: m for p, m in found.failures}
     assert set(problems) == {"empty.mcap", "truncated.mcap", "text.mcap", "chatter", "wrong_type",
                              "wrong_schema", "unlabelled"}
