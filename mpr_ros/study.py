@@ -4,6 +4,7 @@
     python -m mpr_ros.study --methods dqn,dqn+mpr-nors --seeds 0,1 --total-steps 20000 --out /tmp/r
     python -m mpr_ros.study --env keep --preset paper --out results/keep
     python -m mpr_ros.study --env football --preset paper --out results/football   # the football extra
+    python -m mpr_ros.study --seeds 5,6,7,8,9 --ray auto --out results/push   # 5 more seeds, on a Ray cluster
 
 The command line of mpr_ros.studies: three envs, Push (discrete actions, DQN, symmetric-KL d2), Keep
 (continuous actions, PPO, sliced-Wasserstein d2) and 1v1 Football (discrete actions, PPO, symmetric-KL d2
@@ -11,7 +12,8 @@ against the shooter pool), each a module of mpr_ros.studies on the one run loop 
 env's description names its module's one-run function; this module, above them all, resolves it.
 
 The results folder (mpr_ros.studies.folders): a folder holding a different study is refused, never
-overwritten, and a folder holding the same study resumes where it stopped.
+overwritten, and a folder holding the same study resumes where it stopped, taking the methods and seeds
+asked of it now besides those asked before; invocations running at once on one folder share its runs out.
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ from mpr_ros.envs import env_names, env_spec, push
 from mpr_ros.learners.dqn import Z_INPUTS
 from mpr_ros.methods import METHODS
 from mpr_ros.studies.config import StudyConfig, preset_names
+from mpr_ros.studies.pools import parse_ray_address
 from mpr_ros.studies.run import run_study
 
 
@@ -36,6 +39,13 @@ def _csv_of(kind, what, error=argparse.ArgumentTypeError):
         except ValueError:
             raise error(f"expected a comma-separated list of {what}, got {text!r}") from None
     return parse
+
+
+def _ray_address(text: str) -> str:
+    try:
+        return parse_ray_address(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -69,6 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "paper's; layernorm: normalised without learned affine, not in the paper)")
     p.add_argument("--workers", type=int, default=2,
                    help="runs in parallel (default 2; no effect on results)")
+    p.add_argument("--ray", metavar="ADDRESS", type=_ray_address,
+                   help="run on a Ray cluster instead (the ray extra): auto, HOST:PORT, ray://HOST:PORT, or "
+                        "local:N for one of N CPUs on this machine; one CPU per run, --workers unused. "
+                        "Every node must see --out at the same path")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -108,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--workers must be >= 1, got {args.workers}")
     try:
         cfg = config_from_args(args)
-        results = run_study(cfg, args.out, env_spec(cfg.env).resolve_train_run(), args.workers, args.quiet)
+        results = run_study(cfg, args.out, env_spec(cfg.env).resolve_train_run(), args.workers, args.quiet,
+                            ray=args.ray)
     except ValueError as e:
         parser.error(str(e))
     except RuntimeError as e:

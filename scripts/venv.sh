@@ -7,6 +7,8 @@
 #   .venv/.mpr_ros-package.sha256       sha256 of setup.py, setup.cfg and the list of top-level packages;
 #                                       `pip install --no-deps -e .` runs only when it changed (or after a
 #                                       requirements reinstall).
+#   .venv/.mpr_ros-EXTRA.sha256         sha256 of requirements-EXTRA.txt, for each extra that MPR_EXTRAS names
+#                                       (MPR_EXTRAS=ray source scripts/venv.sh).
 # A stamp is written only after its install succeeded, so an interrupted install is retried next time.
 #
 # Why an editable install (and not PYTHONPATH=$REPO): the `study` entry point lands on PATH, mpr_ros and
@@ -82,6 +84,25 @@ _mpr_venv_main() {
         fi
         exec {lock_fd}>&-
     fi
+    # The extras MPR_EXTRAS names (space-separated; "ray": requirements-ray.txt), each on top of the rest and
+    # with its own stamp, .venv/.mpr_ros-EXTRA.sha256. The football extra builds an engine: its own script,
+    # scripts/football-install.
+    local extra extra_sum
+    for extra in ${MPR_EXTRAS:-}; do
+        extra_sum="$(_mpr_sha < "$repo/requirements-$extra.txt")" || return 1
+        if [ "$(cat "$venv/.mpr_ros-$extra.sha256" 2>/dev/null)" != "$extra_sum" ]; then
+            exec {lock_fd}>"$venv/.mpr_ros.lock"
+            command -v flock >/dev/null && flock "$lock_fd"
+            echo "venv.sh: installing the $extra extra (requirements-$extra.txt) into $venv" >&2
+            if ! "$venv/bin/python" -m pip install -q -r "$repo/requirements-$extra.txt"; then
+                exec {lock_fd}>&-
+                echo "venv.sh: pip install -r requirements-$extra.txt failed" >&2
+                return 1
+            fi
+            echo "$extra_sum" > "$venv/.mpr_ros-$extra.sha256"
+            exec {lock_fd}>&-
+        fi
+    done
     unset -f _mpr_sha _mpr_pkg_sum
 
     # The ament index entries of the package in the venv prefix (cheap, idempotent, every time).

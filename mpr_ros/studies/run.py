@@ -16,10 +16,8 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing as mp
 import time
 from abc import ABC, abstractmethod
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -35,7 +33,9 @@ from mpr_ros.envs import env_spec, spec_dict
 from mpr_ros.learners.ppo import Collection
 from mpr_ros.methods import get_method
 from mpr_ros.studies.config import StudyConfig
-from mpr_ros.studies.folders import log_invocation, prepare_folder, run_dir, save_npz, write_csv, write_json
+from mpr_ros.studies.folders import (log_invocation, prepare_folder, read_config, run_dir, run_done, save_npz,
+                                     study_lock, write_csv, write_json, writing_run)
+from mpr_ros.studies.pools import LocalPool, RayPool
 
 
 # --- episodes ---------------------------------------------------------------------------------------
@@ -168,8 +168,6 @@ def train_run(make: type[EnvRun], cfg: StudyConfig, method_name: str, seed: int,
     torch.manual_seed(seed)
     method = get_method(method_name)
     env = make(cfg, method, seed)
-    folder = run_dir(out, method_name, seed)
-    folder.mkdir(parents=True, exist_ok=True)
 
     # Lines 2-8 of Algorithm 1: the initial estimate with a uniformly random ego.
     d2 = scaled_d2(env.estimate_d2(None), cfg.normalize_d2)
@@ -205,64 +203,71 @@ def train_run(make: type[EnvRun], cfg: StudyConfig, method_name: str, seed: int,
         arrays, reference = env.representations()
         analysis.update(arrays)
     env.close()
-    save_checkpoint(folder / "checkpoint.safetensors", env.learner.state_dict(), {
-        "env": cfg.env, "method": method_name, "seed": seed, **env.metadata(),
-        **({"told_labels": list(env.told_labels)} if method.oracle else {}),
-        "opponents": env.opponent_labels, "d2": d2.tolist(), "reference_representations": reference,
-        "spec": spec_dict(env_spec(cfg.env), env.opponent_labels)})
-    atomic_write(folder / "analysis.npz", lambda tmp: save_npz(tmp, analysis))
-    write_csv(folder / "metrics.csv", rows)
-    result = {"method": method_name, "seed": seed, "final_test_return": rows[-1]["test_return_ma"],
-              "wall_s": round(time.time() - start, 1), "steps": step}
-    write_json(folder / "result.json", result)
+    with writing_run(out, method_name, seed) as folder:
+        save_checkpoint(folder / "checkpoint.safetensors", env.learner.state_dict(), {
+            "env": cfg.env, "method": method_name, "seed": seed, **env.metadata(),
+            **({"told_labels": list(env.told_labels)} if method.oracle else {}),
+            "opponents": env.opponent_labels, "d2": d2.tolist(), "reference_representations": reference,
+            "spec": spec_dict(env_spec(cfg.env), env.opponent_labels)})
+        atomic_write(folder / "analysis.npz", lambda tmp: save_npz(tmp, analysis))
+        write_csv(folder / "metrics.csv", rows)
+        result = {"method": method_name, "seed": seed, "final_test_return": rows[-1]["test_return_ma"],
+                  "wall_s": round(time.time() - start, 1), "steps": step}
+        write_json(folder / "result.json", result)
     return result
 
 
 # --- the study --------------------------------------------------------------------------------------
 
-def run_study(cfg: StudyConfig, out: Path, train: Callable, workers: int = 2, quiet: bool = False
-              ) -> list[dict]:
-    """Run every (method, seed) not yet done in ``out`` with ``train`` (the env's one-run function,
-    train(cfg, method, seed, out, progress)), ``workers`` at a time, then write the summary and plots."""
+def run_study(cfg: StudyConfig, out: Path, train: Callable, workers: int = 2, quiet: bool = False,
+              ray: str | None = None) -> list[dict]:
+    """Run every (method, seed) of ``cfg`` not yet done in ``out`` with ``train`` (the env's one-run
+    function, train(cfg, method, seed, out, progress)), ``workers`` at a time, or as tasks on the Ray
+    cluster ``ray`` (pools.RayPool's address), then write the summary and plots of every run of the
+    folder."""
     from tqdm import tqdm
 
     cfg.validate()
     out = Path(out)
     prepare_folder(out, cfg)
     # seed by seed: a study stopped early has every method at the same number of seeds
-    todo = [(m, s) for s in cfg.seeds for m in cfg.methods
-            if not (run_dir(out, m, s) / "result.json").exists()]
+    todo = [(m, s) for s in cfg.seeds for m in cfg.methods if not run_done(out, m, s)]
     failures = []
     started = time.time()
     if todo:
-        ctx = mp.get_context("spawn")
-        queue = ctx.Manager().Queue()
+        pool = LocalPool(workers, len(todo)) if ray is None else RayPool(ray)
         per_iteration = cfg.num_envs * env_spec(cfg.env).episode_length
         total = len(todo) * math.ceil(cfg.total_steps / per_iteration) * per_iteration
-        with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool, \
-                tqdm(total=total, unit="step", unit_scale=True, disable=quiet,
-                     desc=f"{len(todo)} runs") as bar:
-            futures = {pool.submit(train, cfg, m, s, out, queue): (m, s) for m, s in todo}
-            pending = set(futures)
-            while pending:
-                while not queue.empty():
-                    bar.update(queue.get())
-                finished = [f for f in pending if f.done()]
-                for f in finished:
-                    pending.discard(f)
-                    m, s = futures[f]
-                    try:
-                        r = f.result()
-                        bar.write(f"{m} seed {s}: final test return {r['final_test_return']:.2f} "
-                                  f"({r['wall_s']:.0f} s)")
-                    except Exception as e:  # one failed run must not lose the others
-                        failures.append((m, s, e))
-                        bar.write(f"{m} seed {s} FAILED: {e!r}")
-                time.sleep(0.2)
-            while not queue.empty():
-                bar.update(queue.get())
-        log_invocation(out, started, len(todo) - len(failures), workers)
-    results = summarize(out, cfg)
+        finished = 0
+        try:
+            with tqdm(total=total, unit="step", unit_scale=True, disable=quiet,
+                      desc=f"{len(todo)} runs") as bar:
+                futures = {pool.submit(train, cfg, m, s, out): (m, s) for m, s in todo}
+                pending = set(futures)
+                while pending:
+                    bar.update(pool.steps())
+                    for f in [f for f in pending if f.done()]:
+                        pending.discard(f)
+                        m, s = futures[f]
+                        try:
+                            r = f.result()
+                        except Exception as e:  # one failed run must not lose the others
+                            failures.append((m, s, e))
+                            bar.write(f"{m} seed {s} FAILED: {e!r}")
+                            continue
+                        if r is None:
+                            bar.write(f"{m} seed {s}: trained by another invocation of this folder")
+                        else:
+                            finished += 1
+                            bar.write(f"{m} seed {s}: final test return {r['final_test_return']:.2f} "
+                                      f"({r['wall_s']:.0f} s)")
+                    time.sleep(0.2)
+                bar.update(pool.steps())
+        finally:
+            pool.close()
+        log_invocation(out, started, finished, pool.workers)
+    with study_lock(out):
+        results = summarize(out, read_config(out))
     if failures:
         raise RuntimeError(f"{len(failures)} run(s) failed: " +
                            "; ".join(f"{m} seed {s}: {e!r}" for m, s, e in failures))
