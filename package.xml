@@ -38,8 +38,9 @@
   <exec_depend>python3-yaml</exec_depend>
   <!--
     Also needed at run time, but deliberately not declared as rosdep keys: torch (exact CPU pin), gymnasium,
-    pettingzoo, safetensors, mcap, zstandard and lz4 (the bag chunks' compression), and for the optional
-    football extra gfootball (requirements-football.txt). Candidate keys would be python3-torch,
+    pettingzoo, safetensors, mcap, zstandard and lz4 (the bag chunks' compression), for the optional
+    football extra gfootball (requirements-football.txt), and for the optional ray extra (`study --ray`)
+    ray (requirements-ray.txt). Candidate keys would be python3-torch,
     python3-pettingzoo-pip, python3-mcap-pip, but we could not verify they exist in rosdistro, and an unknown
     key makes `rosdep install` fail. This package is installed with pip from requirements.txt (see
     scripts/venv.sh), which pins them exactly (gymnasium comes with pettingzoo); torch must stay at the

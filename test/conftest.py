@@ -16,6 +16,7 @@ MPR_FOOTBALL_REQUIRED=1 (CI), where a missing gfootball fails them.
 """
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 from pathlib import Path
@@ -38,7 +39,8 @@ KINDS = {
               "test_graph_pettingzoo", "test_launch", "test_recorder", "test_spec_graph",
               "test_trainer_online", "test_trainer_online_keep", "test_user_env"),
     "bag": ("test_bag", "test_bag_foxglove", "test_bag_without_torch"),
-    "study": ("test_fit", "test_fit_keep", "test_football_pool", "test_keep_study", "test_study"),
+    "study": ("test_fit", "test_fit_keep", "test_football_pool", "test_keep_study", "test_study",
+              "test_study_shared"),
     "package": ("test_package",),
 }
 KIND_OF = {module: kind for kind, modules in KINDS.items() for module in modules}
@@ -53,6 +55,12 @@ needs_gfootball = pytest.mark.skipif(
     not HAVE_GFOOTBALL and not FOOTBALL_REQUIRED,
     reason="football extra not installed (scripts/football-install); MPR_FOOTBALL_REQUIRED=1 makes this a "
            "failure")
+RAY_REQUIRED = os.environ.get("MPR_RAY_REQUIRED", "") not in ("", "0")
+HAVE_RAY = importlib.util.find_spec("ray") is not None  # not imported: every session would pay for it
+needs_ray = pytest.mark.skipif(
+    not HAVE_RAY and not RAY_REQUIRED,
+    reason="ray not importable: the ray extra is not installed (MPR_EXTRAS=ray source scripts/venv.sh); "
+           "MPR_RAY_REQUIRED=1 makes this a failure")
 HIDE_GFOOTBALL = ("import sys\n"
                   "for name in ('gfootball', 'gfootball.env', 'gfootball_engine'):\n"
                   "    sys.modules[name] = None  # import of a None entry raises ImportError\n")

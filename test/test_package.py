@@ -35,7 +35,7 @@ DEBIAN_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'sklearn': 'p
 # Deliberately pip-only (package.xml's comment says why and must name each; module -> pip name).
 PIP_ONLY = {'torch': 'torch', 'gymnasium': 'gymnasium', 'pettingzoo': 'pettingzoo', 'mpe2': 'mpe2',
             'mcap': 'mcap', 'safetensors': 'safetensors', 'zstandard': 'zstandard', 'lz4': 'lz4',
-            'ot': 'POT', 'gfootball': 'gfootball', 'gfootball_engine': 'gfootball'}
+            'ot': 'POT', 'gfootball': 'gfootball', 'gfootball_engine': 'gfootball', 'ray': 'ray'}
 
 
 def code_imports(repo=REPO):

@@ -90,8 +90,11 @@ class RayPool:
     here and stopped by close). A process already connected to Ray keeps its connection."""
 
     def __init__(self, address: str):
-        import ray
-
+        try:
+            import ray
+        except ImportError as e:
+            raise RuntimeError(f"--ray needs the ray extra ({e}): pip install -r requirements-ray.txt, or "
+                               f"MPR_EXTRAS=ray source scripts/venv.sh") from e
         self._ray = ray
         self._owned = not ray.is_initialized()
         if self._owned:
