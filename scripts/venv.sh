@@ -87,21 +87,19 @@ _mpr_venv_main() {
     # The extras MPR_EXTRAS names (space-separated; "ray": requirements-ray.txt), each on top of the rest and
     # with its own stamp, .venv/.mpr_ros-EXTRA.sha256. The football extra builds an engine: its own script,
     # scripts/football-install.
-    local extra extra_sum
+    local extra extra_sum extra_stamp
     for extra in ${MPR_EXTRAS:-}; do
         extra_sum="$(_mpr_sha < "$repo/requirements-$extra.txt")" || return 1
-        if [ "$(cat "$venv/.mpr_ros-$extra.sha256" 2>/dev/null)" != "$extra_sum" ]; then
-            exec {lock_fd}>"$venv/.mpr_ros.lock"
-            command -v flock >/dev/null && flock "$lock_fd"
-            echo "venv.sh: installing the $extra extra (requirements-$extra.txt) into $venv" >&2
-            if ! "$venv/bin/python" -m pip install -q -r "$repo/requirements-$extra.txt"; then
-                exec {lock_fd}>&-
-                echo "venv.sh: pip install -r requirements-$extra.txt failed" >&2
-                return 1
-            fi
-            echo "$extra_sum" > "$venv/.mpr_ros-$extra.sha256"
-            exec {lock_fd}>&-
+        extra_stamp="$venv/.mpr_ros-$extra.sha256"
+        [ "$(cat "$extra_stamp" 2>/dev/null)" = "$extra_sum" ] && continue
+        echo "venv.sh: installing the $extra extra (requirements-$extra.txt) into $venv" >&2
+        # under the bootstrap lock, released when the subshell ends
+        if ! (command -v flock >/dev/null && flock 9
+              "$venv/bin/python" -m pip install -q -r "$repo/requirements-$extra.txt") 9>"$venv/.mpr_ros.lock"; then
+            echo "venv.sh: pip install -r requirements-$extra.txt failed" >&2
+            return 1
         fi
+        echo "$extra_sum" > "$extra_stamp"
     done
     unset -f _mpr_sha _mpr_pkg_sum
 

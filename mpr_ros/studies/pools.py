@@ -101,7 +101,10 @@ class RayPool:
             if address.startswith("local:"):
                 ray.init(num_cpus=int(address.removeprefix("local:")), include_dashboard=False)
             else:
-                ray.init(address=address)
+                try:
+                    ray.init(address=address)
+                except ConnectionError as e:
+                    raise RuntimeError(f"no Ray cluster at --ray {address}: {e}") from e
         self.workers = int(ray.cluster_resources().get("CPU", 0))
         self._counter = ray.remote(num_cpus=0)(_StepCounter).remote()
         self._run = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(claimed_run)
