@@ -68,9 +68,12 @@ def _lock(path: Path, wait: bool = True):
         os.close(fd)
 
 
+STUDY_LOCK = ".study.lock"
+
+
 def study_lock(out: Path):
     """The study's lock, held while its config.json or its summary is read and written."""
-    return _lock(Path(out) / ".study.lock")
+    return _lock(Path(out) / STUDY_LOCK)
 
 
 def claim_run(out: Path, method: str, seed: int):
@@ -133,9 +136,9 @@ def read_config(out: Path) -> StudyConfig:
         raise ValueError(f"{config_file} is not a study config ({e}); refusing to write into {out}") from e
 
 
-def prepare_folder(out: Path, cfg: StudyConfig) -> StudyConfig:
+def prepare_folder(out: Path, cfg: StudyConfig) -> None:
     """Create the results folder, or check that it holds this same study (then runs resume) and add cfg's
-    methods and seeds to its config; the folder's config, as it is now."""
+    methods and seeds to its config."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with study_lock(out):
@@ -152,12 +155,11 @@ def prepare_folder(out: Path, cfg: StudyConfig) -> StudyConfig:
                                          seeds=tuple(dict.fromkeys(held.seeds + cfg.seeds)))
             if merged != held:
                 write_json(config_file, merged.to_dict())
-            return merged
-        if any(p.name != ".study.lock" for p in out.iterdir()):
+            return
+        if any(p.name != STUDY_LOCK for p in out.iterdir()):
             raise ValueError(f"results folder {out} is not empty and holds no study config.json; "
                              f"choose another --out")
         write_json(config_file, cfg.to_dict())
-        return cfg
 
 
 def log_invocation(out: Path, started: float, runs: int, workers: int) -> None:
