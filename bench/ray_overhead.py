@@ -2,7 +2,7 @@
 local Ray cluster against the local pool's with 2 workers.
 
 1. One DQN Push run (default 50,000 steps, seed 0), in this process (train_run called here) and as a Ray task
-   on a 1-CPU cluster started here (the path `study --ray` takes: pools.RayPool, the run's claim, its
+   on a 1-CPU cluster started here (the path `study --ray` takes: RayPool, the run's claim, its
    progress reports), in pairs ordered A B, B A, A B; each side warmed up first by a short run (the imports,
    the Ray worker). Figure: overhead = ray_s / local_s - 1 per pair, and its median (goal <= 0.05).
 2. The study `python -m mpr_ros.study --methods dqn --seeds 0,1,2,3 --total-steps N`, whole processes, with
@@ -31,7 +31,7 @@ from results_csv import append_rows  # bench/, this script's folder
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 from mpr_ros.studies.config import StudyConfig  # noqa: E402
-from mpr_ros.studies.pools import RayPool  # noqa: E402
+from mpr_ros.studies.run import RayPool  # noqa: E402
 from mpr_ros.studies.push import train_run  # noqa: E402
 
 

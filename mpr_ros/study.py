@@ -26,8 +26,7 @@ from mpr_ros.envs import env_names, env_spec, push
 from mpr_ros.learners.dqn import Z_INPUTS
 from mpr_ros.methods import METHODS
 from mpr_ros.studies.config import StudyConfig, preset_names
-from mpr_ros.studies.pools import parse_ray_address
-from mpr_ros.studies.run import run_study
+from mpr_ros.studies.run import parse_ray_address, run_study
 
 
 # --- command line ---------------------------------------------------------------------------

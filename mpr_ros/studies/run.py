@@ -1,5 +1,5 @@
 """One run of a study (Algorithm 1 and the paper's test protocol), the same loop for every env, and the runner
-of a study's runs.
+of a study's runs, on this machine's process pool or on a Ray cluster.
 
 One run = one method and one seed. The ego trains against opponents drawn uniformly per episode from the
 training set and is tested against the unseen test opponent(s) every ``test_every`` env steps; the learning
@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing as mp
 import time
 from abc import ABC, abstractmethod
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -33,9 +35,8 @@ from mpr_ros.envs import env_spec, spec_dict
 from mpr_ros.learners.ppo import Collection
 from mpr_ros.methods import get_method
 from mpr_ros.studies.config import StudyConfig
-from mpr_ros.studies.folders import (log_invocation, prepare_folder, read_config, run_dir, run_done, save_npz,
-                                     study_lock, write_csv, write_json, writing_run)
-from mpr_ros.studies.pools import LocalPool, RayPool
+from mpr_ros.studies.folders import (claim_run, log_invocation, prepare_folder, read_config, run_dir,
+                                     run_done, save_npz, study_lock, write_csv, write_json, writing_run)
 
 
 # --- episodes ---------------------------------------------------------------------------------------
@@ -217,13 +218,135 @@ def train_run(make: type[EnvRun], cfg: StudyConfig, method_name: str, seed: int,
     return result
 
 
+# --- where the runs go ----------------------------------------------------------------------------
+# Each run is one call of claimed_run in a worker process, on this machine's process pool or as a task on a
+# Ray cluster; it trains the run only while it holds the run's claim (mpr_ros.studies.folders), so
+# invocations sharing a results folder never train the same run. Ray is imported only when a study asks for
+# it (--ray): the local pool runs without it. On a cluster of several machines every node must see the
+# results folder at the same path (shared storage) and have this package installed: Ray ships the task, not
+# the code.
+
+RAY_RETRIES = 3
+"""How often Ray starts a run again whose worker died (killed, out of memory, its node lost)."""
+
+
+def claimed_run(train: Callable, cfg: StudyConfig, method: str, seed: int, out: Path, progress
+                ) -> dict | None:
+    """train(cfg, method, seed, out, progress)'s result, or None when another process is training the run
+    or has finished it."""
+    with claim_run(out, method, seed) as claimed:
+        if not claimed or run_done(out, method, seed):
+            return None
+        return train(cfg, method, seed, out, progress)
+
+
+class LocalPool:
+    """``workers`` processes on this machine, no more than the ``runs`` to make; spawned, not forked (a fork
+    copies this process's threads' locks, torch's among them)."""
+
+    def __init__(self, workers: int, runs: int):
+        self.workers = workers
+        ctx = mp.get_context("spawn")
+        self._manager = ctx.Manager()
+        self._queue = self._manager.Queue()
+        self._pool = ProcessPoolExecutor(max_workers=min(workers, runs), mp_context=ctx)
+
+    def submit(self, train: Callable, cfg: StudyConfig, method: str, seed: int, out: Path) -> Future:
+        return self._pool.submit(claimed_run, train, cfg, method, seed, out, self._queue)
+
+    def steps(self) -> int:
+        """Env steps reported by the runs since the last call."""
+        n = 0
+        while not self._queue.empty():
+            n += self._queue.get()
+        return n
+
+    def close(self) -> None:
+        self._pool.shutdown()
+        self._manager.shutdown()
+
+
+class _StepCounter:
+    """The Ray actor the runs report their env steps to."""
+
+    def __init__(self):
+        self._steps = 0
+
+    def add(self, n: int) -> None:
+        self._steps += n
+
+    def take(self) -> int:
+        n, self._steps = self._steps, 0
+        return n
+
+
+class _RayProgress:
+    """What a run on Ray reports its steps to (train's ``progress``): the counter actor, without waiting for
+    its answer, so reporting costs the run no round trip."""
+
+    def __init__(self, counter):
+        self._counter = counter
+
+    def put(self, n: int) -> None:
+        self._counter.add.remote(n)
+
+
+class RayPool:
+    """Ray tasks, one CPU each. ``address``: 'auto' (the cluster this machine belongs to), a cluster's
+    address ('HOST:6379', 'ray://HOST:10001'), or 'local:N' (a cluster of N CPUs on this machine, started
+    here and stopped by close). A process already connected to Ray keeps its connection."""
+
+    def __init__(self, address: str):
+        try:
+            import ray
+        except ImportError as e:
+            raise RuntimeError(f"--ray needs the ray extra ({e}): pip install -r requirements-ray.txt, or "
+                               f"MPR_EXTRAS=ray source scripts/venv.sh") from e
+        self._ray = ray
+        self._owned = not ray.is_initialized()
+        if self._owned:
+            if address.startswith("local:"):
+                ray.init(num_cpus=int(address.removeprefix("local:")), include_dashboard=False)
+            else:
+                try:
+                    ray.init(address=address)
+                except ConnectionError as e:
+                    raise RuntimeError(f"no Ray cluster at --ray {address}: {e}") from e
+        self.workers = int(ray.cluster_resources().get("CPU", 0))
+        self._counter = ray.remote(num_cpus=0)(_StepCounter).remote()
+        self._run = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(claimed_run)
+
+    def submit(self, train: Callable, cfg: StudyConfig, method: str, seed: int, out: Path) -> Future:
+        return self._run.remote(train, cfg, method, seed, Path(out).absolute(),
+                                _RayProgress(self._counter)).future()
+
+    def steps(self) -> int:
+        return self._ray.get(self._counter.take.remote())
+
+    def close(self) -> None:
+        self._ray.kill(self._counter)
+        if self._owned:
+            self._ray.shutdown()
+
+
+def parse_ray_address(text: str) -> str:
+    """--ray's value, checked: 'local:N' must name a positive number of CPUs."""
+    if text.startswith("local:"):
+        n = text.removeprefix("local:")
+        if not n.isdigit() or int(n) < 1:
+            raise ValueError(f"--ray local:N takes a positive number of CPUs, got {text!r}")
+    elif not text:
+        raise ValueError("--ray takes 'auto', a cluster address or local:N")
+    return text
+
+
 # --- the study --------------------------------------------------------------------------------------
 
 def run_study(cfg: StudyConfig, out: Path, train: Callable, workers: int = 2, quiet: bool = False,
               ray: str | None = None) -> list[dict]:
     """Run every (method, seed) of ``cfg`` not yet done in ``out`` with ``train`` (the env's one-run
     function, train(cfg, method, seed, out, progress)), ``workers`` at a time, or as tasks on the Ray
-    cluster ``ray`` (pools.RayPool's address), then write the summary and plots of every run of the
+    cluster ``ray`` (RayPool's address), then write the summary and plots of every run of the
     folder."""
     from tqdm import tqdm
 
