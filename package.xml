@@ -39,7 +39,7 @@
   <!--
     Also needed at run time, but deliberately not declared as rosdep keys: torch (exact CPU pin), gymnasium,
     pettingzoo, safetensors, mcap, zstandard and lz4 (the bag chunks' compression), for the optional
-    football extra gfootball (requirements-football.txt), and for the optional ray extra (`study --ray`)
+    football extra gfootball (requirements-football.txt), and for the optional ray extra (studies on Ray)
     ray (requirements-ray.txt). Candidate keys would be python3-torch,
     python3-pettingzoo-pip, python3-mcap-pip, but we could not verify they exist in rosdistro, and an unknown
     key makes `rosdep install` fail. This package is installed with pip from requirements.txt (see
