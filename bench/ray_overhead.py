@@ -91,6 +91,12 @@ def study_throughput(steps: int, pairs: int, tmp: Path) -> list[tuple[float, flo
     return out
 
 
+def rows(part: str, steps: int, pairs: list, figures: list, context: dict, command: str) -> list[dict]:
+    return [{"part": part, "steps": steps, "pair": i + 1, "local_s": round(a, 2), "ray_s": round(r, 2),
+             "figure": round(f, 4), **context, "command": command}
+            for i, ((a, r), f) in enumerate(zip(pairs, figures))]
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--run-steps", type=int, default=50_000, help="env steps of the one run (part 1)")
@@ -106,22 +112,20 @@ def main(argv=None) -> int:
         tmp = Path(tmp)
         print(f"1. one DQN Push run of {args.run_steps} steps, in this process and as a Ray task", flush=True)
         runs = per_run_overhead(args.run_steps, args.pairs, tmp)
+        overhead = [r / a - 1 for a, r in runs]
+        print(f"Ray's overhead per run (median of {len(runs)} pairs): {np.median(overhead):+.3f} "
+              f"(goal <= 0.05)")
+        if args.out:  # each part's rows as soon as it is done: a long bench stopped early keeps the first
+            append_rows(args.out, rows("run_overhead", args.run_steps, runs, overhead, context, command))
         print(f"2. the study --methods dqn --seeds 0,1,2,3 --total-steps {args.study_steps}: local pool "
               f"(2 workers) and Ray (local:2)", flush=True)
         studies = study_throughput(args.study_steps, args.study_pairs, tmp)
-    overhead = [r / a - 1 for a, r in runs]
     throughput = [a / r for a, r in studies]
-    print(f"Ray's overhead per run (median of {len(runs)} pairs): {np.median(overhead):+.3f} (goal <= 0.05)")
     print(f"runs per hour on Ray / the local pool (median of {len(studies)} pairs): "
           f"{np.median(throughput):.3f} (goal >= 0.95)")
     if args.out:
-        rows = [{"part": "run_overhead", "steps": args.run_steps, "pair": i + 1, "local_s": round(a, 2),
-                 "ray_s": round(r, 2), "figure": round(r / a - 1, 4), **context, "command": command}
-                for i, (a, r) in enumerate(runs)]
-        rows += [{"part": "study_runs_per_hour_ratio", "steps": args.study_steps, "pair": i + 1,
-                  "local_s": round(a, 2), "ray_s": round(r, 2), "figure": round(a / r, 4), **context,
-                  "command": command} for i, (a, r) in enumerate(studies)]
-        append_rows(args.out, rows)
+        append_rows(args.out, rows("study_runs_per_hour_ratio", args.study_steps, studies, throughput,
+                                   context, command))
     return 0
 
 
