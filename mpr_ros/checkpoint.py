@@ -6,14 +6,17 @@ string in the header, so the study, the nodes and the trainer read the same file
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
+import struct
 import tempfile
 from pathlib import Path
 
 import torch
 from safetensors import SafetensorError, safe_open
+from safetensors.torch import load as load_tensors
 from safetensors.torch import save_file
 
 FORMAT = "mpr_ros.checkpoint/1"
@@ -61,12 +64,36 @@ def load_checkpoint(path: Path) -> tuple[dict[str, torch.Tensor], dict]:
             tensors = {k: f.get_tensor(k) for k in f.keys()}
     except (SafetensorError, OSError, ValueError) as e:
         raise CheckpointError(f"checkpoint {path} is not a readable safetensors file: {e}") from e
-    if header.get("format") != FORMAT:
-        raise CheckpointError(f"checkpoint {path} has format {header.get('format')!r}, expected {FORMAT!r}")
+    return tensors, _metadata(header, path)
+
+
+def load_checkpoint_bytes(data: bytes, name: str) -> tuple[dict[str, torch.Tensor], dict]:
+    """load_checkpoint of a checkpoint file's bytes (received over DDS; ``name`` for messages): safetensors
+    only, parsed without pickle, with the same checks."""
     try:
-        return tensors, json.loads(header["metadata"])
+        (size,) = struct.unpack_from("<Q", data)
+        header = json.loads(bytes(data[8:8 + size])).get("__metadata__") or {}
+        tensors = load_tensors(bytes(data))
+    except (struct.error, json.JSONDecodeError, UnicodeDecodeError, AttributeError, SafetensorError,
+            ValueError) as e:
+        raise CheckpointError(f"checkpoint {name} ({len(data)} bytes) is not a readable safetensors file: "
+                              f"{e}") from e
+    return tensors, _metadata(header, name)
+
+
+def _metadata(header: dict, name) -> dict:
+    if header.get("format") != FORMAT:
+        raise CheckpointError(f"checkpoint {name} has format {header.get('format')!r}, expected {FORMAT!r}")
+    try:
+        return json.loads(header["metadata"])
     except (KeyError, json.JSONDecodeError) as e:
-        raise CheckpointError(f"checkpoint {path} has no readable metadata: {e}") from e
+        raise CheckpointError(f"checkpoint {name} has no readable metadata: {e}") from e
+
+
+def file_sha256(path: Path) -> str:
+    """The SHA-256 hex digest of a file's bytes (what a checkpoint announcement carries)."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def versioned_path(output: Path, n: int) -> Path:

@@ -464,8 +464,8 @@ def nearest_labels(result: FitResult, episodes: Sequence[Episode]) -> list[str]:
 # --- the checkpoint -------------------------------------------------------------------------
 
 def checkpoint_contents(result: FitResult, env: str | None = None, obs_labels: Sequence[str] | None = None,
-                        seed: int | None = None, representation_only: bool = False
-                        ) -> tuple[dict[str, torch.Tensor], dict]:
+                        seed: int | None = None, representation_only: bool = False,
+                        sources: Sequence[str] | None = None) -> tuple[dict[str, torch.Tensor], dict]:
     """(tensors, metadata) of the checkpoint for a fit: the study's keys and the new phi.*, with the starting
     checkpoint's learner. An LSTM phi (DQN) keeps the start's q.*; a GRU phi (PPO) keeps its policy.*,
     value.* and log_std, its other metadata keys (Football's pool) and the Keep study checkpoint's
@@ -476,7 +476,8 @@ def checkpoint_contents(result: FitResult, env: str | None = None, obs_labels: S
     ``representation_only: true`` in the metadata: phi, references, d2, labels and spec, which encoder_node
     loads and agent_node refuses.
 
-    env, obs_labels and seed default to the starting checkpoint's (required when there is none).
+    env, obs_labels and seed default to the starting checkpoint's (required when there is none). ``sources``:
+    the robots (bridges) whose episodes were fitted, listed as ``sources`` (a fleet's trainer says them).
     """
     meta0 = result.start_metadata
     env = env if env is not None else meta0.get("env")
@@ -493,7 +494,8 @@ def checkpoint_contents(result: FitResult, env: str | None = None, obs_labels: S
         config = dict(meta0.get("ppo", {})) or PPOConfig(phi=dataclasses.replace(
             PPOConfig().phi, hidden_size=result.phi.gru.hidden_size,
             embedding_dim=result.phi.embedding_dim)).to_dict()
-        carried = {k: v for k, v in meta0.items() if k not in ("fit", "spec", "representation_only")}
+        carried = {k: v for k, v in meta0.items()
+                   if k not in ("fit", "spec", "representation_only", "sources")}
         actions = {"action_labels": list(meta0.get("action_labels", spec.action_labels)),
                    "action_bound": meta0.get("action_bound", spec.action_bound)}
         tensors = {k: v for k, v in result.start_tensors.items() if not k.startswith("phi.")}
@@ -523,14 +525,16 @@ def checkpoint_contents(result: FitResult, env: str | None = None, obs_labels: S
     }
     if representation_only:
         metadata["representation_only"] = True
+    if sources is not None:
+        metadata["sources"] = list(sources)
     return tensors, metadata
 
 
 def write_checkpoint(path: Path | str, result: FitResult, env: str | None = None,
                      obs_labels: Sequence[str] | None = None, seed: int | None = None,
-                     representation_only: bool = False) -> Path:
+                     representation_only: bool = False, sources: Sequence[str] | None = None) -> Path:
     """Write the fit's checkpoint atomically (checkpoint.save_checkpoint); returns the absolute path."""
-    tensors, metadata = checkpoint_contents(result, env, obs_labels, seed, representation_only)
+    tensors, metadata = checkpoint_contents(result, env, obs_labels, seed, representation_only, sources)
     path = Path(path).absolute()
     save_checkpoint(path, tensors, metadata)
     return path

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mpr_ros.checkpoint import CheckpointError, load_checkpoint
+from mpr_ros.checkpoint import CheckpointError, load_checkpoint, load_checkpoint_bytes
 from mpr_ros.encoder import Phi, PhiGRU, make_stepper
 from mpr_ros.envs import SpecError, checkpoint_spec, describe_spec, env_names, spec_dict, spec_identity
 from mpr_ros.fit import phi_from_checkpoint
@@ -33,12 +33,17 @@ def learner_metadata(spec) -> tuple[str, ...]:
     return (spec.learner,) + (() if spec.discrete else ("action_bound",))
 
 
-def load_learner(path: str | Path, env: str = "push") -> tuple[DQN | PPO, dict]:
+def _read(path: str | Path, data: bytes | None) -> tuple[dict, dict]:
+    return load_checkpoint(Path(path)) if data is None else load_checkpoint_bytes(data, str(path))
+
+
+def load_learner(path: str | Path, env: str = "push", data: bytes | None = None) -> tuple[DQN | PPO, dict]:
     """(DQN (Push) or PPO (Keep, Football) with the checkpoint's weights, its metadata). CheckpointError for
     a damaged file, a representation-only checkpoint (no policy), a checkpoint of another env or with other
     observation or action labels, an oracle method's (its policy needs what the graph does not know), or
-    weights that do not fit the method's networks."""
-    tensors, metadata = load_checkpoint(Path(path))
+    weights that do not fit the method's networks. ``data``: the file's bytes (received, not on this disk),
+    read in place of the file at ``path``, which then only names it."""
+    tensors, metadata = _read(path, data)
     if metadata.get("representation_only"):
         raise CheckpointError(f"checkpoint {path}: {REPRESENTATION_ONLY}")
     spec = env_spec(env)
@@ -98,15 +103,15 @@ def load_learner(path: str | Path, env: str = "push") -> tuple[DQN | PPO, dict]:
     return learner, metadata
 
 
-def load_encoder(path: str | Path, env: str | None = None, novelty_threshold: float | None = None
-                 ) -> tuple["EpisodeEncoder", dict]:
+def load_encoder(path: str | Path, env: str | None = None, novelty_threshold: float | None = None,
+                 data: bytes | None = None) -> tuple["EpisodeEncoder", dict]:
     """(an EpisodeEncoder of the checkpoint's phi, the checkpoint's spec dict) from the checkpoint alone: no
     env code, any spec, a full or a representation-only checkpoint. The spec is the checkpoint's ``spec``
     (or, for a checkpoint written before specs travelled, its registered env's). ``env``, when given, must
     be the spec's name and, when registered, have its identity. CheckpointError naming what is wrong (a
     damaged file, a malformed spec, another env, observation labels other than the spec's, no phi, no or
-    misshapen references)."""
-    tensors, metadata = load_checkpoint(Path(path))
+    misshapen references). ``data``: the file's bytes, as for load_learner."""
+    tensors, metadata = _read(path, data)
     try:
         spec = checkpoint_spec(metadata, f"checkpoint {path}")
     except SpecError as e:

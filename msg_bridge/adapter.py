@@ -785,8 +785,10 @@ class Sampler:
     HISTORY = 64
     """Messages kept per input, to take at each tick the latest one stamped at or before it."""
 
-    def __init__(self, config: AdapterConfig, first_episode: int = 0):
+    def __init__(self, config: AdapterConfig, first_episode: int = 0, source: str = ""):
         self.config = config
+        self.source = source
+        """What the episode events name as their source (contract.episode_event)."""
         self.period = config.period_ns
         self.stale_ns = STALE_PERIODS * self.period
         self.history: dict[str, deque] = {t: deque(maxlen=self.HISTORY) for t in config.inputs}
@@ -927,7 +929,7 @@ class Sampler:
         src = self.config.episodes
         out.append(Output("episode", tau, contract.episode_event(
             contract.EPISODE_END, ep.id, ep.label, self.config.env, src.episode_length, ret=ep.ret,
-            steps=max(steps, 0), status=status)))
+            steps=max(steps, 0), status=status, source=self.source)))
         self.counters[f"episodes_{status}"] += 1
 
     def _drop(self, out: list[Output], tau: int, reason: str, text: str) -> None:
@@ -989,7 +991,7 @@ class Sampler:
             self.next_episode += 1
             out.append(Output("episode", tau, contract.episode_event(
                 contract.EPISODE_START, ep.id, ep.label, self.config.env,
-                self.config.episodes.episode_length)))
+                self.config.episodes.episode_length, source=self.source)))
             self.counters["episodes_started"] += 1
         out.append(Output("observation", tau, contract.pack_step(ep.id, t, self._obs_labels, obs)))
         if t >= 1:
@@ -1008,11 +1010,11 @@ class Sampler:
 # --- offline --------------------------------------------------------------------------------------
 
 def sample_messages(config: AdapterConfig, messages: Iterable[tuple[int, str, Any]],
-                    first_episode: int = 0) -> tuple[list[Output], Counter]:
+                    first_episode: int = 0, source: str = "") -> tuple[list[Output], Counter]:
     """The Outputs of (stamp ns, topic, message) triples, sampled as the live node samples them: in stamp
     order (stable), the clock advanced to each stamp, and one period past the last one. A message is an rclpy
-    message, or the CDR bytes of a sampled topic's message."""
-    sampler = Sampler(config, first_episode)
+    message, or the CDR bytes of a sampled topic's message. ``source``: what the episode events name."""
+    sampler = Sampler(config, first_episode, source)
     out: list[Output] = []
     last = None
     for stamp, topic, msg in sorted(messages, key=lambda m: m[0]):
@@ -1055,8 +1057,8 @@ def convert_bag(config: AdapterConfig, in_bag, out_bag, namespace: str = "/mpr")
             except Exception as e:  # rclpy raises a bare RuntimeError on bad CDR
                 raise BagError(f"{reader.path}: a message on {m.topic} (log_time {m.log_time}) does not "
                                f"deserialize as {m.type}: {e}") from None
-    outputs, counters = sample_messages(config, messages())
     ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    outputs, counters = sample_messages(config, messages(), source=ns or "/")
     drops: Counter = Counter()
     with BagWriter(out_bag) as writer:
         channels = {}

@@ -9,7 +9,16 @@ whose label is ``"episode,step,<label_0>,...,<label_{n-1}>"`` and whose size and
 float64 holds integer ids exactly up to 2**53.
 
 Events (episode_start/episode_end, nearest_opponent) are ``diagnostic_msgs/DiagnosticStatus`` with
-KeyValue values; floats are written with ``repr`` so they parse back bit for bit.
+KeyValue values; floats are written with ``repr`` so they parse back bit for bit. An episode event names its
+``source``, the bridge that publishes it (its namespace unless told otherwise): a fleet's bridges number
+their episodes alike, and (source, episode) tells them apart. Events recorded before the value existed parse
+with source "" (a reader takes the namespace they came on).
+
+A new checkpoint is announced on ``checkpoint`` (std_msgs/String) as JSON ``{"path", "sha256"}`` and its bytes
+are published on ``checkpoint_data`` (std_msgs/UInt8MultiArray, one layout dimension labelled with the
+SHA-256 hex digest), both latched: a node on the trainer's disk loads the path, a robot elsewhere the bytes,
+and either only when the SHA-256 is the announced one. A bare absolute path (what a user publishes by hand)
+is an announcement without a hash.
 
 The env's spec (``env_spec``, latched) is a ``std_msgs/String`` holding one JSON object: the fields of
 ``mpr_ros.envs.spec_dict`` (version, name, labels, action spaces, episode length, learner, opponents). Here it
@@ -20,6 +29,7 @@ from __future__ import annotations
 
 import array
 import functools
+import hashlib
 import json
 import math
 import struct
@@ -28,7 +38,7 @@ from typing import Sequence
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout, String
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout, String, UInt8MultiArray
 
 from msg_bridge.errors import ContractError
 
@@ -44,6 +54,7 @@ TOPIC_TYPES = {
     "action": "std_msgs/msg/Float64MultiArray", "joint_action": "std_msgs/msg/Float64MultiArray",
     "reward": "std_msgs/msg/Float64MultiArray", "episode": "diagnostic_msgs/msg/DiagnosticStatus",
     "nearest_opponent": "diagnostic_msgs/msg/DiagnosticStatus", "checkpoint": "std_msgs/msg/String",
+    "checkpoint_data": "std_msgs/msg/UInt8MultiArray",
     "diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/clock": "rosgraph_msgs/msg/Clock",
     "env_spec": "std_msgs/msg/String",
 }
@@ -258,16 +269,19 @@ def _float(values: dict, key: str, where: str) -> float:
 
 def episode_event(kind: str, episode: int, opponent: str, env: str, episode_length: int,
                   ret: float | None = None, steps: int | None = None,
-                  status: str | None = None) -> DiagnosticStatus:
+                  status: str | None = None, source: str = "") -> DiagnosticStatus:
     """episode_start or episode_end as a DiagnosticStatus; the end carries return and steps.
 
     ``status`` (end only) is ``"complete"`` or ``"aborted"`` (the bridge gave up waiting for actions).
+    ``source``: the publishing bridge ("" writes no source value, as events did before it existed).
     """
     if kind not in EVENT_KINDS:
         raise ContractError("bad_event", f"kind must be one of {EVENT_KINDS}, got {kind!r}")
     episode, episode_length = _check_id("episode", episode), _check_id("episode_length", episode_length)
     values = {"episode": str(episode), "opponent": str(opponent), "env": str(env),
               "episode_length": str(episode_length)}
+    if source:
+        values["source"] = str(source)
     level = DiagnosticStatus.OK
     if kind == EPISODE_END:
         if ret is None or steps is None or not math.isfinite(ret):
@@ -285,7 +299,8 @@ def episode_event(kind: str, episode: int, opponent: str, env: str, episode_leng
 
 
 def parse_episode_event(msg: DiagnosticStatus) -> dict:
-    """{kind, episode, opponent, env, episode_length[, return, steps, status]} from an episode event."""
+    """{kind, episode, opponent, env, episode_length, source[, return, steps, status]} from an episode event;
+    source "" for an event without one."""
     if msg.name not in EVENT_KINDS:
         raise ContractError("bad_event", f"episode event name must be one of {EVENT_KINDS}, got {msg.name!r}")
     values = _values(msg)
@@ -296,6 +311,7 @@ def parse_episode_event(msg: DiagnosticStatus) -> dict:
         if key not in values:
             raise ContractError("bad_event", f"{where}: missing value {key!r}")
         out[key] = values[key]
+    out["source"] = values.get("source", "")
     if msg.name == EPISODE_END:
         out["return"] = _float(values, "return", where)
         out["steps"] = _int(values, "steps", where)
@@ -351,17 +367,65 @@ def parse_nearest_opponent(msg: DiagnosticStatus) -> NearestOpponent:
 
 # --- checkpoint announcements and diagnostics -------------------------------------------------
 
-def checkpoint_announcement(path: str) -> String:
+@dataclass(frozen=True)
+class CheckpointAnnouncement:
+    path: str
+    """Absolute path on the trainer's disk."""
+    sha256: str | None
+    """Hex digest of the file's bytes; None for a bare-path announcement."""
+
+
+def _check_sha256(digest: object) -> str:
+    if not isinstance(digest, str) or len(digest) != 64 or set(digest) - set("0123456789abcdef"):
+        raise ContractError("bad_event", f"a checkpoint's sha256 must be 64 lowercase hex digits, got "
+                                         f"{digest!r}")
+    return digest
+
+
+def checkpoint_announcement(path: str, sha256: str) -> String:
     if not isinstance(path, str) or not path.startswith("/"):
         raise ContractError("bad_event", f"checkpoint announcement must be an absolute path, got {path!r}")
-    return String(data=path)
+    return String(data=json.dumps({"path": path, "sha256": _check_sha256(sha256)}, sort_keys=True))
 
 
-def parse_checkpoint_announcement(msg: String) -> str:
-    path = msg.data
-    if not path.startswith("/"):
+def parse_checkpoint_announcement(msg: String) -> CheckpointAnnouncement:
+    text = msg.data
+    if text.startswith("/"):
+        return CheckpointAnnouncement(text, None)
+    try:
+        fields = json.loads(text)
+        path, digest = fields["path"], fields["sha256"]
+    except (json.JSONDecodeError, TypeError, KeyError):
+        raise ContractError("bad_event", f"checkpoint announcement must be an absolute path or JSON "
+                                         f"{{\"path\", \"sha256\"}}, got {text[:80]!r}") from None
+    if not isinstance(path, str) or not path.startswith("/"):
         raise ContractError("bad_event", f"checkpoint announcement must be an absolute path, got {path!r}")
-    return path
+    return CheckpointAnnouncement(path, _check_sha256(digest))
+
+
+def checkpoint_data(data: bytes) -> tuple[UInt8MultiArray, str]:
+    """(the checkpoint_data message of a checkpoint file's bytes, their SHA-256 hex digest)."""
+    digest = hashlib.sha256(data).hexdigest()
+    msg = UInt8MultiArray()
+    msg.layout = MultiArrayLayout(dim=[MultiArrayDimension(label=digest, size=len(data), stride=len(data))],
+                                  data_offset=0)
+    msg.data = array.array("B", data)
+    return msg, digest
+
+
+def parse_checkpoint_data(msg: UInt8MultiArray) -> tuple[bytes, str]:
+    """(the bytes, their SHA-256 hex digest); ContractError('bad_hash') when the digest is not the one the
+    message's layout states (bytes damaged or forged in transit)."""
+    dims = msg.layout.dim
+    if len(dims) != 1:
+        raise ContractError("bad_layout", f"checkpoint_data: expected one layout dimension, got {len(dims)}")
+    stated = _check_sha256(dims[0].label)
+    data = bytes(msg.data)
+    digest = hashlib.sha256(data).hexdigest()
+    if digest != stated or dims[0].size != len(data):
+        raise ContractError("bad_hash", f"checkpoint_data: {len(data)} bytes of sha256 {digest}, the message "
+                                        f"states {dims[0].size} bytes of sha256 {stated}")
+    return data, digest
 
 
 def env_spec_message(spec: dict) -> String:

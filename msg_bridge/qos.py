@@ -14,7 +14,7 @@ EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=R
 
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-"""Latest value wins and late joiners get it: checkpoint announcements, the env's spec."""
+"""Latest value wins and late joiners get it: checkpoint announcements and bytes, the env's spec."""
 
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE,
@@ -28,7 +28,7 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Re
 TOPIC_QOS = {
     "observation": STEP_QOS, "representation": STEP_QOS, "joint_action": STEP_QOS, "reward": STEP_QOS,
     "nearest_opponent": STEP_QOS, "action": EVENT_QOS, "episode": EVENT_QOS,
-    "checkpoint": LATCHED_QOS, "env_spec": LATCHED_QOS, "diagnostics": DIAGNOSTICS_QOS, "/clock": CLOCK_QOS,
+    "checkpoint": LATCHED_QOS, "checkpoint_data": LATCHED_QOS, "env_spec": LATCHED_QOS, "diagnostics": DIAGNOSTICS_QOS, "/clock": CLOCK_QOS,
 }
 """Topic name (relative, as nodes create them) -> profile."""
 

@@ -17,10 +17,10 @@ def records(episode, label="d=0.3"):
     return out
 
 
-def feed(assembler, recs):
+def feed(assembler, recs, source=""):
     for kind, episode, *rest in recs:
         {"start": assembler.start, "obs": assembler.observation, "joint": assembler.joint_action,
-         "end": assembler.end}[kind](episode, *rest)
+         "end": assembler.end}[kind](episode, *rest, source=source)
     return assembler.take()
 
 
@@ -61,7 +61,7 @@ def test_aborted_overflowing_and_repeated_records_are_counted_and_dropped():
     assert a.observation(0, 2, np.zeros(2)) is not None
     # three episodes waiting for records: the oldest goes when the third arrives
     feed(a, records(1)[:2] + records(2)[:2] + records(3)[:2])
-    assert 1 not in a.pending and set(a.pending) == {2, 3}
+    assert ("", 1) not in a.pending and set(a.pending) == {("", 2), ("", 3)}
     assert a.joint_action(1, 0, 0, 0) is not None
     # duplicates and steps beyond the episode
     assert a.observation(2, 0, np.zeros(2)) is not None
@@ -72,3 +72,36 @@ def test_aborted_overflowing_and_repeated_records_are_counted_and_dropped():
     assert a.counters["rejected_duplicate_step"] == 1
     assert a.counters["rejected_bad_step"] == 1 and a.counters["rejected_wrong_length"] == 1
     assert not a.take()
+
+
+def test_two_sources_with_the_same_episode_ids_interleaved_make_two_complete_episodes_each():
+    """A fleet: two bridges number their episodes alike; (source, episode) keeps them apart."""
+    a = EpisodeAssembler(2)
+    streams = {src: [r for e in (0, 1) for r in records(e, label)]
+               for src, label in (("/robot1", "d=0.1"), ("/robot2", "d=1"))}
+    # alternate record by record, the second source's values shifted so that a mix-up would show
+    done = []
+    for i in range(max(map(len, streams.values()))):
+        for src, recs in streams.items():
+            if i < len(recs):
+                kind, episode, *rest = recs[i]
+                if kind == "obs" and src == "/robot2":
+                    rest = [rest[0], rest[1] + 1000]
+                done += feed(a, [(kind, episode, *rest)], source=src)
+    assert sorted((e.source, e.episode_id, e.label) for e in done) == [
+        ("/robot1", 0, "d=0.1"), ("/robot1", 1, "d=0.1"), ("/robot2", 0, "d=1"), ("/robot2", 1, "d=1")]
+    for e in done:
+        shift = 1000 if e.source == "/robot2" else 0
+        np.testing.assert_array_equal(e.obs[:, 0], 10 * e.episode_id + np.arange(T + 1) + shift)
+        np.testing.assert_array_equal(e.actions, [0, 1, 2])
+    assert a.counters["episodes_complete"] == 4 and "rejected" not in a.counters and not a.pending
+
+
+def test_each_source_keeps_its_own_window_of_pending_episodes():
+    a = EpisodeAssembler(2, max_pending=2)
+    for src in ("/robot1", "/robot2"):
+        feed(a, records(0)[:2] + records(1)[:2], source=src)
+    assert len(a.pending) == 4 and not a.counters["episodes_incomplete"]
+    feed(a, records(2)[:2], source="/robot1")  # the third of /robot1 pushes out /robot1's oldest only
+    assert ("/robot1", 0) not in a.pending and ("/robot2", 0) in a.pending
+    assert a.counters["episodes_incomplete"] == 1

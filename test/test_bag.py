@@ -211,7 +211,7 @@ def test_foreign_bag_written_by_rosbags_trains_our_trainer(tmp_path, episodes):
             writer.write(conns[topic], 10 ** 9 + 1000 * i, TYPESTORE.serialize_cdr(theirs, type_name))
     found = load_episodes([bag], env="push", obs_labels=EGO_OBS_LABELS)
     assert not found.failures
-    assert found.bags[0].namespace == "/robot1/mpr"
+    assert found.bags[0].namespaces == ("/robot1/mpr",)
     got = found.episodes
     assert [(e.episode_id, e.label) for e in got] == [(ep[0], ep[1]) for ep in episodes]
     for e, ep in zip(got, episodes):

@@ -6,8 +6,9 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout, String
 
-from msg_bridge import (BridgeError, ContractError, checkpoint_announcement, counters_status, episode_event,
-                        nearest_opponent_status, pack_step, parse_checkpoint_announcement, parse_counters,
+from msg_bridge import (BridgeError, CheckpointAnnouncement, ContractError, checkpoint_announcement,
+                        checkpoint_data, counters_status, episode_event, nearest_opponent_status, pack_step,
+                        parse_checkpoint_announcement, parse_checkpoint_data, parse_counters,
                         parse_episode_event, parse_nearest_opponent, unpack_step, unpack_step_cdr)
 from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, TOPIC_QOS
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
@@ -141,13 +142,25 @@ def test_episode_events_round_trip():
     start = episode_event("episode_start", 4, "d=0.5", "push", 25)
     assert start.name == "episode_start"
     assert parse_episode_event(start) == {"kind": "episode_start", "episode": 4, "opponent": "d=0.5",
-                                          "env": "push", "episode_length": 25}
+                                          "env": "push", "episode_length": 25, "source": ""}
     ret = -7.123456789012345
     end = episode_event("episode_end", 4, "d=0.5", "push", 25, ret=ret, steps=25)
     parsed = parse_episode_event(end)
     assert parsed["return"] == ret and parsed["steps"] == 25 and parsed["status"] == "complete"
     aborted = episode_event("episode_end", 5, "d=0.5", "push", 25, ret=1.0, steps=3, status="aborted")
     assert parse_episode_event(aborted)["status"] == "aborted" and aborted.level == DiagnosticStatus.WARN
+
+
+def test_episode_events_name_their_source_and_events_without_one_still_parse():
+    for kind, extra in (("episode_start", {}), ("episode_end", dict(ret=1.5, steps=25))):
+        msg = episode_event(kind, 4, "d=0.5", "push", 25, source="/robot2", **extra)
+        assert {kv.key: kv.value for kv in msg.values}["source"] == "/robot2"
+        assert parse_episode_event(msg)["source"] == "/robot2"
+        # what a bridge from before the source value wrote: the same values less source
+        old = DiagnosticStatus(name=kind, values=[kv for kv in msg.values if kv.key != "source"])
+        assert parse_episode_event(old)["source"] == ""
+        assert {k: v for k, v in parse_episode_event(old).items() if k != "source"} == \
+            {k: v for k, v in parse_episode_event(msg).items() if k != "source"}
 
 
 @pytest.mark.parametrize("msg", [
@@ -183,14 +196,37 @@ def test_nearest_opponent_round_trip():
 
 def test_checkpoint_and_counters():
     path = "/tmp/a.safetensors"
-    assert parse_checkpoint_announcement(checkpoint_announcement(path)) == path
+    digest = "ab" * 32
+    assert parse_checkpoint_announcement(checkpoint_announcement(path, digest)) == \
+        CheckpointAnnouncement(path, digest)
+    # a bare path, as published by hand: an announcement without a hash
+    assert parse_checkpoint_announcement(String(data=path)) == CheckpointAnnouncement(path, None)
     with pytest.raises(ContractError):
-        checkpoint_announcement("relative.safetensors")
+        checkpoint_announcement("relative.safetensors", digest)
     with pytest.raises(ContractError):
-        parse_checkpoint_announcement(String(data=""))
+        checkpoint_announcement(path, "not-a-digest")
+    for bad in ("", "relative.safetensors", '{"path": "relative", "sha256": "' + digest + '"}',
+                '{"path": "/a", "sha256": "AB"}', '{"path": "/a"}'):
+        with pytest.raises(ContractError):
+            parse_checkpoint_announcement(String(data=bad))
     status = counters_status("/mpr/encoder_node", {"rejected": 2, "rejected_nan": 2},
                              extra={"checkpoint": "/x"})
     assert parse_counters(status) == {"rejected": 2, "rejected_nan": 2, "checkpoint": "/x"}
+
+
+def test_checkpoint_data_carries_bytes_and_their_hash_and_refuses_altered_bytes():
+    import hashlib
+    data = bytes(range(256)) * 10
+    msg, digest = checkpoint_data(data)
+    assert digest == hashlib.sha256(data).hexdigest()
+    # through the wire format, as a robot receives it
+    received = deserialize_message(serialize_message(msg), type(msg))
+    assert parse_checkpoint_data(received) == (data, digest)
+    forged, _ = checkpoint_data(data[:-1] + b"\x00")
+    forged.layout.dim[0].label = digest  # altered bytes under the original's hash
+    with pytest.raises(ContractError) as err:
+        parse_checkpoint_data(forged)
+    assert err.value.reason == "bad_hash"
 
 
 def test_qos_profiles():
@@ -198,3 +234,4 @@ def test_qos_profiles():
     assert EVENT_QOS.depth == 100 and EVENT_QOS.reliability == ReliabilityPolicy.RELIABLE
     assert LATCHED_QOS.depth == 1 and LATCHED_QOS.durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert TOPIC_QOS["checkpoint"] is LATCHED_QOS and TOPIC_QOS["observation"] is STEP_QOS
+    assert TOPIC_QOS["checkpoint_data"] is LATCHED_QOS

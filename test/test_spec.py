@@ -217,7 +217,7 @@ def test_the_env_spec_message_round_trips_and_bad_text_is_refused():
 
 def test_old_bags_and_the_shipped_checkpoint_still_resolve_through_the_registry():
     found = read_spec(REPO / "bags" / "push_sampling")
-    assert found.spec is None and found.env == "push" and found.namespace == "/mpr"
+    assert found.spec is None and found.env == "push" and found.namespaces == ("/mpr",)
     groups, failures = bag_specs([REPO / "bags"])
     assert not failures and len(groups) == 1 and len(groups[0].bags) == 2
     assert spec_identity(groups[0].spec) == spec_identity(spec_dict(env_spec("push")))

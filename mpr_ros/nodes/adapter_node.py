@@ -63,6 +63,8 @@ class AdapterNode(CountedNode):
         super().__init__(NODE_NAME)
         path = declare(self, "config", "", "The adapter's YAML config (docs/adapter.md).")
         first = declare(self, "first_episode", 0, "Id of the first episode published.")
+        source = declare(self, "source", "", "The name the episode events carry as their source (as "
+                                             "simulator_bridge's); empty = the node's namespace.")
         best_effort = declare(self, "best_effort", False,
                               "Subscribe to the typed topics best-effort (matches best-effort and reliable "
                               "publishers; may lose messages) instead of reliable.")
@@ -77,7 +79,7 @@ class AdapterNode(CountedNode):
         if mismatch:
             self.get_logger().error(f"cannot start: {mismatch[0]}")
             raise StartupError(mismatch[0])
-        self.sampler = Sampler(self.config, first)
+        self.sampler = Sampler(self.config, first, source or self.get_namespace())
         self.pubs = {
             "observation": self.create_publisher(Float64MultiArray, "observation", qos.STEP_QOS),
             "joint_action": self.create_publisher(Float64MultiArray, "joint_action", qos.STEP_QOS),

@@ -9,19 +9,20 @@ Acts greedily by default (``epsilon``), with the DQN of the checkpoint (Push), o
 observation of an episode (t = episode_length, known from episode_start). A repeated observation (e, t) (the
 bridge re-publishes after an action timeout) gets the same action again, from the cache. Observations and
 representations wait (keyed by (e, t)) until their partner and their episode_start are in; anything older
-than the current episode is dropped and counted. A checkpoint announcement is loaded at once (a damaged file
-or one for another env is rejected and the old one stays) and switched in at the next episode start.
+than the current episode is dropped and counted. A checkpoint announcement is loaded at once, from the file or
+its bytes as encoder_node does (a damaged file, one for another env or of another SHA-256 is rejected and the
+old one stays), and switched in at the next episode start.
 """
 from __future__ import annotations
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray
 
 from msg_bridge.contract import EPISODE_START, pack_step, unpack_step
 from msg_bridge.errors import ContractError
-from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
-from mpr_ros.checkpoint import CheckpointError
+from msg_bridge.qos import EVENT_QOS, STEP_QOS, describe
+from mpr_ros.checkpoint import CheckpointError, file_sha256
 from mpr_ros.envs.parallel import make_policy, register_parallel, resolve
 from mpr_ros.nodes.common import EpisodeNode, StartupError, declare, declare_parallel_setup, run
 from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
@@ -69,6 +70,7 @@ class AgentNode(EpisodeNode):
             self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
             try:
                 self.learner, _ = load_learner(self.checkpoint_path, self.env)
+                self.checkpoint_sha256 = file_sha256(self.checkpoint_path)
             except CheckpointError as err:
                 self.get_logger().error(f"cannot start with env {self.env}: {err}")
                 raise StartupError(str(err)) from None
@@ -80,7 +82,7 @@ class AgentNode(EpisodeNode):
         self.create_subscription(Float64MultiArray, "observation", self.on_observation, STEP_QOS)
         self.create_subscription(Float64MultiArray, "representation", self.on_representation, STEP_QOS)
         self.create_subscription(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
-        self.create_subscription(String, "checkpoint", self.on_checkpoint, LATCHED_QOS)
+        self.subscribe_checkpoints()
 
         self.lengths: dict[int, int] = {}
         self.obs: dict[tuple[int, int], np.ndarray] = {}
@@ -95,10 +97,10 @@ class AgentNode(EpisodeNode):
         return self.learner is not None and self.learner.phi is not None
 
     # --- checkpoints (EpisodeNode switches them at episode boundaries) ------------------------
-    def load_checkpoint(self, path: str):
+    def load_checkpoint(self, path: str, data: bytes | None = None):
         if self.policy is not None:
             raise ValueError(f"agent_node plays the policy {self.policy_path}, not a checkpoint")
-        learner, _ = load_learner(path, self.env)
+        learner, _ = load_learner(path, self.env, data)
         got, expected = learner.config.phi.embedding_dim, self.learner.config.phi.embedding_dim
         if got != expected:
             raise CheckpointError(f"checkpoint {path} has {got}-d representations, expected {expected}")
@@ -202,7 +204,7 @@ class AgentNode(EpisodeNode):
         self.counters["actions_published"] += 1
 
     def diagnostics_extra(self) -> dict:
-        return {"checkpoint": self.checkpoint_path, "episode": -1 if self.episode is None else self.episode}
+        return self.checkpoint_extra()
 
 
 def main(args=None) -> int:

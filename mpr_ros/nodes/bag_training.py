@@ -77,7 +77,8 @@ def fit_from_bags(paths: Sequence, output: Path, config: FitConfig, start=None, 
         log(f"skipped bag {path}: {problem}")
     skipped = unreadable + found.failures + [(p, f"of env spec {describe_spec(g.spec)}") for g in others
                                              for p in g.bags]
-    sources = [{"path": str(b.path), "episodes": len(b.episodes), "namespace": b.namespace,
+    sources = [{"path": str(b.path), "episodes": len(b.episodes), "namespaces": list(b.namespaces),
+                "sources": b.sources,
                 "labels": dict(Counter(e.label for e in b.episodes)), "counters": b.counters,
                 "warnings": b.warnings} for b in found.bags]
     return fit_and_write(found.episodes, spec, output, report_path, config, start, opponents, sources,

@@ -5,22 +5,26 @@ from __future__ import annotations
 import collections
 import faulthandler
 import signal
+import time
+from pathlib import Path
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from std_msgs.msg import String, UInt8MultiArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from msg_bridge.contract import (EPISODE_END, EPISODE_START, counters_status, diagnostics_array,
-                                 parse_checkpoint_announcement, parse_episode_event)
+from msg_bridge.contract import (EPISODE_END, EPISODE_START, CheckpointAnnouncement, counters_status,
+                                 diagnostics_array, parse_checkpoint_announcement, parse_checkpoint_data,
+                                 parse_episode_event)
 from msg_bridge.errors import ContractError
-from mpr_ros.checkpoint import CheckpointError
+from mpr_ros.checkpoint import CheckpointError, file_sha256
 from mpr_ros.envs.parallel import ParallelSetup
 from mpr_ros.nodes.graph import PETTINGZOO
-from msg_bridge.qos import DIAGNOSTICS_QOS
+from msg_bridge.qos import DIAGNOSTICS_QOS, LATCHED_QOS
 
 EXECUTORS = {"events": EventsExecutor, "single": SingleThreadedExecutor}
 
@@ -62,6 +66,31 @@ def declare_parallel_setup(node: Node, env: str) -> ParallelSetup | None:
                          episode_length=length)
 
 
+def declare_namespaces(node: Node, what: str) -> list[str]:
+    """The ``namespaces`` parameter: a string array (``namespaces:=[/robot1,/robot2]``) or a comma list, as
+    absolute namespaces; [] (the default) for the node's own namespace, with relative topic names as
+    before, so remapping still applies."""
+    value = declare(node, "namespaces", "", f"Namespaces whose contract topics {what}, as a string array "
+                                            f"or a comma list (/robot1,/robot2); empty = the node's own.",
+                    dynamic_typing=True)
+    items = value.split(",") if isinstance(value, str) else list(value)
+    out = []
+    for item in (str(x).strip() for x in items):
+        if not item:
+            continue
+        if not item.startswith("/"):
+            raise ValueError(f"namespaces must be absolute (/robot1), got {item!r}")
+        ns = "/" + item.strip("/")
+        if ns not in out:
+            out.append(ns)
+    return out
+
+
+def topic_in(namespace: str, name: str) -> str:
+    """The absolute name of topic ``name`` in ``namespace`` ('/robot1', 'observation' -> '/robot1/observation')."""
+    return "/" + "/".join(p for p in (namespace.strip("/"), name.strip("/")) if p)
+
+
 class CountedNode(Node):
     """A Node with named counters, published on ``diagnostics`` once per second.
 
@@ -100,13 +129,24 @@ class CountedNode(Node):
         self._diag_pub.publish(diagnostics_array([status], self.get_clock().now().to_msg()))
 
 
+BYTES_WAIT_S = 5.0
+"""Seconds an announcement that matches no local file waits for its bytes on checkpoint_data before it is
+refused (the two latched topics arrive in either order)."""
+
+
 class EpisodeNode(CountedNode):
     """A CountedNode that follows the bridge's episodes and reloads its checkpoint (encoder_node, agent_node).
 
     Keeps the current episode id and length and whether it ended. An announced checkpoint is loaded and
     validated at once (``load_checkpoint``; a bad one is rejected and the old one stays) and switched in
     (``use_checkpoint``) at the next episode boundary, so one episode runs on one checkpoint. Subclasses set
-    ``env`` and ``checkpoint_path``.
+    ``env`` and ``checkpoint_path`` and call ``subscribe_checkpoints``.
+
+    Where it is loaded from: the announced path when that file is here and has the announced SHA-256 (the
+    trainer's disk), else the bytes on ``checkpoint_data`` with that SHA-256 (a robot elsewhere). A file here
+    of another hash, or no bytes of the announced hash within BYTES_WAIT_S, is refused (logged, counted as
+    ``rejected_checkpoint_hash``) and the old checkpoint stays. A bare-path announcement (no hash) loads the
+    path, as one published by hand always has.
     """
 
     def __init__(self, name: str, **kwargs):
@@ -114,10 +154,21 @@ class EpisodeNode(CountedNode):
         self.episode: int | None = None
         self.episode_length = 0
         self.ended = True
-        self.pending_checkpoint: tuple[str, object] | None = None
+        self.pending_checkpoint: tuple[str, str, object] | None = None
+        self.checkpoint_sha256 = ""
+        self.awaiting_bytes: tuple[CheckpointAnnouncement, float] | None = None
+        """An announcement whose file is not here, and when it came."""
+        self.received_bytes: tuple[str, bytes] | None = None
+        """The latest checkpoint_data: (sha256, bytes)."""
 
-    def load_checkpoint(self, path: str):
-        """What this node runs, loaded from path; raises CheckpointError or ValueError when unusable."""
+    def subscribe_checkpoints(self) -> None:
+        self.create_subscription(String, "checkpoint", self.on_checkpoint, LATCHED_QOS)
+        self.create_subscription(UInt8MultiArray, "checkpoint_data", self.on_checkpoint_data, LATCHED_QOS)
+        self.create_timer(1.0, self.expire_announcement)
+
+    def load_checkpoint(self, path: str, data: bytes | None = None):
+        """What this node runs, loaded from path (or from data, the file's bytes, which path then names);
+        raises CheckpointError or ValueError when unusable."""
         raise NotImplementedError
 
     def use_checkpoint(self, loaded) -> None:
@@ -126,26 +177,82 @@ class EpisodeNode(CountedNode):
 
     def on_checkpoint(self, msg) -> None:
         try:
-            path = parse_checkpoint_announcement(msg)
-            loaded = self.load_checkpoint(path)
-        except (ContractError, CheckpointError, ValueError) as err:
+            announced = parse_checkpoint_announcement(msg)
+        except ContractError as err:
+            self.reject("checkpoint", f"expected a checkpoint announcement; keeping {self.checkpoint_path}: "
+                                      f"{err}")
+            return
+        self.awaiting_bytes = None
+        path, sha256 = announced.path, announced.sha256
+        if sha256 is None:
+            self.load_announced(path, "", None)
+            return
+        if Path(path).is_file():
+            try:
+                here = file_sha256(Path(path))
+            except OSError as err:
+                here = f"unreadable ({err})"
+            if here == sha256:
+                self.load_announced(path, sha256, None)
+                return
+            self.reject("checkpoint_hash", f"checkpoint {path} here has sha256 {here}, the announcement "
+                                           f"{sha256}; not loading that file")
+        if self.received_bytes is not None and self.received_bytes[0] == sha256:
+            self.load_announced(path, sha256, self.received_bytes[1])
+        else:
+            self.awaiting_bytes = (announced, time.monotonic())
+
+    def on_checkpoint_data(self, msg) -> None:
+        try:
+            data, sha256 = parse_checkpoint_data(msg)
+        except ContractError as err:
+            self.reject("checkpoint_hash", f"checkpoint_data: {err}; keeping {self.checkpoint_path}")
+            return
+        self.counters["checkpoint_data_received"] += 1
+        self.received_bytes = (sha256, data)
+        if self.awaiting_bytes is not None and self.awaiting_bytes[0].sha256 == sha256:
+            announced, _ = self.awaiting_bytes
+            self.awaiting_bytes = None
+            self.load_announced(announced.path, sha256, data)
+
+    def expire_announcement(self) -> None:
+        if self.awaiting_bytes is None or time.monotonic() - self.awaiting_bytes[1] < BYTES_WAIT_S:
+            return
+        announced, _ = self.awaiting_bytes
+        self.awaiting_bytes = None
+        self.reject("checkpoint_hash", f"checkpoint {announced.path} (sha256 {announced.sha256}): neither the "
+                                       f"file nor bytes of that hash within {BYTES_WAIT_S:g} s; keeping "
+                                       f"{self.checkpoint_path}")
+
+    def load_announced(self, path: str, sha256: str, data: bytes | None) -> None:
+        try:
+            loaded = self.load_checkpoint(path, data)
+        except (CheckpointError, ValueError) as err:
             self.reject("checkpoint", f"expected a readable {self.env} checkpoint; keeping "
                                       f"{self.checkpoint_path}: {err}")
             return
         self.counters["checkpoints_received"] += 1
-        self.pending_checkpoint = (path, loaded)
+        self.counters["checkpoints_from_bytes" if data is not None else "checkpoints_from_path"] += 1
+        self.pending_checkpoint = (path, sha256, loaded)
         if self.ended:
             self.swap_checkpoint()
         else:
-            self.get_logger().info(f"checkpoint {path} loaded; switching at the next episode start")
+            origin = "its bytes" if data is not None else "the file"
+            self.get_logger().info(f"checkpoint {path} loaded from {origin}; switching at the next episode "
+                                   f"start")
 
     def swap_checkpoint(self) -> None:
         if self.pending_checkpoint is None:
             return
-        self.checkpoint_path, loaded = self.pending_checkpoint
+        self.checkpoint_path, self.checkpoint_sha256, loaded = self.pending_checkpoint
         self.pending_checkpoint = None
         self.use_checkpoint(loaded)
         self.counters["checkpoint_loads"] += 1
+
+    def checkpoint_extra(self) -> dict:
+        """The diagnostics values naming the checkpoint in use."""
+        return {"checkpoint": self.checkpoint_path, "checkpoint_sha256": self.checkpoint_sha256,
+                "episode": -1 if self.episode is None else self.episode}
 
     def follow_episode(self, msg) -> str | None:
         """Check an episode event against the current episode and move on with it.

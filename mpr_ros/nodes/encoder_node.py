@@ -1,7 +1,8 @@
 """encoder_node: phi, one recurrent step per observation (Push: LSTM; Keep, Football: the GRU phi, in numpy
 (PhiGRUStepper)), publishing the representation and the nearest opponent.
 
-Subscribes: observation (per step), episode (start resets the recurrent state), checkpoint (latched path).
+Subscribes: observation (per step), episode (start resets the recurrent state), checkpoint (latched path and
+SHA-256) and checkpoint_data (latched bytes, for a checkpoint not on this disk).
 Publishes: representation(e, t) with labels z_0..z_{D-1}; nearest_opponent(e, t) (DiagnosticStatus).
 
 Each observation (e, t) is processed exactly once, in step order. A repeated (e, t) (the bridge re-publishes
@@ -16,19 +17,20 @@ representation-only checkpoint. ``env``, when given, is a check against the chec
 Checkpoint reload: a new checkpoint is loaded and validated as soon as it is announced (a damaged file or one
 for another env is rejected there and the old one stays), and it is switched in at the next episode_start
 (at once when no episode is running), so one episode is encoded by one phi from start to end and no
-observation is dropped or processed twice. A checkpoint of another spec (labels, spaces) is rejected
-naming both. ``observations_processed`` and ``checkpoint_loads`` in diagnostics count it.
+observation is dropped or processed twice. It is read from the announced path when the file here has the
+announced SHA-256, else from the bytes of that hash (common.EpisodeNode). A checkpoint of another spec
+(labels, spaces) is rejected naming both. ``observations_processed`` and ``checkpoint_loads`` in diagnostics count it.
 """
 from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray
 
 from msg_bridge.contract import (EPISODE_START, StepData, nearest_opponent_status, pack_step,
                                  unpack_step)
 from msg_bridge.errors import ContractError
 from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
-from mpr_ros.checkpoint import CheckpointError
+from mpr_ros.checkpoint import CheckpointError, file_sha256
 from mpr_ros.nodes.common import EpisodeNode, declare, run
 from mpr_ros.envs import describe_spec, spec_identity
 from mpr_ros.policy import SHIPPED_CHECKPOINT, EpisodeEncoder, load_encoder
@@ -53,6 +55,7 @@ class EncoderNode(EpisodeNode):
                                          "opponents.")
         self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
         self.encoder, self.spec = self.load(self.checkpoint_path)
+        self.checkpoint_sha256 = file_sha256(self.checkpoint_path)
         self.obs_labels = tuple(self.spec["obs_labels"])
         self.z_labels = tuple(f"z_{i}" for i in range(self.encoder.embedding_dim))
 
@@ -60,7 +63,7 @@ class EncoderNode(EpisodeNode):
         self.near_pub = self.create_publisher(DiagnosticStatus, "nearest_opponent", STEP_QOS)
         self.create_subscription(Float64MultiArray, "observation", self.on_observation, STEP_QOS)
         self.create_subscription(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
-        self.create_subscription(String, "checkpoint", self.on_checkpoint, LATCHED_QOS)
+        self.subscribe_checkpoints()
 
         self.next_step = 0
         self.last: tuple[tuple[int, int], list] | None = None
@@ -72,15 +75,15 @@ class EncoderNode(EpisodeNode):
             f"{self.encoder.novelty_threshold:.4g}; observation/representation QoS {describe(STEP_QOS)}, "
             f"checkpoint {describe(LATCHED_QOS)}")
 
-    def load(self, path: str) -> tuple[EpisodeEncoder, dict]:
-        encoder, spec = load_encoder(path, self.env or None, self.novelty_threshold)
+    def load(self, path: str, data: bytes | None = None) -> tuple[EpisodeEncoder, dict]:
+        encoder, spec = load_encoder(path, self.env or None, self.novelty_threshold, data)
         if len(encoder.labels) == 0:
             raise CheckpointError(f"checkpoint {path} has no reference representations")
         return encoder, spec
 
     # --- checkpoints (EpisodeNode switches them at episode boundaries) ------------------------
-    def load_checkpoint(self, path: str) -> EpisodeEncoder:
-        encoder, spec = self.load(path)
+    def load_checkpoint(self, path: str, data: bytes | None = None) -> EpisodeEncoder:
+        encoder, spec = self.load(path, data)
         if spec_identity(spec) != spec_identity(self.spec):
             raise CheckpointError(f"checkpoint {path} is of env spec {describe_spec(spec)}, this encoder "
                                   f"reads {describe_spec(self.spec)}")
@@ -162,8 +165,7 @@ class EncoderNode(EpisodeNode):
             self.near_pub.publish(msg)
 
     def diagnostics_extra(self) -> dict:
-        return {"checkpoint": self.checkpoint_path, "episode": -1 if self.episode is None else self.episode,
-                "novelty_threshold": f"{self.encoder.novelty_threshold:g}"}
+        return {**self.checkpoint_extra(), "novelty_threshold": f"{self.encoder.novelty_threshold:g}"}
 
 
 def main(args=None) -> int:

@@ -12,6 +12,11 @@ subscriptions: the reliability and durability the contract gives each topic (msg
 with a queue of at least ``RECORD_DEPTH`` (a recorder must not drop what a busy moment brings, which a
 topic's own shallow keep_last queue would).
 
+A fleet: ``namespaces:=[/robot1,/robot2]`` (or a comma list) subscribes to the topics in each namespace; each
+source's topics keep their own namespaced names in the one bag (/robot1/observation, /robot2/observation;
+/clock once), so a reader assembles each namespace's episodes apart (msg_bridge.bag.episodes). ``wait_for``
+then waits for a publisher of each listed topic in every namespace.
+
 Discovery between the recorder and each other node takes its own time (under load, longer than the start of
 the first episode), so with ``wait_for`` the recorder logs ``RECORDER_READY`` (mpr_ros.nodes.graph) once every
 listed topic has a matched publisher, and mpr_graph starts the bridge only then.
@@ -34,7 +39,7 @@ from msg_bridge.bag.schema import message_class
 from msg_bridge.bag.writer import COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL
 from msg_bridge.contract import TOPIC_TYPES
 from msg_bridge.qos import TOPIC_QOS, describe
-from mpr_ros.nodes.common import CountedNode, declare, run
+from mpr_ros.nodes.common import CountedNode, declare, declare_namespaces, run, topic_in
 from mpr_ros.nodes.graph import RECORDER_READY
 
 NODE_NAME = "recorder"
@@ -78,6 +83,7 @@ class Recorder(CountedNode):
         wait_for = declare(self, "wait_for", "", "Comma list of recorded topics whose publishers must be "
                                                  "matched before the recorder logs that it is ready (the "
                                                  "launcher starts the bridge then).")
+        namespaces = declare_namespaces(self, "are recorded")
         if not output:
             raise ValueError("parameter 'output' (the bag directory to create) is required")
         self.names = parse_topics(topics)
@@ -89,38 +95,47 @@ class Recorder(CountedNode):
                                 compression=compression, on_flush=self.on_flush)
         self.channels: dict[str, int] = {}
         self.full_names: dict[str, str] = {}
+        """Each subscribed topic (as created) -> its resolved name, the bag's topic."""
+        self.relative: dict[str, str] = {}
+        """Each subscribed topic -> its contract name (TOPIC_TYPES' key)."""
         self.raw_subscriptions = {}
         for name in self.names:
-            full = self.resolve_topic_name(name)
-            self.full_names[name] = full
-            self.raw_subscriptions[name] = self.create_subscription(
-                message_class(TOPIC_TYPES[name]), name, partial(self.on_message, name),
-                record_qos(TOPIC_QOS[name]), raw=True)
+            # without namespaces, relative names (remappable), as before; absolute ones (/clock) once
+            created = ([topic_in(ns, name) for ns in namespaces] if namespaces and not name.startswith("/")
+                       else [name])
+            for topic in created:
+                self.full_names[topic] = self.resolve_topic_name(topic)
+                self.relative[topic] = name
+                self.raw_subscriptions[topic] = self.create_subscription(
+                    message_class(TOPIC_TYPES[name]), topic, partial(self.on_message, topic),
+                    record_qos(TOPIC_QOS[name]), raw=True)
+        self.wait_for = [t for t in self.raw_subscriptions if self.relative[t] in self.wait_for]
         self.ready_timer = self.create_timer(0.1, self.check_ready)
         self.flush_timer = self.create_timer(min(0.25, flush_interval / 2), self.writer.maybe_flush)
         self.get_logger().info(
             f"recording {len(self.names)} topics to {self.writer.path} (chunks of {chunk_size} bytes or "
             f"{flush_interval} s, {compression}): "
-            + ", ".join(f"{self.full_names[n]} [{describe(record_qos(TOPIC_QOS[n]))}]" for n in self.names))
+            + ", ".join(f"{full} [{describe(record_qos(TOPIC_QOS[self.relative[t]]))}]"
+                        for t, full in self.full_names.items()))
 
     def check_ready(self) -> None:
         if all(self.raw_subscriptions[t].get_publisher_count() >= 1 for t in self.wait_for):
             self.ready_timer.cancel()
             self.get_logger().info(f"{RECORDER_READY} {', '.join(self.wait_for) or '(none asked)'}")
 
-    def add_channel(self, name: str) -> int:
-        full = self.full_names[name]
+    def add_channel(self, topic: str) -> int:
+        full, name = self.full_names[topic], self.relative[topic]
         offered = [info.qos_profile for info in self.get_publishers_info_by_topic(full)]
         channel = self.writer.add_topic(full, TOPIC_TYPES[name], offered or [TOPIC_QOS[name]])
-        self.channels[name] = channel
+        self.channels[topic] = channel
         return channel
 
-    def on_message(self, name: str, data: bytes, info: dict) -> None:
-        channel = self.channels.get(name)
+    def on_message(self, topic: str, data: bytes, info: dict) -> None:
+        channel = self.channels.get(topic)
         if channel is None:
-            channel = self.add_channel(name)
+            channel = self.add_channel(topic)
         self.writer.write(channel, data, info["received_timestamp"], info["source_timestamp"])
-        self.counters[f"received_{name.lstrip('/')}"] += 1
+        self.counters[f"received_{self.relative[topic].lstrip('/')}"] += 1
         self.counters["messages_written"] += 1
 
     def on_flush(self, stats) -> None:

@@ -2,7 +2,8 @@
 
 Per step: observation(e, t) out, wait for action(e, t), step, joint_action(e, t) and reward(e, t) out, then
 observation(e, t+1). ``episode`` carries episode_start before the first observation and episode_end (return,
-steps, status) after the final one (t = episode_length). ``/clock`` carries sim time = global step * dt.
+steps, status) after the final one (t = episode_length), each naming the bridge's ``source`` (default: its
+namespace). ``/clock`` carries sim time = global step * dt.
 
 Startup: no episode starts before ``min_subscribers`` subscriptions match observation, as many (or
 ``min_episode_subscribers``, for listeners of episode events only) match episode, and an action publisher
@@ -100,6 +101,9 @@ class SimulatorBridge(CountedNode):
             "launcher's monitor); 0: min_subscribers.") or self.min_subscribers
         self.startup_timeout = declare(self, "startup_timeout", 120.0,
                                        "Seconds to wait for subscribers before giving up (exit code 1).")
+        self.source = declare(self, "source", "", "The name this bridge's episode events carry as their "
+                                                  "source (a fleet's trainer tells robots apart by it); "
+                                                  "empty = the node's namespace.") or self.get_namespace()
         self.publish_clock = declare(self, "publish_clock", True, "Publish /clock (sim time = global step * "
                                                                   "dt).")
         if self.episodes < 0 or self.action_timeout <= 0 or self.max_retries < 0:
@@ -179,7 +183,8 @@ class SimulatorBridge(CountedNode):
         e, label, obs = self.sim.start_episode()
         self.ret, self.retries = 0.0, 0
         self.counters["episodes_started"] += 1
-        self.start_msg = episode_event(EPISODE_START, e, label, self.env_name, self.sim.episode_length)
+        self.start_msg = episode_event(EPISODE_START, e, label, self.env_name, self.sim.episode_length,
+                                       source=self.source)
         self.episode_pub.publish(self.start_msg)
         self.send_observation(e, 0, obs)
 
@@ -248,7 +253,8 @@ class SimulatorBridge(CountedNode):
             self.ended_early = (e, t)
         self.awaiting = False
         self.episode_pub.publish(episode_event(EPISODE_END, e, self.sim.opponent.label, self.env_name,
-                                               self.sim.episode_length, ret=self.ret, steps=t, status=status))
+                                               self.sim.episode_length, ret=self.ret, steps=t, status=status,
+                                               source=self.source))
         self.counters[f"episodes_{status}"] += 1
         self.episodes_done += 1
         self.get_logger().info(f"episode {e} {status} vs {self.sim.opponent.label}: return {self.ret:.4f}")

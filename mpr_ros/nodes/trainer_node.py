@@ -44,8 +44,17 @@ fresh phi unless given one:
 Online:
 
 Subscribes (relative names, remappable): observation, joint_action (Float64MultiArray, STEP_QOS), episode
-(DiagnosticStatus, EVENT_QOS). Publishes: checkpoint (std_msgs/String, LATCHED_QOS: reliable,
-transient_local, depth 1) with the absolute path of each new checkpoint; diagnostics (1 Hz counters).
+(DiagnosticStatus, EVENT_QOS), env_spec. Publishes: checkpoint (std_msgs/String, LATCHED_QOS: reliable,
+transient_local, depth 1) with the absolute path and SHA-256 of each new checkpoint, checkpoint_data
+(std_msgs/UInt8MultiArray, LATCHED_QOS) with its bytes, for robots that do not share this disk; diagnostics
+(1 Hz counters).
+
+A fleet: ``namespaces:=[/robot1,/robot2]`` (or ``/robot1,/robot2``) subscribes to those topics in each
+namespace, and the checkpoint topics are published in each too. One namespace is one source: steps carry no
+source, so the namespace they came on tells them apart, and episodes are assembled per (namespace, episode).
+The episode events name their bridge's source; a namespace whose events name a second source (two bridges
+in one namespace, whose steps cannot be told apart) has those events rejected (``rejected_shared_namespace``).
+Refits use every source's episodes, and each written checkpoint lists the sources it saw (``sources``).
 
 Given no ``env`` parameter, the trainer takes the env from its starting checkpoint's spec, or else from the
 bridge's latched ``env_spec`` topic (messages before it are counted as ``rejected_no_spec`` and dropped; an
@@ -67,11 +76,12 @@ import sys
 import threading
 import time
 from collections import Counter, deque
+from functools import partial
 from pathlib import Path
 
 import torch
 from diagnostic_msgs.msg import DiagnosticStatus
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
 from msg_bridge import contract, qos
 from msg_bridge.errors import ContractError
@@ -80,7 +90,7 @@ from mpr_ros.episodes import EpisodeAssembler
 from mpr_ros.fit import FitConfig, action_sizes, fit, write_checkpoint
 from mpr_ros.nodes.bag_training import fit_from_bags
 from mpr_ros.representation import PhiConfig
-from mpr_ros.nodes.common import CountedNode, declare, run
+from mpr_ros.nodes.common import CountedNode, declare, declare_namespaces, run, topic_in
 from mpr_ros.envs import (SpecError, check_spec, checkpoint_spec, describe_spec, env_spec, resolve_spec,
                           spec_dict, spec_identity)
 
@@ -115,6 +125,8 @@ class TrainerNode(CountedNode):
                                                      "out and reported.")
         self.refit_every = param("refit_every", 20, "Complete episodes between refits of phi.")
         self.max_episodes = param("max_episodes", 500, "Most recent complete episodes kept in the buffer.")
+        self.namespaces = declare_namespaces(self, "are read (a fleet: one namespace per bridge) and the "
+                                                   "checkpoint topics published")
         self.config = FitConfig(
             epochs=param("epochs", d.epochs, "FitConfig.epochs: passes over the buffered episodes per refit"),
             batch_size=param("batch_size", d.batch_size, "FitConfig.batch_size: episodes per Adam step."),
@@ -155,20 +167,34 @@ class TrainerNode(CountedNode):
         self._lock = threading.Lock()
         self._worker: threading.Thread | None = None
 
-        self.pub_checkpoint = self.create_publisher(String, "checkpoint", qos.LATCHED_QOS)
+        # without namespaces, the node's own under relative names (remappable), as before
+        sources = self.namespaces or [self.get_namespace()]
+
+        def name(ns: str, topic: str) -> str:
+            return topic_in(ns, topic) if self.namespaces else topic
+        self.pub_checkpoint = [self.create_publisher(String, name(ns, "checkpoint"), qos.LATCHED_QOS)
+                               for ns in sources]
+        self.pub_data = [self.create_publisher(UInt8MultiArray, name(ns, "checkpoint_data"), qos.LATCHED_QOS)
+                         for ns in sources]
+        self.source_names: dict[str, str] = {}
+        """namespace -> the source its episode events name."""
         if bags:
             self.bags = [b.strip() for b in bags.split(",") if b.strip()]
             self._worker = threading.Thread(target=self._offline, daemon=True, name="trainer-offline")
             self._worker.start()
             return
-        self.sub_spec = self.create_subscription(String, "env_spec", self.on_env_spec, qos.LATCHED_QOS)
-        self.sub_obs = self.create_subscription(Float64MultiArray, "observation", self.on_observation,
-                                                qos.STEP_QOS)
-        self.sub_joint = self.create_subscription(Float64MultiArray, "joint_action", self.on_joint_action,
-                                                  qos.STEP_QOS)
-        self.sub_episode = self.create_subscription(DiagnosticStatus, "episode", self.on_episode,
-                                                    qos.EVENT_QOS)
+        self.subs = []
+        for ns in sources:
+            self.subs += [
+                self.create_subscription(String, name(ns, "env_spec"), self.on_env_spec, qos.LATCHED_QOS),
+                self.create_subscription(Float64MultiArray, name(ns, "observation"),
+                                         partial(self.on_observation, ns), qos.STEP_QOS),
+                self.create_subscription(Float64MultiArray, name(ns, "joint_action"),
+                                         partial(self.on_joint_action, ns), qos.STEP_QOS),
+                self.create_subscription(DiagnosticStatus, name(ns, "episode"), partial(self.on_episode, ns),
+                                         qos.EVENT_QOS)]
         self.get_logger().info(
+            f"sources: the namespaces {', '.join(sources)}; "
             f"refit every {self.refit_every} episodes ({self.config.epochs} epochs), buffer "
             f"{self.max_episodes}, output {versioned_path(self.output, self.version)}; QoS observation/"
             f"joint_action {qos.describe(qos.STEP_QOS)}, checkpoint {qos.describe(qos.LATCHED_QOS)}")
@@ -202,7 +228,7 @@ class TrainerNode(CountedNode):
             self.get_logger().warning(f"dropped: {error}", throttle_duration_sec=1.0)
         self._collect()
 
-    def on_observation(self, msg: Float64MultiArray) -> None:
+    def on_observation(self, ns: str, msg: Float64MultiArray) -> None:
         self.counters["observations_received"] += 1
         if self.assembler is None:
             return self._rejected("no_spec", "observation before the env_spec: its labels are not known yet")
@@ -210,9 +236,9 @@ class TrainerNode(CountedNode):
             s = contract.unpack_step(msg, self.spec.obs_labels)
         except ContractError as e:
             return self._rejected(e.reason, f"observation: {e}")
-        self._note(self.assembler.observation(s.episode, s.step, s.values))
+        self._note(self.assembler.observation(s.episode, s.step, s.values, source=ns))
 
-    def on_joint_action(self, msg: Float64MultiArray) -> None:
+    def on_joint_action(self, ns: str, msg: Float64MultiArray) -> None:
         self.counters["joint_actions_received"] += 1
         if self.assembler is None:
             return self._rejected("no_spec", "joint_action before the env_spec: its labels are not known yet")
@@ -221,12 +247,13 @@ class TrainerNode(CountedNode):
         except ContractError as e:
             return self._rejected(e.reason, f"joint_action: {e}")
         if self.action_sizes is None:
-            self._note(self.assembler.joint_action(s.episode, s.step, s.values[0], s.values[1]))
+            self._note(self.assembler.joint_action(s.episode, s.step, s.values[0], s.values[1], source=ns))
         else:
             split = self.action_sizes[0]
-            self._note(self.assembler.joint_action(s.episode, s.step, s.values[:split], s.values[split:]))
+            self._note(self.assembler.joint_action(s.episode, s.step, s.values[:split], s.values[split:],
+                                                   source=ns))
 
-    def on_episode(self, msg: DiagnosticStatus) -> None:
+    def on_episode(self, ns: str, msg: DiagnosticStatus) -> None:
         self.counters["episode_events_received"] += 1
         try:
             ev = contract.parse_episode_event(msg)
@@ -238,10 +265,16 @@ class TrainerNode(CountedNode):
         if ev["env"] != self.spec.name:
             return self._rejected("wrong_env", f"episode event for env {ev['env']!r}, expected "
                                                f"{self.spec.name!r}")
+        source = ev["source"] or ns  # events of a bridge from before the source value: its namespace's
+        known = self.source_names.setdefault(ns, source)
+        if source != known:
+            return self._rejected("shared_namespace", f"episode {ev['episode']} of source {source!r} on {ns}, "
+                                                      f"where {known!r} publishes: steps carry no source, so "
+                                                      f"each bridge needs its own namespace")
         if ev["kind"] == contract.EPISODE_START:
-            self._note(self.assembler.start(ev["episode"], ev["opponent"], ev["episode_length"]))
+            self._note(self.assembler.start(ev["episode"], ev["opponent"], ev["episode_length"], source=ns))
         else:
-            self._note(self.assembler.end(ev["episode"], ev["steps"], ev["status"]))
+            self._note(self.assembler.end(ev["episode"], ev["steps"], ev["status"], source=ns))
 
     def _collect(self) -> None:
         for episode in self.assembler.take():
@@ -271,8 +304,9 @@ class TrainerNode(CountedNode):
         log = self.get_logger()
         try:
             result = fit(episodes, self.config, start=self.start, spec=self.spec)
+            sources = sorted({self.source_names.get(e.source, e.source) for e in episodes})
             written = write_checkpoint(path, result, env=self.spec.name, obs_labels=self.spec.obs_labels,
-                                       representation_only=self.representation_only)
+                                       representation_only=self.representation_only, sources=sources)
         except Exception as e:  # a failed fit must not stop the node; it is logged and counted
             self.counters["fit_failed"] += 1
             log.error(f"refit on {len(episodes)} episodes failed: {e!r}")
@@ -284,12 +318,23 @@ class TrainerNode(CountedNode):
             self.counters["refits"] += 1
             self.last_report = {"loss": result.losses[-1], "correlation_before": result.correlations[0],
                                 "correlation": result.correlations[-1], "episodes": len(episodes),
-                                "checkpoint": str(written), "fit_s": result.wall_s}
+                                "checkpoint": str(written), "fit_s": result.wall_s,
+                                "sources": ",".join(sources)}
         log.info(f"refit {self.counters['refits']}: {len(episodes)} episodes {result.episodes_per_label}, "
                  f"loss {result.losses[0]:.5f} -> {result.losses[-1]:.5f}, rank correlation with d2 "
                  f"{result.correlations[0]:.3f} -> {result.correlations[-1]:.3f} ({result.wall_s:.1f} s); "
                  f"wrote {written}")
-        self.pub_checkpoint.publish(contract.checkpoint_announcement(str(written)))
+        self.announce(written)
+
+    def announce(self, path: Path) -> None:
+        """The checkpoint's bytes, then its path and SHA-256, in every namespace: a node that has both, or the
+        file with that hash, loads it."""
+        data, digest = contract.checkpoint_data(Path(path).read_bytes())
+        announcement = contract.checkpoint_announcement(str(path), digest)
+        for pub in self.pub_data:
+            pub.publish(data)
+        for pub in self.pub_checkpoint:
+            pub.publish(announcement)
         self.counters["checkpoints_published"] += 1
 
     def _offline(self) -> None:
@@ -308,8 +353,7 @@ class TrainerNode(CountedNode):
             self.counters["refits"] += 1
             self.last_report = {"correlation_before": report["correlations"][0],
                                 "correlation": report["correlations"][-1], "checkpoint": report["checkpoint"]}
-        self.pub_checkpoint.publish(contract.checkpoint_announcement(report["checkpoint"]))
-        self.counters["checkpoints_published"] += 1
+        self.announce(Path(report["checkpoint"]))
         time.sleep(1.0)  # let matched subscribers take the announcement before the publisher goes
         self.done = True
 

@@ -5,14 +5,19 @@
     found.failures      # [(path, message)]: bags that could not be used, each named with its problem
     found.bags          # per bag: episodes, counters of what was dropped and why, recovery of each file
     found.bags[0].spec  # the env's spec the bag carries on its env_spec topic (a dict), or None
-    read_spec(path)     # BagSpec(path, namespace, spec, env) from a bag's first messages, without a full pass
+    read_spec(path)     # BagSpec(path, namespaces, spec, env) from a bag's first messages, without a full pass
 
-A bag needs, in one namespace, the contract's ``observation`` and ``joint_action``
+A bag needs, in a namespace, the contract's ``observation`` and ``joint_action``
 (std_msgs/Float64MultiArray, ``data = [episode, step, values...]`` with a layout label naming them) and
 ``episode`` (diagnostic_msgs/DiagnosticStatus episode_start / episode_end). Nothing else is assumed: not the
 writer (ours, rosbags, ``ros2 bag record``), not the namespace (found from the topic names), not the order of
 the messages in the file (they are taken in publish-time order). Paths may be bag directories, bare .mcap
 files, or folders searched for both.
+
+A fleet's bag (the recorder's ``namespaces``) holds the contract in several namespaces, one per source: every
+one of them is read (``namespace`` picks one), and episodes are assembled per (namespace, episode), so the
+bridges' overlapping episode ids stay apart. Each episode's ``source`` is what its events name (the bridge's
+``source``), or, for events recorded before they named one, the namespace.
 
 A bag recorded from a graph whose bridge publishes the latched ``env_spec`` topic (every recorder of the
 contract's topics takes it: ours, ``ros2 bag record``) describes itself: ``spec`` is that message's dict
@@ -22,6 +27,7 @@ then names its registered description.
 """
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,7 +54,9 @@ class BagEpisodes:
 
     path: Path
     episodes: list = field(default_factory=list)
-    namespace: str = ""
+    namespaces: tuple[str, ...] = ()
+    sources: dict = field(default_factory=dict)
+    """namespace -> the source its episode events name (the namespace itself for events without one)."""
     obs_labels: tuple[str, ...] = ()
     counters: dict = field(default_factory=dict)
     """Episode events, messages and rejections by reason (the assembler's names)."""
@@ -62,7 +70,7 @@ class BagEpisodes:
     def describe(self) -> str:
         labels = Counter(e.label for e in self.episodes)
         text = (f"{self.path}: {len(self.episodes)} episodes "
-                f"({', '.join(f'{k} {v}' for k, v in sorted(labels.items()))}) on {self.namespace or '/'}*")
+                f"({', '.join(f'{k} {v}' for k, v in sorted(labels.items()))}) on {', '.join(f'{ns or "/"}*' for ns in self.namespaces)}")
         return text + "".join(f"\n  warning: {w}" for w in self.warnings)
 
 
@@ -93,20 +101,18 @@ def expand(paths: Iterable) -> list[Path]:
     return out
 
 
-def find_namespace(topics: dict, namespace: str | None, where: Path) -> str:
-    """The namespace holding every contract topic; BagError naming what is there when none or several do."""
+def find_namespaces(topics: dict, namespace: str | None, where: Path) -> list[str]:
+    """The namespaces holding every contract topic (``namespace``: that one); BagError naming what is there
+    when none does."""
     if namespace is not None:
-        return namespace.rstrip("/")
+        return [namespace.rstrip("/")]
     candidates = {name.rsplit("/", 1)[0] for name in topics if name.rsplit("/", 1)[-1] in ROLES}
     full = sorted(ns for ns in candidates if all(f"{ns}/{role}" in topics for role in ROLES))
     if not full:
         have = ", ".join(f"{t} ({i.type})" for t, i in sorted(topics.items())) or "no topics"
         raise BagError(f"{where}: no namespace holds the mpr_ros topics {', '.join(ROLES)} "
                        f"(Float64MultiArray, Float64MultiArray, DiagnosticStatus); the bag has {have}")
-    if len(full) > 1:
-        raise BagError(f"{where}: the contract topics appear under several namespaces {full}; choose one "
-                       f"(namespace=... / --namespace)")
-    return full[0]
+    return full
 
 
 @dataclass(frozen=True)
@@ -114,9 +120,9 @@ class BagSpec:
     """What a bag says it holds, from its first messages."""
 
     path: Path
-    namespace: str
+    namespaces: tuple[str, ...]
     spec: dict | None
-    """The first env_spec message's spec dict; None for a bag without the topic."""
+    """The first namespace's first env_spec message's spec dict; None for a bag without the topic."""
     env: str | None
     """The env name of the first episode event (None: no episode event)."""
 
@@ -160,8 +166,9 @@ def read_spec(path, namespace: str | None = None) -> BagSpec:
     """The spec a bag carries and the env of its first episode event (a few messages read, not the whole
     bag); BagError for a bag that is not readable or holds no contract namespace."""
     reader, topics = _open(path)
-    ns = find_namespace(topics, namespace, reader.path)
-    return BagSpec(Path(path), ns, _spec_of(reader, ns, topics), _first_env(reader, ns))
+    found = find_namespaces(topics, namespace, reader.path)
+    ns = found[0]
+    return BagSpec(Path(path), tuple(found), _spec_of(reader, ns, topics), _first_env(reader, ns))
 
 
 def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = None,
@@ -174,10 +181,10 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
     """
     reader, topics = _open(path)
     out = BagEpisodes(Path(path))
-    ns = find_namespace(topics, namespace, reader.path)
-    out.namespace = ns
-    names = {f"{ns}/{role}": role for role in ROLES}
-    for name, role in names.items():
+    namespaces = find_namespaces(topics, namespace, reader.path)
+    out.namespaces = tuple(namespaces)
+    names = {f"{ns}/{role}": (ns, role) for ns in namespaces for role in ROLES}
+    for name, (_, role) in names.items():
         if name not in topics:
             raise BagError(f"{reader.path}: no topic {name} ({ROLES[role]})")
         if full_type(topics[name].type) != ROLES[role]:
@@ -185,18 +192,20 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
                            f"expects {ROLES[role]}")
     # each schema is the installed type's; looked up now, while the table holds every topic of the bag
     classes = {name: reader.message_class(name) for name in names}
-    if f"{ns}/{SPEC_TOPIC}" in topics:
-        classes[f"{ns}/{SPEC_TOPIC}"] = reader.message_class(f"{ns}/{SPEC_TOPIC}")
+    spec_topics = [f"{ns}/{SPEC_TOPIC}" for ns in namespaces if f"{ns}/{SPEC_TOPIC}" in topics]
+    for name in spec_topics:
+        classes[name] = reader.message_class(name)
+    first = namespaces[0]
     expected = tuple(obs_labels) if obs_labels is not None else None
     if expected is None:  # the labels the bag's first observation declares
-        for _, msg in reader.decoded([f"{ns}/observation"]):
+        for _, msg in reader.decoded([f"{first}/observation"]):
             try:
                 expected = step_labels(msg)
             except ContractError as e:
-                raise BagError(f"{reader.path}: {ns}/observation: {e}") from None
+                raise BagError(f"{reader.path}: {first}/observation: {e}") from None
             break
         else:
-            raise BagError(f"{reader.path}: {ns}/observation holds no message")
+            raise BagError(f"{reader.path}: {first}/observation holds no message")
     assembler = EpisodeAssembler(len(expected), action_sizes=action_sizes)
     joint_labels = JOINT_ACTION_LABELS if joint_action_labels is None else tuple(joint_action_labels)
     split = 1 if action_sizes is None else action_sizes[0]
@@ -209,33 +218,32 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
 
     from rclpy.serialization import deserialize_message
 
-    event_class = classes[f"{ns}/episode"]
     # In publish-time order: a recorder writes messages as its executor takes them, which across topics need
     # not be the order they were published (a bag recorded live can hold an episode's start and end before the
     # last step messages of the episode before it). The sort is stable, so a bag whose publish times are all
     # equal or zero keeps its file order.
-    out.spec = _spec_of(reader, ns, topics)
-    spec_topic = f"{ns}/{SPEC_TOPIC}"
-    wanted = list(names) + ([spec_topic] if out.spec is not None else [])
+    out.spec = _spec_of(reader, first, topics)
+    wanted = list(names) + (spec_topics if out.spec is not None else [])
     contract = sorted(reader.messages(wanted), key=lambda m: m.publish_time)
     # per-step messages, the bulk of a bag, are parsed straight from their CDR bytes (unpack_step_cdr: the
     # checks of unpack_step without rclpy's deserialization); episode events are rclpy messages
     spec_bytes = None
     for m in contract:
-        if m.topic == spec_topic:
+        if m.topic not in names:
             # a bag is of one spec: a second bridge of another env recorded into it is refused, not mixed
             if spec_bytes is not None and m.data != spec_bytes:
-                other = parse_env_spec(deserialize_message(m.data, classes[spec_topic]).data)
-                raise BagError(f"{reader.path}: {spec_topic} holds two specs, {out.spec.get('name')!r} and "
-                               f"{other.get('name')!r}; a bag trains one env (split it)")
+                other = parse_env_spec(deserialize_message(m.data, classes[m.topic]).data)
+                raise BagError(f"{reader.path}: {', '.join(spec_topics)} holds two specs, "
+                               f"{out.spec.get('name')!r} and {other.get('name')!r}; a bag trains one env "
+                               f"(split it)")
             spec_bytes = m.data
             continue
-        role = names[m.topic]
+        ns, role = names[m.topic]
         counters[f"{role}_messages"] += 1
         try:
             if role == "episode":
                 try:
-                    msg = deserialize_message(m.data, event_class)
+                    msg = deserialize_message(m.data, classes[m.topic])
                 except Exception as e:  # rclpy raises a bare RuntimeError on bad CDR
                     raise ContractError("bad_cdr", f"log_time {m.log_time}: does not deserialize as "
                                                    f"{m.type}: {e}") from None
@@ -251,19 +259,27 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
                     first_error.setdefault("env", f"episode {ev['episode']} is of env {ev['env']!r}, "
                                                   f"expected {env!r}")
                     continue
+                source = out.sources.setdefault(ns, ev["source"] or ns)
+                if (ev["source"] or ns) != source:
+                    # steps carry no source: two bridges in one namespace cannot be told apart
+                    counters["rejected_shared_namespace"] += 1
+                    first_error.setdefault("shared_namespace", f"{ns}: episode events of sources {source!r} "
+                                                               f"and {ev['source']!r}")
+                    continue
                 if ev["kind"] == EPISODE_START:
-                    note(assembler.start(ev["episode"], ev["opponent"], ev["episode_length"]))
+                    note(assembler.start(ev["episode"], ev["opponent"], ev["episode_length"], source=ns))
                 else:
-                    note(assembler.end(ev["episode"], ev["steps"], ev["status"], ev["return"]))
+                    note(assembler.end(ev["episode"], ev["steps"], ev["status"], ev["return"], source=ns))
             elif role == "observation":
                 s = unpack_step_cdr(m.data, expected)
-                note(assembler.observation(s.episode, s.step, s.values))
+                note(assembler.observation(s.episode, s.step, s.values, source=ns))
             else:
                 s = unpack_step_cdr(m.data, joint_labels)
                 if action_sizes is None:
-                    note(assembler.joint_action(s.episode, s.step, s.values[0], s.values[1]))
+                    note(assembler.joint_action(s.episode, s.step, s.values[0], s.values[1], source=ns))
                 else:
-                    note(assembler.joint_action(s.episode, s.step, s.values[:split], s.values[split:]))
+                    note(assembler.joint_action(s.episode, s.step, s.values[:split], s.values[split:],
+                                                source=ns))
         except ContractError as e:
             counters[f"rejected_{e.reason}"] += 1
             first_error.setdefault(e.reason, f"{role}: {e}")
@@ -272,7 +288,8 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
     out.warnings += [r.describe() for r in reader.recovery if r.problem]
     counters.update(assembler.counters)
     counters["episodes_incomplete"] += len(assembler.pending)
-    out.episodes = assembler.take()
+    out.episodes = [dataclasses.replace(e, source=out.sources.get(e.source, e.source))
+                    for e in assembler.take()]
     out.obs_labels = tuple(expected)
     out.counters = dict(counters)
     if counters["episodes_without_label"]:
@@ -284,7 +301,8 @@ def read_bag(path, env: str | None = None, obs_labels: Sequence[str] | None = No
             raise BagError(f"{reader.path}: {counters['episodes_without_label']} episodes have no opponent "
                            f"label (episode_start without an 'opponent' value); training needs the label of "
                            f"the opponent each episode was played against")
-        raise BagError(f"{reader.path}: no complete episode on {ns}/{{observation, joint_action, episode}} "
+        raise BagError(f"{reader.path}: no complete episode on {', '.join(namespaces)}/{{observation, "
+                       f"joint_action, episode}} "
                        f"({dict(counters)}){'; first problems: ' + reasons if reasons else ''}")
     return out
 
