@@ -34,7 +34,7 @@ KINDS = {
              "test_football_simulation", "test_keep_env", "test_keep_simulation", "test_layers",
              "test_oracle", "test_parallel_env", "test_push_env", "test_readme_results",
              "test_representation", "test_reproduction", "test_simulation", "test_spec", "test_thresholds"),
-    "graph": ("test_adapter_graph", "test_graph", "test_graph_football", "test_graph_keep",
+    "graph": ("test_adapter_graph", "test_fleet_graph", "test_graph", "test_graph_football", "test_graph_keep",
               "test_graph_pettingzoo", "test_launch", "test_recorder", "test_spec_graph",
               "test_trainer_online", "test_trainer_online_keep", "test_user_env"),
     "bag": ("test_bag", "test_bag_foxglove", "test_bag_without_torch"),

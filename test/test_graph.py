@@ -22,7 +22,7 @@ from thresholds import threshold
 from msg_bridge.contract import (checkpoint_announcement, episode_event, pack_step, parse_counters,
                                  parse_episode_event)
 from msg_bridge.qos import DIAGNOSTICS_QOS, EVENT_QOS, LATCHED_QOS, STEP_QOS
-from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
+from mpr_ros.checkpoint import file_sha256, load_checkpoint, save_checkpoint
 from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner, readings_in_process
 from mpr_ros.simulation import Simulation, evaluate_in_process
 from mpr_ros.envs.push import EGO_OBS_LABELS
@@ -236,7 +236,7 @@ def test_bad_input_is_counted_dropped_and_the_graph_goes_on(tmp_path):
         act_pub.publish(pack_step(e, 999, ("action",), [1.0]))
         ep_pub.publish(episode_event("episode_end", INJECTED_EPISODE, "d=0.5", "push", 25, ret=0.0, steps=25))
         for path in (damaged, other_env):
-            ck_pub.publish(checkpoint_announcement(str(path)))
+            ck_pub.publish(checkpoint_announcement(str(path), file_sha256(path)))
             need = 1 if path == damaged else 2
             listener.spin_until(lambda: all(listener.diag.get(f"/mpr/{n}", (0, {}))[1]
                                             .get("rejected_checkpoint", 0) >= need

@@ -15,7 +15,7 @@ from msg_bridge.bag import BagWriter, read_bag, read_spec
 from msg_bridge.contract import env_spec_message, episode_event, pack_step, parse_env_spec
 from msg_bridge.errors import ContractError
 from msg_bridge.qos import LATCHED_QOS, STEP_QOS
-from mpr_ros.checkpoint import CheckpointError, load_checkpoint
+from mpr_ros.checkpoint import CheckpointError, load_checkpoint, load_checkpoint_bytes
 from mpr_ros.distance import kl_d2_matrix, sw_d2_matrix
 from mpr_ros.envs import (Box, Discrete, EnvDescription, SpecError, check_spec, checkpoint_spec,
                           describe_spec, description_from_spec, env_names, env_spec, resolve_spec, spec_dict,
@@ -225,6 +225,31 @@ def test_old_bags_and_the_shipped_checkpoint_still_resolve_through_the_registry(
         "d=0.1", "d=0.3", "d=0.75", "d=1"]
     encoder, spec = load_encoder(SHIPPED_CHECKPOINT)
     assert spec["name"] == "push" and encoder.embedding_dim == 32
+
+
+def test_a_checkpoint_loads_from_its_bytes_as_from_its_file_and_only_as_safetensors(tmp_path):
+    """What a robot away from the trainer's disk loads (checkpoint_data): the same tensors, metadata and
+    checks as from the file; bytes of anything else (a pickle, a cut file, another format) are refused."""
+    import pickle
+
+    from safetensors.torch import save_file
+    data = SHIPPED_CHECKPOINT.read_bytes()
+    tensors, metadata = load_checkpoint(SHIPPED_CHECKPOINT)
+    got_tensors, got_metadata = load_checkpoint_bytes(data, "/elsewhere/phi.safetensors")
+    assert got_metadata == metadata and got_tensors.keys() == tensors.keys()
+    assert all(torch.equal(got_tensors[k], tensors[k]) for k in tensors)
+    by_path, _ = load_learner(SHIPPED_CHECKPOINT, "push")
+    by_bytes, _ = load_learner("/elsewhere/phi.safetensors", "push", data)
+    assert all(torch.equal(a, b) for a, b in zip(by_path.state_dict().values(), by_bytes.state_dict().values()))
+    encoder, spec = load_encoder("/elsewhere/phi.safetensors", data=data)
+    assert spec["name"] == "push" and encoder.embedding_dim == 32
+    other = tmp_path / "other_format.safetensors"
+    save_file({"x": torch.zeros(2)}, str(other), metadata={"format": "someone_else/1"})
+    for bad, match in ((pickle.dumps({"x": 1}), "not a readable safetensors"),
+                       (data[: len(data) // 2], "not a readable safetensors"), (b"", "not a readable"),
+                       (other.read_bytes(), "has format 'someone_else/1'")):
+        with pytest.raises(CheckpointError, match=match):
+            load_checkpoint_bytes(bad, "/elsewhere/phi.safetensors")
 
 
 @pytest.fixture(scope="module")

@@ -124,6 +124,6 @@ def test_encoder_node_runs_a_spec_it_knows_only_from_its_checkpoint(tmp_path):
     # the online trainer learnt the spec from the topic alone and wrote it into its checkpoint
     assert "env spec from the env_spec topic: 'beacon'" in text
     assert trainer_counters.get("rejected", 0) == 0, trainer_counters
-    _, metadata = load_checkpoint(Path(announced[-1]))
+    _, metadata = load_checkpoint(Path(announced[-1].path))
     assert spec_identity(metadata["spec"]) == spec_identity(BEACON)
     assert metadata["representation_only"] is True and metadata["env"] == "beacon"

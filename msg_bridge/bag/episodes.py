@@ -69,8 +69,9 @@ class BagEpisodes:
 
     def describe(self) -> str:
         labels = Counter(e.label for e in self.episodes)
+        where = ", ".join(f"{ns or '/'}*" for ns in self.namespaces)
         text = (f"{self.path}: {len(self.episodes)} episodes "
-                f"({', '.join(f'{k} {v}' for k, v in sorted(labels.items()))}) on {', '.join(f'{ns or "/"}*' for ns in self.namespaces)}")
+                f"({', '.join(f'{k} {v}' for k, v in sorted(labels.items()))}) on {where}")
         return text + "".join(f"\n  warning: {w}" for w in self.warnings)
 
 

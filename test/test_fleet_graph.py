@@ -1,0 +1,221 @@
+"""A fleet on DDS: bridges in their own namespaces feed one trainer and one recorder; checkpoints reach a
+robot that does not share the trainer's disk, and only when their SHA-256 is the announced one.
+
+Each bridge runs its own lockstep (encoder_node, agent_node) in its namespace; the trainer and the recorder
+take every namespace (``namespaces``). The recorder's bag is read back with the mcap library's reader and
+rclpy's deserialization, nothing of msg_bridge.bag, and then with the offline trainer's reader.
+"""
+import hashlib
+import os
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import rclpy
+import torch
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
+
+from conftest import start_node, stop_all
+from msg_bridge.bag import read_bag
+from msg_bridge.contract import (checkpoint_announcement, checkpoint_data, parse_counters, parse_episode_event,
+                                 unpack_step)
+from msg_bridge.qos import DIAGNOSTICS_QOS, LATCHED_QOS, STEP_QOS
+from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
+from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
+
+DOMAIN = 230  # this module's own (the other graph tests use 1..221)
+FLEET = ("/fleet1", "/fleet2")
+EPISODES = 10
+T = 25  # Push's episode length
+
+
+class Probe:
+    """In-process node of the test: diagnostics, observations and representations of one namespace."""
+
+    def __init__(self, ns):
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=DOMAIN)
+        self.node = Node("fleet_probe", namespace=ns, context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.diag, self.obs, self.reps = {}, {}, {}
+        self.node.create_subscription(DiagnosticArray, "diagnostics", self._on_diag, DIAGNOSTICS_QOS)
+        self.node.create_subscription(Float64MultiArray, "observation", self._on_step(self.obs), STEP_QOS)
+        self.node.create_subscription(Float64MultiArray, "representation", self._on_step(self.reps), STEP_QOS)
+
+    def _on_diag(self, msg):
+        for status in msg.status:
+            self.diag[status.name] = parse_counters(status)
+
+    @staticmethod
+    def _on_step(store):
+        def on(msg):
+            s = unpack_step(msg)
+            store[s.key] = s.values
+        return on
+
+    def spin_until(self, cond, timeout, what):
+        deadline = time.monotonic() + timeout
+        while not cond():
+            if time.monotonic() > deadline:
+                raise AssertionError(f"timed out after {timeout} s waiting for {what}: {self.diag}")
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self):
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+def lockstep(ns, seed, episodes, log, bridge=()):
+    """encoder_node, agent_node and simulator_bridge of one robot in ``ns`` (shipped checkpoint)."""
+    return [start_node("encoder_node", ns, [], DOMAIN, log),
+            start_node("agent_node", ns, [], DOMAIN, log),
+            start_node("simulator_bridge", ns, ["-p", "opponents:=train", "-p", f"seed:={seed}", "-p",
+                                                f"episodes:={episodes}", *bridge], DOMAIN, log)]
+
+
+def mcap_messages(bag: Path):
+    """(topic, rclpy message) of every message in the bag, by the mcap library's reader."""
+    from mcap.reader import make_reader
+    types = {"std_msgs/msg/Float64MultiArray": Float64MultiArray,
+             "diagnostic_msgs/msg/DiagnosticStatus": DiagnosticStatus}
+    for path in sorted(bag.glob("*.mcap")):
+        with open(path, "rb") as f:
+            for schema, channel, message in make_reader(f).iter_messages():
+                if schema.name in types:
+                    yield channel.topic, deserialize_message(message.data, types[schema.name])
+
+
+def test_two_bridges_in_two_namespaces_feed_one_trainer_and_one_recorder(tmp_path):
+    fleet = "[" + ",".join(FLEET) + "]"
+    log_path = tmp_path / "fleet.log"
+    out = tmp_path / "train" / "phi.safetensors"
+    bag = tmp_path / "fleet_bag"
+    with open(log_path, "w") as log:
+        shared = [start_node("trainer_node", "/fleet", [
+                      "-p", f"namespaces:={fleet}", "-p", f"checkpoint:={SHIPPED_CHECKPOINT}", "-p",
+                      f"output:={out}", "-p", "refit_every:=8", "-p", "epochs:=1"], DOMAIN, log),
+                  start_node("recorder", "/fleet", ["-p", f"namespaces:={fleet}", "-p", f"output:={bag}", "-p",
+                                                    "topics:=observation,joint_action,episode"], DOMAIN, log)]
+        # encoder, agent, trainer and recorder: no episode starts before all four listen
+        robots = [p for i, ns in enumerate(FLEET)
+                  for p in lockstep(ns, i, EPISODES, log, ["-p", "min_subscribers:=4"])]
+        try:
+            deadline = time.monotonic() + 240
+            while any(p.poll() is None for p in robots[2::3]) and time.monotonic() < deadline:
+                time.sleep(0.2)
+            assert [p.poll() for p in robots[2::3]] == [0, 0], log_path.read_text()[-4000:]
+
+            def both_sources():
+                for path in sorted(out.parent.glob("phi_*.safetensors")):
+                    if load_checkpoint(path)[1].get("sources") == list(FLEET):
+                        return path
+                return None
+            while both_sources() is None and time.monotonic() < deadline:
+                time.sleep(0.5)
+        finally:
+            stop_all(robots + shared[:1])
+            stop_all(shared[1:])  # the recorder last, so it takes what the others sent
+    text = log_path.read_text()
+    written = both_sources()
+    assert written is not None, text[-4000:]
+    _, metadata = load_checkpoint(written)
+    assert set(metadata["opponents"]) <= {"d=0.1", "d=0.3", "d=0.75", "d=1"}
+
+    # the bag by the mcap library: each source's steps under its own names, every episode complete
+    obs, joint, events = defaultdict(set), defaultdict(set), defaultdict(list)
+    for topic, msg in mcap_messages(bag):
+        ns, role = topic.rsplit("/", 1)
+        if role == "episode":
+            events[ns].append(parse_episode_event(msg))
+        else:
+            s = unpack_step(msg)
+            (obs if role == "observation" else joint)[ns].add(s.key)
+    assert set(obs) == set(joint) == set(events) == set(FLEET)
+    for ns in FLEET:
+        ends = [e for e in events[ns] if e["kind"] == "episode_end"]
+        assert sorted(e["episode"] for e in ends) == list(range(EPISODES))
+        assert {e["source"] for e in events[ns]} == {ns} and {e["status"] for e in ends} == {"complete"}
+        assert obs[ns] == {(e, t) for e in range(EPISODES) for t in range(T + 1)}
+        assert joint[ns] == {(e, t) for e in range(EPISODES) for t in range(T)}
+
+    # the offline trainer's reader: per (source, episode), both namespaces of the one bag
+    found = read_bag(bag)
+    assert found.namespaces == FLEET and found.sources == {ns: ns for ns in FLEET}
+    assert sorted((e.source, e.episode_id) for e in found.episodes) == [
+        (ns, e) for ns in FLEET for e in range(EPISODES)]
+    assert found.counters.get("rejected", 0) == 0 and found.counters["episodes_incomplete"] == 0
+
+
+def phi_outputs(learner, obs_seq):
+    with torch.no_grad():
+        z, _ = learner.phi(torch.as_tensor(np.asarray(obs_seq, np.float32))[None])
+    return z[0].numpy()
+
+
+def test_a_robot_away_from_the_trainers_disk_loads_the_bytes_and_refuses_a_forged_announcement(tmp_path):
+    """The announced path does not exist where the encoder runs: it loads the bytes of the announced hash
+    and encodes with the new phi. A forged announcement (a file here of another hash, or no bytes of that
+    hash) and forged bytes (not of the hash they state) are refused, and it keeps encoding with the phi it
+    has."""
+    tensors, metadata = load_checkpoint(SHIPPED_CHECKPOINT)
+    g = torch.Generator().manual_seed(0)
+    new = {k: v + 0.05 * torch.randn(v.shape, generator=g) if k.startswith("phi.") else v
+           for k, v in tensors.items()}
+    remote = tmp_path / "trainer_disk" / "phi_1.safetensors"
+    save_checkpoint(remote, new, metadata)
+    data = remote.read_bytes()
+    remote.unlink()  # the trainer's disk is elsewhere
+    digest = hashlib.sha256(data).hexdigest()
+    new_learner, _ = load_learner(remote, "push", data)
+    ns, enc = "/fleet_remote", "/fleet_remote/encoder_node"
+    log_path = tmp_path / "remote.log"
+    with open(log_path, "w") as log:
+        procs = lockstep(ns, 3, 0, log)
+        probe = Probe(ns)
+        try:
+            probe.spin_until(lambda: probe.diag.get(enc, {}).get("observations_processed", 0) > 0, 120,
+                             "the lockstep")
+            data_pub = probe.node.create_publisher(UInt8MultiArray, "checkpoint_data", LATCHED_QOS)
+            ann_pub = probe.node.create_publisher(String, "checkpoint", LATCHED_QOS)
+            probe.spin_until(lambda: ann_pub.get_subscription_count() >= 2
+                             and data_pub.get_subscription_count() >= 2, 30, "checkpoint subscribers")
+            msg, _ = checkpoint_data(data)
+            data_pub.publish(msg)
+            ann_pub.publish(checkpoint_announcement(str(remote), digest))
+            probe.spin_until(lambda: probe.diag.get(enc, {}).get("checkpoint_sha256") == digest, 30,
+                             "the switch to the announced bytes")
+            switched = dict(probe.diag[enc])
+            assert switched["checkpoints_from_bytes"] == 1 and switched["checkpoint"] == str(remote)
+
+            # forged: a file here under another hash; a hash whose bytes never come; bytes not of their hash
+            ann_pub.publish(checkpoint_announcement(str(SHIPPED_CHECKPOINT), "0" * 64))
+            probe.spin_until(lambda: probe.diag[enc].get("rejected_checkpoint_hash", 0) >= 2, 30,
+                             "the refusal of a forged announcement")
+            forged, _ = checkpoint_data(data[:-8] + bytes(8))
+            forged.layout.dim[0].label = digest
+            data_pub.publish(forged)
+            probe.spin_until(lambda: probe.diag[enc].get("rejected_checkpoint_hash", 0) >= 3, 30,
+                             "the refusal of forged bytes")
+            processed = probe.diag[enc]["observations_processed"]
+            probe.spin_until(lambda: probe.diag[enc]["observations_processed"] > processed + 3 * (T + 1), 60,
+                             "more episodes after the forgeries")
+            after = dict(probe.diag[enc])
+        finally:
+            probe.close()
+            stop_all(procs)
+    text = log_path.read_text()
+    assert after["checkpoint_sha256"] == digest and after["checkpoint_loads"] == 1, text[-3000:]
+    assert after["rejected_checkpoint_hash"] == 3 and after.get("rejected_checkpoint", 0) == 0
+    # the episodes encoded after the switch are the new phi's outputs, before and after the forgeries
+    episodes = sorted({e for e, t in probe.reps if t == 0})
+    whole = [e for e in episodes if all((e, t) in probe.reps and (e, t) in probe.obs for t in range(T + 1))]
+    uses_new = [np.allclose(phi_outputs(new_learner, [probe.obs[(e, t)] for t in range(T + 1)]),
+                            np.stack([probe.reps[(e, t)] for t in range(T + 1)]), atol=1e-5) for e in whole]
+    assert uses_new and uses_new[-1] and uses_new[-3:] == [True] * 3, (whole, uses_new)
+    assert "now encoding with " + str(remote) in text
