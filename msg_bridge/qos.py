@@ -28,7 +28,8 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Re
 TOPIC_QOS = {
     "observation": STEP_QOS, "representation": STEP_QOS, "joint_action": STEP_QOS, "reward": STEP_QOS,
     "nearest_opponent": STEP_QOS, "action": EVENT_QOS, "episode": EVENT_QOS,
-    "checkpoint": LATCHED_QOS, "checkpoint_data": LATCHED_QOS, "env_spec": LATCHED_QOS, "diagnostics": DIAGNOSTICS_QOS, "/clock": CLOCK_QOS,
+    "checkpoint": LATCHED_QOS, "checkpoint_data": LATCHED_QOS, "env_spec": LATCHED_QOS,
+    "diagnostics": DIAGNOSTICS_QOS, "/clock": CLOCK_QOS,
 }
 """Topic name (relative, as nodes create them) -> profile."""
 

@@ -6,7 +6,6 @@ take every namespace (``namespaces``). The recorder's bag is read back with the 
 rclpy's deserialization, nothing of msg_bridge.bag, and then with the offline trainer's reader.
 """
 import hashlib
-import os
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -22,8 +21,8 @@ from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
 from conftest import start_node, stop_all
 from msg_bridge.bag import read_bag
-from msg_bridge.contract import (checkpoint_announcement, checkpoint_data, parse_counters, parse_episode_event,
-                                 unpack_step)
+from msg_bridge.contract import (checkpoint_announcement, checkpoint_data, parse_counters,
+                                 parse_episode_event, unpack_step)
 from msg_bridge.qos import DIAGNOSTICS_QOS, LATCHED_QOS, STEP_QOS
 from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
 from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
@@ -100,8 +99,9 @@ def test_two_bridges_in_two_namespaces_feed_one_trainer_and_one_recorder(tmp_pat
         shared = [start_node("trainer_node", "/fleet", [
                       "-p", f"namespaces:={fleet}", "-p", f"checkpoint:={SHIPPED_CHECKPOINT}", "-p",
                       f"output:={out}", "-p", "refit_every:=8", "-p", "epochs:=1"], DOMAIN, log),
-                  start_node("recorder", "/fleet", ["-p", f"namespaces:={fleet}", "-p", f"output:={bag}", "-p",
-                                                    "topics:=observation,joint_action,episode"], DOMAIN, log)]
+                  start_node("recorder", "/fleet", ["-p", f"namespaces:={fleet}", "-p", f"output:={bag}",
+                                                    "-p", "topics:=observation,joint_action,episode"],
+                             DOMAIN, log)]
         # encoder, agent, trainer and recorder: no episode starts before all four listen
         robots = [p for i, ns in enumerate(FLEET)
                   for p in lockstep(ns, i, EPISODES, log, ["-p", "min_subscribers:=4"])]

@@ -140,7 +140,8 @@ def test_recorded_bag_has_every_topic_and_rosbags_reads_the_right_values(recorde
                 values = {kv.key: kv.value for kv in msg.values}
                 returns[int(values["episode"])] = float(values["return"])
     expected = {("/clock" if t == "/clock" else f"/mpr/{t}"): ty for t, ty in TOPIC_TYPES.items()}
-    del expected["/mpr/checkpoint"], expected["/mpr/checkpoint_data"]  # no trainer in this graph: nothing there
+    # no trainer in this graph: nothing was published there
+    del expected["/mpr/checkpoint"], expected["/mpr/checkpoint_data"]
     assert types == expected
     steps = EPISODES * 25
     assert counts["/mpr/observation"] == counts["/mpr/representation"] == EPISODES * 26

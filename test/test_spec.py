@@ -240,7 +240,8 @@ def test_a_checkpoint_loads_from_its_bytes_as_from_its_file_and_only_as_safetens
     assert all(torch.equal(got_tensors[k], tensors[k]) for k in tensors)
     by_path, _ = load_learner(SHIPPED_CHECKPOINT, "push")
     by_bytes, _ = load_learner("/elsewhere/phi.safetensors", "push", data)
-    assert all(torch.equal(a, b) for a, b in zip(by_path.state_dict().values(), by_bytes.state_dict().values()))
+    assert all(torch.equal(a, b)
+               for a, b in zip(by_path.state_dict().values(), by_bytes.state_dict().values()))
     encoder, spec = load_encoder("/elsewhere/phi.safetensors", data=data)
     assert spec["name"] == "push" and encoder.embedding_dim == 32
     other = tmp_path / "other_format.safetensors"

@@ -87,7 +87,7 @@ def declare_namespaces(node: Node, what: str) -> list[str]:
 
 
 def topic_in(namespace: str, name: str) -> str:
-    """The absolute name of topic ``name`` in ``namespace`` ('/robot1', 'observation' -> '/robot1/observation')."""
+    """The absolute name of topic ``name`` in ``namespace`` (/robot1, observation: /robot1/observation)."""
     return "/" + "/".join(p for p in (namespace.strip("/"), name.strip("/")) if p)
 
 
@@ -220,8 +220,8 @@ class EpisodeNode(CountedNode):
             return
         announced, _ = self.awaiting_bytes
         self.awaiting_bytes = None
-        self.reject("checkpoint_hash", f"checkpoint {announced.path} (sha256 {announced.sha256}): neither the "
-                                       f"file nor bytes of that hash within {BYTES_WAIT_S:g} s; keeping "
+        self.reject("checkpoint_hash", f"checkpoint {announced.path} (sha256 {announced.sha256}): neither "
+                                       f"the file nor bytes of that hash within {BYTES_WAIT_S:g} s; keeping "
                                        f"{self.checkpoint_path}")
 
     def load_announced(self, path: str, sha256: str, data: bytes | None) -> None:

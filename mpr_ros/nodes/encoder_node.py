@@ -19,7 +19,8 @@ for another env is rejected there and the old one stays), and it is switched in 
 (at once when no episode is running), so one episode is encoded by one phi from start to end and no
 observation is dropped or processed twice. It is read from the announced path when the file here has the
 announced SHA-256, else from the bytes of that hash (common.EpisodeNode). A checkpoint of another spec
-(labels, spaces) is rejected naming both. ``observations_processed`` and ``checkpoint_loads`` in diagnostics count it.
+(labels, spaces) is rejected naming both. ``observations_processed`` and ``checkpoint_loads`` in diagnostics
+count it.
 """
 from __future__ import annotations
 

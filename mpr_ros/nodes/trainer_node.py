@@ -268,9 +268,9 @@ class TrainerNode(CountedNode):
         source = ev["source"] or ns  # events of a bridge from before the source value: its namespace's
         known = self.source_names.setdefault(ns, source)
         if source != known:
-            return self._rejected("shared_namespace", f"episode {ev['episode']} of source {source!r} on {ns}, "
-                                                      f"where {known!r} publishes: steps carry no source, so "
-                                                      f"each bridge needs its own namespace")
+            return self._rejected("shared_namespace", f"episode {ev['episode']} of source {source!r} on "
+                                                      f"{ns}, where {known!r} publishes: steps carry no "
+                                                      f"source, so each bridge needs its own namespace")
         if ev["kind"] == contract.EPISODE_START:
             self._note(self.assembler.start(ev["episode"], ev["opponent"], ev["episode_length"], source=ns))
         else:

@@ -5,7 +5,7 @@
     found.failures      # [(path, message)]: bags that could not be used, each named with its problem
     found.bags          # per bag: episodes, counters of what was dropped and why, recovery of each file
     found.bags[0].spec  # the env's spec the bag carries on its env_spec topic (a dict), or None
-    read_spec(path)     # BagSpec(path, namespaces, spec, env) from a bag's first messages, without a full pass
+    read_spec(path)     # BagSpec(path, namespaces, spec, env) from a bag's first messages, no full pass
 
 A bag needs, in a namespace, the contract's ``observation`` and ``joint_action``
 (std_msgs/Float64MultiArray, ``data = [episode, step, values...]`` with a layout label naming them) and
