@@ -18,6 +18,7 @@
     min_episode_subscribers: 0   # 0: as min_subscribers; the launcher adds its monitor
     startup_timeout: 120.0
     publish_clock: true
+    source: ""               # what its episode events name as their source; empty = the node's namespace
 /**/encoder_node:
   ros__parameters:
     executor: events         # 'events' (rclpy's EventsExecutor) or 'single' (SingleThreadedExecutor)
@@ -40,3 +41,4 @@
     flush_interval: 1.0      # s; a chunk is written out at the latest after this
     compression: zstd        # zstd, lz4 or none
     wait_for: ""             # topics whose publishers must match before "recorder ready" (mpr_graph sets it)
+    namespaces: ""           # a fleet: namespaces to record, [/robot1,/robot2]; empty = the node's own

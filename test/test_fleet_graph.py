@@ -1,11 +1,14 @@
 """A fleet on DDS: bridges in their own namespaces feed one trainer and one recorder; checkpoints reach a
 robot that does not share the trainer's disk, and only when their SHA-256 is the announced one.
 
-Each bridge runs its own lockstep (encoder_node, agent_node) in its namespace; the trainer and the recorder
-take every namespace (``namespaces``). The recorder's bag is read back with the mcap library's reader and
-rclpy's deserialization, nothing of msg_bridge.bag, and then with the offline trainer's reader.
+Each bridge runs its own lockstep (encoder_node, agent_node) in its namespace (mpr_graph --fleet 2); the
+trainer and the recorder take every namespace (``namespaces``). The recorder's bag is read back with the
+mcap library's reader and rclpy's deserialization, nothing of msg_bridge.bag, and then with the offline
+trainer's reader.
 """
 import hashlib
+import subprocess
+import sys
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -19,7 +22,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
-from conftest import start_node, stop_all
+from conftest import gone, graph_env, start_node, started_pids, stop_all
 from msg_bridge.bag import read_bag
 from msg_bridge.contract import (checkpoint_announcement, checkpoint_data, parse_counters,
                                  parse_episode_event, unpack_step)
@@ -28,7 +31,7 @@ from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
 from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
 
 DOMAIN = 230  # this module's own (the other graph tests use 1..221)
-FLEET = ("/fleet1", "/fleet2")
+FLEET = ("/fleet/robot1", "/fleet/robot2")
 EPISODES = 10
 T = 25  # Push's episode length
 
@@ -70,12 +73,12 @@ class Probe:
         rclpy.try_shutdown(context=self.ctx)
 
 
-def lockstep(ns, seed, episodes, log, bridge=()):
+def lockstep(ns, seed, episodes, log):
     """encoder_node, agent_node and simulator_bridge of one robot in ``ns`` (shipped checkpoint)."""
     return [start_node("encoder_node", ns, [], DOMAIN, log),
             start_node("agent_node", ns, [], DOMAIN, log),
             start_node("simulator_bridge", ns, ["-p", "opponents:=train", "-p", f"seed:={seed}", "-p",
-                                                f"episodes:={episodes}", *bridge], DOMAIN, log)]
+                                                f"episodes:={episodes}"], DOMAIN, log)]
 
 
 def mcap_messages(bag: Path):
@@ -91,41 +94,27 @@ def mcap_messages(bag: Path):
 
 
 def test_two_bridges_in_two_namespaces_feed_one_trainer_and_one_recorder(tmp_path):
-    fleet = "[" + ",".join(FLEET) + "]"
-    log_path = tmp_path / "fleet.log"
+    """mpr_graph --fleet 2: two robots' lockstep graphs, one trainer and one recorder over both."""
     out = tmp_path / "train" / "phi.safetensors"
     bag = tmp_path / "fleet_bag"
-    with open(log_path, "w") as log:
-        shared = [start_node("trainer_node", "/fleet", [
-                      "-p", f"namespaces:={fleet}", "-p", f"checkpoint:={SHIPPED_CHECKPOINT}", "-p",
-                      f"output:={out}", "-p", "refit_every:=8", "-p", "epochs:=1"], DOMAIN, log),
-                  start_node("recorder", "/fleet", ["-p", f"namespaces:={fleet}", "-p", f"output:={bag}",
-                                                    "-p", "topics:=observation,joint_action,episode"],
-                             DOMAIN, log)]
-        # encoder, agent, trainer and recorder: no episode starts before all four listen
-        robots = [p for i, ns in enumerate(FLEET)
-                  for p in lockstep(ns, i, EPISODES, log, ["-p", "min_subscribers:=4"])]
-        try:
-            deadline = time.monotonic() + 240
-            while any(p.poll() is None for p in robots[2::3]) and time.monotonic() < deadline:
-                time.sleep(0.2)
-            assert [p.poll() for p in robots[2::3]] == [0, 0], log_path.read_text()[-4000:]
-
-            def both_sources():
-                for path in sorted(out.parent.glob("phi_*.safetensors")):
-                    if load_checkpoint(path)[1].get("sources") == list(FLEET):
-                        return path
-                return None
-            while both_sources() is None and time.monotonic() < deadline:
-                time.sleep(0.5)
-        finally:
-            stop_all(robots + shared[:1])
-            stop_all(shared[1:])  # the recorder last, so it takes what the others sent
-    text = log_path.read_text()
-    written = both_sources()
-    assert written is not None, text[-4000:]
-    _, metadata = load_checkpoint(written)
-    assert set(metadata["opponents"]) <= {"d=0.1", "d=0.3", "d=0.75", "d=1"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "mpr_ros.nodes.launch", "--fleet", "2", "--ns", "/fleet", "--opponents",
+         "train", "--episodes", str(EPISODES), "--train", "--refit-every", "6", "--epochs", "1",
+         "--train-output", str(out), "--record", str(bag),
+         "--record-topics", "observation,joint_action,episode"],
+        cwd=tmp_path, env=graph_env(DOMAIN), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        timeout=300)
+    text = proc.stdout
+    assert proc.returncode == 0, text[-4000:]
+    assert all(gone(pid) for pid in started_pids(text).values())
+    assert set(started_pids(text)) == {f"{n}_robot{i}" for n in ("encoder_node", "agent_node",
+                                                                 "simulator_bridge") for i in (1, 2)} \
+        | {"trainer_node", "recorder"}
+    assert all(f"[monitor {ns}] episode " in text for ns in FLEET)  # a monitor per robot
+    written = [p for p in sorted(out.parent.glob("phi_*.safetensors"))
+               if load_checkpoint(p)[1].get("sources") == list(FLEET)]
+    assert written, text[-4000:]
+    assert set(load_checkpoint(written[0])[1]["opponents"]) <= {"d=0.1", "d=0.3", "d=0.75", "d=1"}
 
     # the bag by the mcap library: each source's steps under its own names, every episode complete
     obs, joint, events = defaultdict(set), defaultdict(set), defaultdict(list)

@@ -9,7 +9,7 @@ NODES = ("encoder_node", "agent_node", "trainer_node", "recorder", "simulator_br
 COMPOSED = "encoder_agent"
 """With ``--compose``: encoder_node and agent_node in this one process (mpr_ros.nodes.encoder_agent)."""
 PUBLISHES = {"encoder_node": ("representation", "nearest_opponent"), "agent_node": ("action",),
-             "trainer_node": ("checkpoint",)}
+             "trainer_node": ("checkpoint", "checkpoint_data")}
 """Topics of the nodes started before the bridge, which the recorder must have matched before it starts."""
 RECORDER_READY = "recorder ready: publishers matched on"
 """The line the recorder logs once it has matched those publishers (the bridge starts after it)."""

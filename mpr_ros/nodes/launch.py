@@ -4,6 +4,7 @@
     mpr_graph --opponents train --train --refit-every 10 --train-output /tmp/m/phi.safetensors
     mpr_graph --opponents train --epsilon 1 --episodes 200 --record /tmp/m/sampling_bag
     mpr_graph --env football --checkpoint CKPT --opponents test --episodes 5    # pool shooters, pi_3..pi_9
+    mpr_graph --fleet 2 --opponents train --train --record /tmp/m/fleet_bag   # /mpr/robot1, /mpr/robot2
     mpr_graph --env pettingzoo --factory mpe2.simple_tag_v3:parallel_env --ego agent_0 \
         --opponent adversary_0 --opponents mpr_ros.envs.tag_opponents:Chase,mpr_ros.envs.tag_opponents:Guard \
         --others mpr_ros.envs.tag_opponents:Circle --policy mpr_ros.envs.tag_opponents:FleeEgo
@@ -15,6 +16,11 @@ simulator_bridge, each as its own process in its own process group:
     python -m mpr_ros.nodes.<name> --ros-args --params-file config/graph.yaml -r __ns:=<ns> -p ...
 
 (with --compose, encoder_node and agent_node share one process: ``mpr_ros.nodes.encoder_agent``),
+
+With ``--fleet N``, N robots: encoder_node, agent_node and simulator_bridge in each of ``<ns>/robot1`` ..
+``<ns>/robotN`` (robot i's bridge and agent seeded ``--seed`` + i - 1, so the robots play different
+episodes), their processes named ``<node>_robot<i>``; the trainer and the recorder run once in ``<ns>`` with
+``namespaces`` set to the robots'; a monitor follows each robot. Done when every bridge is.
 
 forwards their output line by line with a ``[<node>]`` prefix, and runs a listener (graph_monitor) in this
 process that prints each episode's return and the nearest-known-opponent readout (the majority over the
@@ -197,7 +203,8 @@ def recorder_waits_for(args) -> list[str]:
     return [t for n in nodes for t in PUBLISHES[n] if not topics or t in topics]
 
 
-def node_params(args, name: str, checkpoint: str) -> list[str]:
+def node_params(args, name: str, checkpoint: str, robot: int = 0, robots: tuple[str, ...] = ()) -> list[str]:
+    """The -p arguments of node ``name``; robot i (1..N) of a --fleet of the namespaces ``robots``."""
     # encoder_node reads the env from its checkpoint's spec; its env is the check, by the registered name
     # (a PettingZoo env's, not 'pettingzoo')
     p = {"env": getattr(args, "env_name", args.env) if name == "encoder_node" else args.env}
@@ -211,9 +218,12 @@ def node_params(args, name: str, checkpoint: str) -> list[str]:
                  obs_labels=args.obs_labels, name=args.name, episode_length=args.episode_length)
     if name != "recorder":  # the recorder always spins on the SingleThreadedExecutor (recorder.py)
         p["executor"] = args.executor
+    seed = args.seed + max(robot - 1, 0)
+    if robots and name in ("trainer_node", "recorder"):
+        p["namespaces"] = "[" + ",".join(robots) + "]"
     if name == "simulator_bridge":
         observers = args.min_subscribers or (1 + runs_encoder(args) + args.train + recorder_counts(args))
-        p.update(opponents=args.opponents, seed=args.seed, episodes=args.episodes, min_subscribers=observers,
+        p.update(opponents=args.opponents, seed=seed, episodes=args.episodes, min_subscribers=observers,
                  min_episode_subscribers=observers + (not args.no_monitor))
         if args.env == PETTINGZOO:
             p.update(others=args.others)
@@ -222,7 +232,7 @@ def node_params(args, name: str, checkpoint: str) -> list[str]:
     elif name == "encoder_node":
         p.update(checkpoint=checkpoint)
     elif name in ("agent_node", COMPOSED):  # composed, each of the two nodes takes the ones it declares
-        p.update(checkpoint=checkpoint, seed=args.seed, epsilon=args.epsilon, policy=args.policy)
+        p.update(checkpoint=checkpoint, seed=seed, epsilon=args.epsilon, policy=args.policy)
     elif name == "trainer_node":
         p.update(checkpoint=checkpoint, output=str(Path(args.train_output).absolute()),
                  refit_every=args.refit_every, epochs=args.epochs, seed=args.seed)
@@ -282,6 +292,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run encoder_node and agent_node composed in one process (encoder_agent): the "
                         "representation hop stays in the process, so a step wakes two processes, not three")
     p.add_argument("--ns", default="/mpr", help="namespace of every node (default /mpr)")
+    p.add_argument("--fleet", type=int, default=0, metavar="N",
+                   help="N robots (lockstep encoder, agent and bridge each) in <ns>/robot1..N, one trainer "
+                        "and recorder in <ns> reading them all (default 0: one graph in <ns>)")
     p.add_argument("--params-file", type=Path, help="ROS parameter file (default: the package's graph.yaml)")
     p.add_argument("--train", action="store_true", help="also run trainer_node (online training)")
     p.add_argument("--train-output", default="mpr_train/phi.safetensors",
@@ -334,8 +347,10 @@ def main(argv: list[str] | None = None) -> int:
         description.require_installed()  # Football: gfootball (imported only here, not at import time)
     except ImportError as e:  # the env's extra is missing; the error names the install command
         parser.error(str(e))
-    if args.episodes < 0 or args.refit_every < 1 or args.epochs < 1 or not args.ns.startswith("/"):
-        parser.error("--episodes >= 0, --refit-every >= 1, --epochs >= 1 and an absolute --ns are required")
+    if args.episodes < 0 or args.refit_every < 1 or args.epochs < 1 or not args.ns.startswith("/") \
+            or args.fleet < 0:
+        parser.error("--episodes >= 0, --refit-every >= 1, --epochs >= 1, --fleet >= 0 and an absolute --ns "
+                     "are required")
     try:
         params_file = args.params_file or default_params_file()
     except FileNotFoundError as e:
@@ -371,24 +386,36 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
 
-    monitor = _Monitor(args, launcher) if not args.no_monitor else None
+    robots = tuple(f"{args.ns.rstrip('/')}/robot{i}" for i in range(1, args.fleet + 1))
+    monitors = [] if args.no_monitor else [_Monitor(ns, launcher, f"monitor {ns}" if robots else "monitor")
+                                           for ns in robots or (args.ns,)]
     names = [n for n in NODES if (n != "trainer_node" or args.train) and (n != "recorder" or args.record)]
     if args.compose:
         names = [COMPOSED] + [n for n in names if n not in ("encoder_node", "agent_node")]
     if not runs_encoder(args):
         names.remove("encoder_node")
+    # (process name, node, namespace, robot): a fleet's robots' nodes, then the shared ones, the bridges last
+    shared = ("trainer_node", "recorder")
+    plan = [(name, name, args.ns, 0) for name in names]
+    if robots:
+        lockstep = [n for n in names if n not in shared and n != "simulator_bridge"]
+        plan = ([(f"{n}_robot{i}", n, ns, i) for i, ns in enumerate(robots, 1) for n in lockstep]
+                + [(n, n, args.ns, 0) for n in names if n in shared]
+                + [(f"simulator_bridge_robot{i}", "simulator_bridge", ns, i)
+                   for i, ns in enumerate(robots, 1)])
     code = 0
     try:
-        for name in names:
-            if name == "simulator_bridge" and monitor is not None and runs_encoder(args) \
-                    and not monitor.wait_matched(args.record_timeout, stop):
-                # a short episode is over before a late match: its readouts would be lost, not late
-                launcher.say(f"[launch] the monitor did not match encoder_node's nearest_opponent within "
-                             f"{args.record_timeout:.0f} s; readouts may be missing")
+        for label, name, ns, robot in plan:
+            if name == "simulator_bridge" and robot <= 1 and runs_encoder(args):
+                for monitor in monitors:
+                    if not monitor.wait_matched(args.record_timeout, stop):
+                        # a short episode is over before a late match: its readouts would be lost, not late
+                        launcher.say(f"[launch] the monitor did not match encoder_node's nearest_opponent "
+                                     f"within {args.record_timeout:.0f} s; readouts may be missing")
             cmd = [sys.executable, "-m", f"mpr_ros.nodes.{name}", "--ros-args",
-                   "--params-file", str(params_file), "-r", f"__ns:={args.ns}",
-                   *node_params(args, name, checkpoint)]
-            child = launcher.start(name, cmd, env)
+                   "--params-file", str(params_file), "-r", f"__ns:={ns}",
+                   *node_params(args, name, checkpoint, robot, robots)]
+            child = launcher.start(label, cmd, env)
             if name == "recorder":
                 # discovery between the recorder and each node takes its own time (under load, seconds):
                 # the bridge, which starts the episodes, waits until the recorder sees every publisher
@@ -399,27 +426,31 @@ def main(argv: list[str] | None = None) -> int:
                         f"{args.record_timeout:.0f} s")
                     code = 1
                     break
-        bridge = launcher.children[-1]
+        bridges = [c for c in launcher.children if c.name.startswith("simulator_bridge")]
         while not stop.is_set() and code == 0:
-            if not bridge.alive():
-                rc = bridge.proc.returncode
-                reason["why"] = "bridge done" if rc == 0 else f"simulator_bridge exited with code {rc}"
-                code = 0 if rc == 0 else 1
+            failed = [b for b in bridges if not b.alive() and b.proc.returncode != 0]
+            if failed:
+                reason["why"] = f"{failed[0].name} exited with code {failed[0].proc.returncode}"
+                code = 1
                 break
-            crashed = [c for c in launcher.children if not c.alive()]
+            if bridges and not any(b.alive() for b in bridges):
+                reason["why"] = "bridge done"
+                break
+            crashed = [c for c in launcher.children if c not in bridges and not c.alive()]
             if crashed:
                 c = crashed[0]
                 reason["why"] = f"{c.name} exited by itself with code {c.proc.returncode}"
                 code = 1
                 break
             stop.wait(0.1)
-        if monitor is not None and reason["why"] == "bridge done":
-            monitor.drain(timeout=3.0)  # the last episode's final readings
+        if reason["why"] == "bridge done":
+            for monitor in monitors:
+                monitor.drain(timeout=3.0)  # the last episode's final readings
     finally:
         running = sum(c.alive() for c in launcher.children)
         launcher.say(f"[launch] {reason['why'] or 'stopping'}: stopping {running} running node(s)")
         launcher.stop_all(last=("recorder",))
-        if monitor is not None:
+        for monitor in monitors:
             monitor.close()
     for c in launcher.children:
         rc = c.proc.returncode
@@ -427,8 +458,8 @@ def main(argv: list[str] | None = None) -> int:
         if c.killed or not clean:
             code = 1
         launcher.say(f"[launch] {c.name}: exit code {rc}{' (killed)' if c.killed else ''}")
-    if monitor is not None and monitor.node is not None and monitor.node.summaries:
-        s = monitor.node.summaries
+    s = [x for monitor in monitors if monitor.node is not None for x in monitor.node.summaries]
+    if s:
         mean = sum(x.ret for x in s) / len(s)
         launcher.say(f"[launch] {len(s)} episodes, mean return {mean:.3f}")
     return code
@@ -437,11 +468,11 @@ def main(argv: list[str] | None = None) -> int:
 class _Monitor:
     """graph_monitor spinning in a thread of this process, on its own context (no signal handlers)."""
 
-    def __init__(self, args, launcher: Launcher):
+    def __init__(self, ns: str, launcher: Launcher, label: str):
         self.context = rclpy.Context()
-        rclpy.init(args=["--ros-args", "-r", f"__ns:={args.ns}"], context=self.context,
+        rclpy.init(args=["--ros-args", "-r", f"__ns:={ns}"], context=self.context,
                    signal_handler_options=SignalHandlerOptions.NO)
-        self.node = GraphMonitor(printer=lambda line: launcher.say(f"[monitor] {line}"), context=self.context)
+        self.node = GraphMonitor(printer=lambda line: launcher.say(f"[{label}] {line}"), context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._running = True
