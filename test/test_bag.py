@@ -425,3 +425,45 @@ def test_episodes_are_assembled_in_publish_time_order_not_file_order(tmp_path, e
     (b,) = found.bags
     assert [e.label for e in b.episodes] == [lab for _, lab, *_ in episodes[:20]]
     assert "rejected" not in b.counters
+
+
+def with_source(messages, source):
+    """The messages, their episode events naming ``source`` (as a bridge's do)."""
+    from diagnostic_msgs.msg import KeyValue
+    for topic, type_name, msg in messages:
+        if type_name == STATUS:
+            msg.values.append(KeyValue(key="source", value=source))
+        yield topic, type_name, msg
+
+
+def test_a_fleet_bag_gives_each_namespaces_episodes_apart_and_refuses_two_sources_in_one(tmp_path,
+                                                                                         episodes):
+    """Two robots' namespaces in one bag, their messages interleaved and their episode ids the same: every
+    episode of each, keyed by (namespace, episode); ``namespace`` still picks one. Two sources' events in
+    one namespace (steps that cannot be told apart) keep the first source's episodes only."""
+    robots = [list(with_source(contract_messages(episodes[:6], ns=ns), ns)) for ns in ("/robot1", "/robot2")]
+    fleet = write_ours(tmp_path / "fleet", [m for pair in zip(*robots) for m in pair])
+    found = load_episodes([fleet], env="push", obs_labels=EGO_OBS_LABELS)
+    (b,) = found.bags
+    assert b.namespaces == ("/robot1", "/robot2")
+    assert b.sources == {"/robot1": "/robot1", "/robot2": "/robot2"}
+    assert sorted((e.source, e.episode_id) for e in b.episodes) == [
+        (ns, ep[0]) for ns in ("/robot1", "/robot2") for ep in episodes[:6]]
+    for e in b.episodes:
+        np.testing.assert_array_equal(e.obs, episodes[[ep[0] for ep in episodes].index(e.episode_id)][2]
+                                      .astype(np.float32))
+    assert "rejected" not in b.counters
+    one = load_episodes([fleet], env="push", obs_labels=EGO_OBS_LABELS, namespace="/robot2").bags[0]
+    assert {e.source for e in one.episodes} == {"/robot2"} and len(one.episodes) == 6
+    # a recording from before events named a source: each namespace is its own source
+    old = write_ours(tmp_path / "old_fleet",
+                     [m for ns in ("/a", "/b") for m in contract_messages(episodes[:2], ns)])
+    assert load_episodes([old], env="push").bags[0].sources == {"/a": "/a", "/b": "/b"}
+
+    shared = write_ours(tmp_path / "shared",
+                        list(with_source(contract_messages(episodes[:3]), "/mpr/bridge_a"))
+                        + list(with_source(contract_messages(episodes[3:5]), "/mpr/bridge_b")))
+    (s,) = load_episodes([shared], env="push", obs_labels=EGO_OBS_LABELS).bags
+    assert [e.episode_id for e in s.episodes] == [ep[0] for ep in episodes[:3]]
+    assert {e.source for e in s.episodes} == {"/mpr/bridge_a"}
+    assert s.counters["rejected_shared_namespace"] == 4
