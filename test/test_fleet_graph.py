@@ -99,9 +99,10 @@ def test_two_bridges_in_two_namespaces_feed_one_trainer_and_one_recorder(tmp_pat
     bag = tmp_path / "fleet_bag"
     proc = subprocess.run(
         [sys.executable, "-m", "mpr_ros.nodes.launch", "--fleet", "2", "--ns", "/fleet", "--opponents",
-         "train", "--episodes", str(EPISODES), "--train", "--refit-every", "6", "--epochs", "1",
+         "train", "--episodes", str(EPISODES), "--train", "--refit-every", "8", "--epochs", "1",
          "--train-output", str(out), "--record", str(bag),
-         "--record-topics", "observation,joint_action,episode"],
+         "--record-topics", "observation,joint_action,episode",
+         "--stop-timeout", "60"],  # a refit running when the bridges finish completes its write
         cwd=tmp_path, env=graph_env(DOMAIN), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         timeout=300)
     text = proc.stdout
