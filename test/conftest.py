@@ -105,6 +105,15 @@ def start_node(name: str, ns: str, extra, domain: int, log) -> subprocess.Popen:
                          domain, log)
 
 
+def spin_until(executor, cond, timeout: float, what: str) -> None:
+    """Spin ``executor`` until ``cond()``; AssertionError naming ``what`` after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        executor.spin_once(timeout_sec=0.05)
+
+
 def stop_all(procs) -> None:
     """SIGINT to every process still running, then SIGKILL to those not gone within 10 s."""
     for p in procs:

@@ -9,7 +9,6 @@ trainer's reader.
 import hashlib
 import subprocess
 import sys
-import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -22,7 +21,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
-from conftest import gone, graph_env, start_node, started_pids, stop_all
+from conftest import gone, graph_env, spin_until, start_node, started_pids, stop_all
 from msg_bridge.bag import read_bag
 from msg_bridge.contract import (checkpoint_announcement, checkpoint_data, parse_counters,
                                  parse_episode_event, unpack_step)
@@ -62,11 +61,7 @@ class Probe:
         return on
 
     def spin_until(self, cond, timeout, what):
-        deadline = time.monotonic() + timeout
-        while not cond():
-            if time.monotonic() > deadline:
-                raise AssertionError(f"timed out after {timeout} s waiting for {what}: {self.diag}")
-            self.executor.spin_once(timeout_sec=0.05)
+        spin_until(self.executor, cond, timeout, what)
 
     def close(self):
         self.node.destroy_node()

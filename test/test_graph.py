@@ -26,7 +26,7 @@ from mpr_ros.checkpoint import file_sha256, load_checkpoint, save_checkpoint
 from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner, readings_in_process
 from mpr_ros.simulation import Simulation, evaluate_in_process
 from mpr_ros.envs.push import EGO_OBS_LABELS
-from conftest import REPO, start_node, start_process, stop_all
+from conftest import REPO, spin_until, start_node, start_process, stop_all
 
 DOMAIN_BASE = 61 + (os.getpid() % 12) * 3  # 61..94; each of the 3 graphs of this run adds its offset 0..2
 FAST = ["-p", "action_timeout:=2.0"]
@@ -67,11 +67,7 @@ class Listener:
             self.diag[status.name] = (time.monotonic(), parse_counters(status))
 
     def spin_until(self, cond, timeout, what):
-        deadline = time.monotonic() + timeout
-        while not cond():
-            if time.monotonic() > deadline:
-                raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-            self.executor.spin_once(timeout_sec=0.05)
+        spin_until(self.executor, cond, timeout, what)
 
     def wait_for_graph(self, subscribers, timeout=90):
         """Until encoder and agent (and planners) are discovered: obs subscribers, action publisher."""
