@@ -27,8 +27,9 @@ from thresholds import threshold
 
 from msg_bridge.bag import BagReader
 from msg_bridge.bag.episodes import read_bag
-from msg_bridge.contract import TOPIC_TYPES
+from msg_bridge.contract import TOPIC_TYPES, CheckpointAnnouncement, parse_checkpoint_announcement
 from msg_bridge.qos import LATCHED_QOS
+from mpr_ros.checkpoint import file_sha256
 from mpr_ros.envs import env_spec, spec_dict
 from mpr_ros.fit import FitConfig
 from mpr_ros.nodes.bag_training import fit_from_bags
@@ -232,7 +233,8 @@ def test_trainer_node_trains_from_bags_as_a_node_and_announces(recorded, tmp_pat
         executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(node)
         announced = []
-        node.create_subscription(String, "checkpoint", lambda m: announced.append(m.data), LATCHED_QOS)
+        node.create_subscription(String, "checkpoint",
+                                 lambda m: announced.append(parse_checkpoint_announcement(m)), LATCHED_QOS)
         proc = _popen(["-m", "mpr_ros.nodes.trainer_node", "--ros-args", "-r", "__ns:=/mpr",
                        "-p", f"bags:={killed}", "-p", f"output:={out}", "-p", "opponents:=all",
                        "-p", "epochs:=1", "-p", f"checkpoint:={SHIPPED_CHECKPOINT}"], subprocess.PIPE)
@@ -247,5 +249,5 @@ def test_trainer_node_trains_from_bags_as_a_node_and_announces(recorded, tmp_pat
     assert proc.returncode == 0, log[-2000:]
     written = tmp_path / "phi_1.safetensors"
     assert written.is_file() and (tmp_path / "phi_1.json").is_file()
-    assert announced == [str(written)], log[-2000:]
+    assert announced == [CheckpointAnnouncement(str(written), file_sha256(written))], log[-2000:]
     assert "epoch 1/1: loss" in log
