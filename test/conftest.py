@@ -35,8 +35,8 @@ KINDS = {
              "test_football_simulation", "test_keep_env", "test_keep_simulation", "test_layers",
              "test_oracle", "test_parallel_env", "test_push_env", "test_readme_results",
              "test_representation", "test_reproduction", "test_simulation", "test_spec", "test_thresholds"),
-    "graph": ("test_adapter_graph", "test_graph", "test_graph_football", "test_graph_keep",
-              "test_graph_pettingzoo", "test_launch", "test_recorder", "test_spec_graph",
+    "graph": ("test_adapter_graph", "test_fleet_graph", "test_graph", "test_graph_football",
+              "test_graph_keep", "test_graph_pettingzoo", "test_launch", "test_recorder", "test_spec_graph",
               "test_trainer_online", "test_trainer_online_keep", "test_user_env"),
     "bag": ("test_bag", "test_bag_foxglove", "test_bag_without_torch"),
     "study": ("test_fit", "test_fit_keep", "test_football_pool", "test_keep_study", "test_study",
@@ -111,6 +111,15 @@ def start_node(name: str, ns: str, extra, domain: int, log) -> subprocess.Popen:
     """The node module ``mpr_ros.nodes.<name>`` as its own process under namespace ``ns``."""
     return start_process(["-m", f"mpr_ros.nodes.{name}", "--ros-args", "-r", f"__ns:={ns}", *extra],
                          domain, log)
+
+
+def spin_until(executor, cond, timeout: float, what: str) -> None:
+    """Spin ``executor`` until ``cond()``; AssertionError naming ``what`` after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        executor.spin_once(timeout_sec=0.05)
 
 
 def stop_all(procs) -> None:

@@ -22,11 +22,11 @@ from thresholds import threshold
 from msg_bridge.contract import (checkpoint_announcement, episode_event, pack_step, parse_counters,
                                  parse_episode_event)
 from msg_bridge.qos import DIAGNOSTICS_QOS, EVENT_QOS, LATCHED_QOS, STEP_QOS
-from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
+from mpr_ros.checkpoint import file_sha256, load_checkpoint, save_checkpoint
 from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner, readings_in_process
 from mpr_ros.simulation import Simulation, evaluate_in_process
 from mpr_ros.envs.push import EGO_OBS_LABELS
-from conftest import REPO, start_node, start_process, stop_all
+from conftest import REPO, spin_until, start_node, start_process, stop_all
 
 DOMAIN_BASE = 61 + (os.getpid() % 12) * 3  # 61..94; each of the 3 graphs of this run adds its offset 0..2
 FAST = ["-p", "action_timeout:=2.0"]
@@ -67,11 +67,7 @@ class Listener:
             self.diag[status.name] = (time.monotonic(), parse_counters(status))
 
     def spin_until(self, cond, timeout, what):
-        deadline = time.monotonic() + timeout
-        while not cond():
-            if time.monotonic() > deadline:
-                raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-            self.executor.spin_once(timeout_sec=0.05)
+        spin_until(self.executor, cond, timeout, what)
 
     def wait_for_graph(self, subscribers, timeout=90):
         """Until encoder and agent (and planners) are discovered: obs subscribers, action publisher."""
@@ -236,7 +232,7 @@ def test_bad_input_is_counted_dropped_and_the_graph_goes_on(tmp_path):
         act_pub.publish(pack_step(e, 999, ("action",), [1.0]))
         ep_pub.publish(episode_event("episode_end", INJECTED_EPISODE, "d=0.5", "push", 25, ret=0.0, steps=25))
         for path in (damaged, other_env):
-            ck_pub.publish(checkpoint_announcement(str(path)))
+            ck_pub.publish(checkpoint_announcement(str(path), file_sha256(path)))
             need = 1 if path == damaged else 2
             listener.spin_until(lambda: all(listener.diag.get(f"/mpr/{n}", (0, {}))[1]
                                             .get("rejected_checkpoint", 0) >= need
