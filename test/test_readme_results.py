@@ -566,6 +566,17 @@ def _held_against_plain(name: str) -> dict:
             "train_add": mean(held, "train") - mean(held, "train_frozen_z"), **_freezing_costs(name)}
 
 
+def _bag_kill_values() -> dict:
+    """bench/bag_kill.py's csv: the most messages and seconds a SIGKILL of the writer lost, per rate."""
+    rows = read_csv(RESULTS / "bench_bag_kill.csv")
+    out = {}
+    for rate, key in ((1000.0, "fast"), (31.0, "slow")):
+        rs = [r for r in rows if float(r["rate_steps_s"]) == rate]
+        out.update({f"{key}_lost": f"{max(int(r['lost']) for r in rs):,}",
+                    f"{key}_s": max(float(r["lost_s"]) for r in rs), f"{key}_kills": len(rs)})
+    return out
+
+
 SUMMARY = Place("README.md", "What the studies found")
 SUMMARY_HEADER = ("study", "plain RL", "MPR-NoRS", "MPR-RS", "best other baseline", "not learned")
 
@@ -625,6 +636,11 @@ CHECKS = [
          "Told d, DQN ends at {long_oracle:.2f} against plain DQN's {long_plain:.2f} ({long_seeds} seeds "
          "each): a gain of {long_gain:.2f} [{long_lo:.2f}, {long_hi:.2f}]", _oracle_values,
          "results/reproduction/push_200k.csv"),
+    Text("bag-kill", Place("docs/bags.md", "Bags"), "Measured with {fast_kills} kills at each rate",
+         _bag_kill_values, "results/bench_bag_kill.csv"),
+    Text("bag-kill-lost", Place("docs/bags.md", "Bags"),
+         "at most {fast_lost} messages / {fast_s:.2f} s lost at 1,000 steps/s and {slow_lost} / "
+         "{slow_s:.2f} s at 31 steps/s", _bag_kill_values, "results/bench_bag_kill.csv"),
     Text("reproduction-push-200k-held", REPRODUCTION["push_200k"],
          "scores {held_train:.2f} against the training defenders, where plain DQN scores {plain_train:.2f} "
          "under the same protocol; told the true d, it gains {train_lo:.2f} to {train_hi:.2f} more per seed. "
