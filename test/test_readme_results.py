@@ -577,6 +577,16 @@ def _bag_kill_values() -> dict:
     return out
 
 
+def _football_oracle_values() -> dict:
+    """docs/reproduction.md's Football paragraph: the oracle's row and gain, and its runs' final entropies."""
+    rows = {r["label"]: r for r in read_csv(RESULTS / "reproduction" / "football.csv")}
+    ent = last_entropies("football_oracle")
+    return {"oracle": float(rows["ppo+oracle"]["mean"]), "plain": float(rows["ppo"]["mean"]),
+            "gain": float(rows["oracle - plain"]["mean"]), "lo": float(rows["oracle - plain"]["ci_low"]),
+            "hi": float(rows["oracle - plain"]["ci_high"]), "ent_lo": min(ent), "ent_hi": max(ent),
+            "runs": len(ent), "uniform": math.log(12)}
+
+
 SUMMARY = Place("README.md", "What the studies found")
 SUMMARY_HEADER = ("study", "plain RL", "MPR-NoRS", "MPR-RS", "best other baseline", "not learned")
 
@@ -641,6 +651,12 @@ CHECKS = [
     Text("bag-kill-lost", Place("docs/bags.md", "Bags"),
          "at most {fast_lost} messages / {fast_s:.2f} s lost at 1,000 steps/s and {slow_lost} / "
          "{slow_s:.2f} s at 31 steps/s", _bag_kill_values, "results/bench_bag_kill.csv"),
+    Text("reproduction-football-oracle", REPRODUCTION["football"],
+         "Told the shooter's previous action, PPO ends at {oracle:.2f} against plain PPO's "
+         "{plain:.2f}: a gain of {gain:.2f} [{lo:.2f}, {hi:.2f}] over 5 seeds, not resolved, so no "
+         "captured fraction can be read. The told goalkeeper's policy entropy ends at "
+         "{ent_lo:.3f}-{ent_hi:.3f} in all {runs} runs, the uniform {uniform:.3f}", _football_oracle_values,
+         "results/reproduction/football.csv, results/football_oracle/runs/*/seed_*/metrics.csv"),
     Text("reproduction-push-200k-held", REPRODUCTION["push_200k"],
          "scores {held_train:.2f} against the training defenders, where plain DQN scores {plain_train:.2f} "
          "under the same protocol; told the true d, it gains {train_lo:.2f} to {train_hi:.2f} more per seed. "
