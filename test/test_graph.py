@@ -119,9 +119,8 @@ def run_graph(tmp_path, offset, ns="/mpr", bridge=(), encoder=(), agent=(), plan
         assert bridge_proc.wait(timeout=30) == 0, "simulator_bridge failed"
         listener.spin_until(lambda: len(listener.ends) >= episodes, 10, "episode_end events")
         # an episode_end can be taken before the observation published just ahead of it on another topic
-        listener.spin_until(lambda: listener.obs >= sum(e["steps"] + 1 for e in listener.ends
-                                                     if e["status"] == "complete"), 10,
-                            "the last observations")
+        ended = [e["steps"] + 1 for e in listener.ends if e["status"] == "complete"]
+        listener.spin_until(lambda: listener.obs >= sum(ended), 10, "the last observations")
         diag = {name: listener.fresh_diag(f"{ns.rstrip('/')}/{name}")
                 for name in ("encoder_node", "agent_node")}
         if planner_episodes:
