@@ -587,6 +587,17 @@ def _football_oracle_values() -> dict:
             "runs": len(ent), "uniform": math.log(12)}
 
 
+def _football_keep_schedule_values() -> dict:
+    """docs/reproduction.md's paragraph on Football at Keep's schedule: its rows, its runs' last entropies."""
+    rows = {r["role"]: r for r in read_csv(RESULTS / "reproduction" / "football_keep_schedule.csv")}
+    ent = [float(read_csv(f)[-1]["charts/entropy"])
+           for f in sorted((RESULTS / "football_oracle_more_updates" / "runs").glob("*/seed_*/metrics.csv"))]
+    return {"oracle": float(rows["oracle"]["mean"]), "plain": float(rows["plain"]["mean"]),
+            "seeds": int(rows["plain"]["seeds"]), "gain": float(rows["gain"]["mean"]),
+            "lo": float(rows["gain"]["ci_low"]), "hi": float(rows["gain"]["ci_high"]),
+            "ent_lo": min(ent), "ent_hi": max(ent), "runs": len(ent), "idle": float(rows["fixed"]["mean"])}
+
+
 SUMMARY = Place("README.md", "What the studies found")
 SUMMARY_HEADER = ("study", "plain RL", "MPR-NoRS", "MPR-RS", "best other baseline", "not learned")
 
@@ -657,6 +668,13 @@ CHECKS = [
          "captured fraction can be read. The told goalkeeper's policy entropy ends at "
          "{ent_lo:.3f}-{ent_hi:.3f} in all {runs} runs, the uniform {uniform:.3f}", _football_oracle_values,
          "results/reproduction/football.csv, results/football_oracle/runs/*/seed_*/metrics.csv"),
+    Text("reproduction-football-keep-schedule", REPRODUCTION["football_keep_schedule"],
+         "entropy ends at {ent_lo:.2f}-{ent_hi:.2f} in the {runs} runs (uniform is 2.485), so these "
+         "goalkeepers do learn something; but told the shooter's previous action, PPO ends at {oracle:.2f} "
+         "against plain PPO's {plain:.2f} ({seeds} seeds each: a gain of {gain:.2f} [{lo:.2f}, {hi:.2f}], "
+         "not resolved), and standing still ({idle:.2f}) beats both", _football_keep_schedule_values,
+         "results/reproduction/football_keep_schedule.csv, "
+         "results/football_oracle_more_updates/runs/*/seed_*/metrics.csv"),
     Text("reproduction-push-200k-held", REPRODUCTION["push_200k"],
          "scores {held_train:.2f} against the training defenders, where plain DQN scores {plain_train:.2f} "
          "under the same protocol; told the true d, it gains {train_lo:.2f} to {train_hi:.2f} more per seed. "
