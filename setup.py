@@ -19,7 +19,7 @@ setup(
     ],
     install_requires=['setuptools'],
     # `python -m mpr_ros.study --ray`: the release requirements-ray.txt pins (with its dependencies)
-    extras_require={'ray': ['ray==2.60.0']},
+    extras_require={'ray': ['ray==2.60.0'], 'tensorboard': ['tensorboard==2.22.0']},
     # the shooter pool of 1v1 Football (mpr_ros/data/README.md: the command and seeds that made it)
     package_data={package_name: ['data/*.safetensors', 'data/README.md', 'data/football_pool/*.safetensors',
                                  'data/football_pool/*.json']},

@@ -5,6 +5,12 @@
     python -m mpr_ros.study --env keep --preset paper --out results/keep
     python -m mpr_ros.study --env football --preset paper --out results/football   # the football extra
     python -m mpr_ros.study --seeds 5,6,7,8,9 --ray auto --out results/push   # 5 more seeds, on a Ray cluster
+    python -m mpr_ros.study --config my_study.toml --dqn.learning-rate 5e-4 --out /tmp/r
+
+Every setting of config.json can be given: from a file (--config: TOML or YAML, config.json's keys, a `dqn`
+and a `ppo` table of their own), and as a flag (--test-episodes 20, --dqn.batch-size 32, --ppo.hidden-sizes
+64,64,64); a flag beats the file, the file beats the preset. `--config results/push/config.json` is that
+study again.
 
 The command line of mpr_ros.studies: three envs, Push (discrete actions, DQN, symmetric-KL d2), Keep
 (continuous actions, PPO, sliced-Wasserstein d2) and 1v1 Football (discrete actions, PPO, symmetric-KL d2
@@ -18,14 +24,16 @@ asked of it now besides those asked before; invocations running at once on one f
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import functools
+import importlib.util
 import sys
 from pathlib import Path
 
 from mpr_ros.envs import env_names, env_spec, push
 from mpr_ros.learners.dqn import Z_INPUTS
 from mpr_ros.methods import METHODS
-from mpr_ros.studies.config import StudyConfig, preset_names
+from mpr_ros.studies.config import (SECTIONS, StudyConfig, apply_settings, load_settings, preset_names,
+                                    settings_of)
 from mpr_ros.studies.run import parse_ray_address, run_study
 
 
@@ -45,6 +53,21 @@ def _ray_address(text: str) -> str:
         return parse_ray_address(text)
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
+
+
+# Settings with a flag of their own above; every other key of config.json gets one generated from its field.
+_OWN_FLAGS = {"": {"env", "methods", "seeds", "train_opponents", "test_opponent", "total_steps", "num_envs",
+                   "test_every", "normalize_d2", "defender_start", "pool"},
+              "dqn": {"z_input"}, "ppo": set()}
+
+
+def _generated_flags():
+    """(section, key, flag, setting) of every setting without a flag of its own."""
+    for section in ("", *SECTIONS):
+        for key, setting in settings_of(section).items():
+            if key not in _OWN_FLAGS[section]:
+                flag = "--" + (f"{section}." if section else "") + key.replace("_", "-")
+                yield section, key, flag, setting
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -83,33 +106,57 @@ def build_parser() -> argparse.ArgumentParser:
                         "local:N for one of N CPUs on this machine; one CPU per run, --workers unused. "
                         "Every node must see --out at the same path")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--tensorboard", type=Path, metavar="DIR",
+                   help="also write each run's metrics as TensorBoard curves under DIR/<method>/seed_<k> "
+                        "while it runs (the tensorboard extra; metrics.csv stays the record)")
+    p.add_argument("--config", type=Path, metavar="FILE",
+                   help="settings file (.toml, .yaml or .json with config.json's keys, e.g. a study's "
+                        "config.json); over the preset, under the flags")
+    group = p.add_argument_group("every other setting of config.json (the env's default unless given)")
+    for section, key, flag, setting in _generated_flags():
+        group.add_argument(flag, dest=f"setting:{section}:{key}", metavar=setting.metavar,
+                           help=setting.doc.split(". ")[0].rstrip("."))
     return p
 
 
+def _flag_settings(args: argparse.Namespace) -> dict:
+    """The generated flags given, in config.json's shape."""
+    out: dict = {}
+    for dest, value in vars(args).items():
+        if dest.startswith("setting:") and value is not None:
+            _, section, key = dest.split(":")
+            (out.setdefault(section, {}) if section else out)[key] = value
+    return out
+
+
 def config_from_args(args: argparse.Namespace) -> StudyConfig:
-    env = args.env or "push"
+    """The preset, then the --config file, then the flags."""
+    from_file = load_settings(args.config) if args.config is not None else {}
+    env = args.env or from_file.get("env") or "push"
     description = env_spec(env)
     if args.preset not in description.study_presets:
         raise ValueError(f"env {env!r} has no preset {args.preset!r}; expected one of "
                          f"{', '.join(description.study_presets)}")
-    settings = dict(description.study_presets[args.preset])
-    for key in ("methods", "seeds", "total_steps", "num_envs", "test_every", "normalize_d2",
-                "defender_start"):
-        value = getattr(args, key)
-        if value is not None:
-            settings[key] = value
-    settings.update(description.study_opponents_from_args(args.train_opponents, args.test_opponent))
-    if args.z_input is not None:
-        if description.learner != "dqn":
-            raise ValueError(f"--z-input is for the DQN envs (push); {env} trains {description.learner}, "
-                             f"whose networks take z as phi gives it")
-        dqn = settings.get("dqn", StudyConfig.for_env(env).dqn)
-        settings["dqn"] = dataclasses.replace(dqn, z_input=args.z_input)
+    cfg = StudyConfig.for_env(env, **description.study_presets[args.preset])
+    cfg = apply_settings(cfg, {k: v for k, v in from_file.items() if k != "env"})
+    flags = {key: getattr(args, key) for key in ("methods", "seeds", "total_steps", "num_envs", "test_every",
+                                                 "normalize_d2", "defender_start")
+             if getattr(args, key) is not None}
+    flags.update(description.study_opponents_from_args(args.train_opponents, args.test_opponent))
     if args.pool is not None:
         if not description.takes_pool:
             raise ValueError("--pool is for --env football")
-        settings["pool"] = str(Path(args.pool).absolute())
-    cfg = StudyConfig.for_env(env, **settings)
+        flags["pool"] = str(Path(args.pool).absolute())
+    generated = _flag_settings(args)
+    if args.z_input is not None:
+        generated.setdefault("dqn", {})["z_input"] = args.z_input
+    for section in SECTIONS:
+        if section in generated and section != description.learner:
+            name = "--z-input" if section == "dqn" and args.z_input is not None else f"--{section}.*"
+            envs = ", ".join(n for n in env_names() if env_spec(n).learner == section)
+            raise ValueError(f"{name} is for the {section.upper()} envs ({envs}); {env} trains "
+                             f"{description.learner}, whose settings are --{description.learner}.*")
+    cfg = apply_settings(apply_settings(cfg, flags), generated, text=True)
     cfg.validate()
     return cfg
 
@@ -121,8 +168,13 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--workers must be >= 1, got {args.workers}")
     try:
         cfg = config_from_args(args)
-        results = run_study(cfg, args.out, env_spec(cfg.env).resolve_train_run(), args.workers, args.quiet,
-                            ray=args.ray)
+        train = env_spec(cfg.env).resolve_train_run()
+        if args.tensorboard is not None:
+            if importlib.util.find_spec("tensorboard") is None:
+                raise RuntimeError("--tensorboard needs the tensorboard extra: pip install -r requirements-"
+                                   "tensorboard.txt, or MPR_EXTRAS=tensorboard source scripts/venv.sh")
+            train = functools.partial(train, tensorboard=args.tensorboard.absolute())
+        results = run_study(cfg, args.out, train, args.workers, args.quiet, ray=args.ray)
     except ValueError as e:
         parser.error(str(e))
     except RuntimeError as e:

@@ -34,7 +34,8 @@ KINDS = {
              "test_distance", "test_dqn", "test_encoder", "test_envs", "test_flake8", "test_football",
              "test_football_simulation", "test_keep_env", "test_keep_simulation", "test_layers",
              "test_oracle", "test_parallel_env", "test_push_env", "test_readme_results",
-             "test_representation", "test_reproduction", "test_simulation", "test_spec", "test_thresholds"),
+             "test_representation", "test_reproduction", "test_simulation", "test_spec", "test_study_config",
+             "test_thresholds"),
     "graph": ("test_adapter_graph", "test_fleet_graph", "test_graph", "test_graph_football",
               "test_graph_keep", "test_graph_pettingzoo", "test_launch", "test_recorder", "test_spec_graph",
               "test_trainer_online", "test_trainer_online_keep", "test_user_env"),
@@ -61,6 +62,11 @@ needs_ray = pytest.mark.skipif(
     not HAVE_RAY and not RAY_REQUIRED,
     reason="ray not importable: the ray extra is not installed (MPR_EXTRAS=ray source scripts/venv.sh); "
            "MPR_RAY_REQUIRED=1 makes this a failure")
+TENSORBOARD_REQUIRED = os.environ.get("MPR_TENSORBOARD_REQUIRED", "") not in ("", "0")
+needs_tensorboard = pytest.mark.skipif(
+    importlib.util.find_spec("tensorboard") is None and not TENSORBOARD_REQUIRED,
+    reason="the tensorboard extra is not installed (MPR_EXTRAS=tensorboard source scripts/venv.sh); "
+           "MPR_TENSORBOARD_REQUIRED=1 makes this a failure")
 HIDE_GFOOTBALL = ("import sys\n"
                   "for name in ('gfootball', 'gfootball.env', 'gfootball_engine'):\n"
                   "    sys.modules[name] = None  # import of a None entry raises ImportError\n")

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import needs_tensorboard
 from thresholds import threshold
 
 from mpr_ros.checkpoint import load_checkpoint
@@ -156,3 +157,29 @@ def test_a_folder_that_is_not_a_study_is_refused(tmp_path):
     assert result.returncode == 2
     assert "not empty and holds no study config.json" in result.stderr
     assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
+
+
+@needs_tensorboard
+def test_tensorboard_draws_the_metrics_rows_and_changes_no_result(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    args = ["--methods", "dqn", "--seeds", "0", "--total-steps", "1200", "--test-every", "400",
+            "--test-episodes", "4", "--num-sample", "20", "--mds-episodes", "3",
+            "--dqn.learning-starts", "400", "--dqn.buffer-episodes", "200", "--workers", "1", "--quiet"]
+    assert main(["--out", str(tmp_path / "plain"), *args]) == 0
+    assert main(["--out", str(tmp_path / "drawn"), "--tensorboard", str(tmp_path / "tb"), *args]) == 0
+    run = tmp_path / "drawn" / "runs" / "dqn" / "seed_0"
+    assert metrics(run) == metrics(tmp_path / "plain" / "runs" / "dqn" / "seed_0")
+    assert json.loads((tmp_path / "drawn" / "config.json").read_text()) == \
+        json.loads((tmp_path / "plain" / "config.json").read_text())
+    with open(run / "metrics.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    board = EventAccumulator(str(tmp_path / "tb" / "dqn" / "seed_0"))
+    board.Reload()
+    columns = [c for c in rows[0] if c != "step"]
+    assert sorted(board.Tags()["scalars"]) == sorted(columns)
+    for column in columns:
+        drawn = [(e.step, e.value) for e in board.Scalars(column)]
+        written = [(int(r["step"]), float(r[column])) for r in rows if r[column] != ""]
+        assert [s for s, _ in drawn] == [s for s, _ in written], column
+        np.testing.assert_allclose([v for _, v in drawn], [v for _, v in written], rtol=1e-6, err_msg=column)

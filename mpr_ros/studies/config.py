@@ -1,14 +1,25 @@
-"""The study's config: everything that decides a study's results, with each env's defaults and presets."""
+"""The study's config: everything that decides a study's results, with each env's defaults and presets, and
+the settings that change it, from a file (``--config``) or the command line, checked key by key."""
 from __future__ import annotations
 
+import ast
 import dataclasses
+import inspect
 import json
+import tomllib
+import types
+import typing
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
 
 from mpr_ros.envs import env_names, env_spec, push
 from mpr_ros.learners.dqn import DQNConfig
 from mpr_ros.learners.ppo import PPOConfig
 from mpr_ros.methods import get_method
+from mpr_ros.representation import PhiConfig
 
 
 @dataclass(frozen=True)
@@ -126,3 +137,183 @@ class StudyConfig:
 def preset_names() -> tuple[str, ...]:
     """The study's --preset choices: every registered env's (demo and paper for the three)."""
     return tuple(sorted({p for name in env_names() for p in env_spec(name).study_presets}))
+
+
+# --- settings: a file or the command line over a preset ------------------------------------------------
+
+SECTIONS = {"dqn": DQNConfig, "ppo": PPOConfig}
+"""StudyConfig's nested configs: their keys are the flat ones of config.json (phi's under PHI_KEYS' names)."""
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One key a settings file or flag may set: its type and its field's docstring."""
+
+    hint: Any
+    doc: str
+
+    @property
+    def metavar(self) -> str:
+        """What a flag of this setting takes: INT, FLOAT, TEXT, BOOL, INT,INT,... or YAML."""
+        def name(hint):
+            inner = _optional(hint)
+            if inner is not None:
+                return f"{name(inner)}|none"
+            args = typing.get_args(hint)
+            if typing.get_origin(hint) is tuple and args:
+                return f"{name(args[0])},..." if args[-1] is Ellipsis else ",".join(name(a) for a in args)
+            return {int: "INT", float: "FLOAT", str: "TEXT", bool: "BOOL"}.get(hint, "YAML")
+        return name(self.hint)
+
+
+def _field_docs(cls) -> dict[str, str]:
+    """The attribute docstrings of a dataclass (the string after each field), read from its source."""
+    tree = ast.parse(inspect.getsource(cls).lstrip())
+    body, docs = tree.body[0].body, {}
+    for node, after in zip(body, body[1:]):
+        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                and isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant)
+                and isinstance(after.value.value, str)):
+            docs[node.target.id] = " ".join(after.value.value.split())
+    return docs
+
+
+def _fields(cls) -> dict[str, Setting]:
+    hints, docs = typing.get_type_hints(cls), _field_docs(cls)
+    return {f.name: Setting(hints[f.name], docs.get(f.name, "")) for f in dataclasses.fields(cls)}
+
+
+def settings_of(section: str = "") -> dict[str, Setting]:
+    """The keys of StudyConfig (section "") or of its dqn or ppo section, as config.json has them."""
+    if not section:
+        return {k: v for k, v in _fields(StudyConfig).items() if k not in SECTIONS}
+    cls = SECTIONS[section]
+    own = {k: v for k, v in _fields(cls).items() if k != "phi"}
+    phi = _fields(PhiConfig)
+    return {**own, **{flat: phi[name] for name, flat in cls.PHI_KEYS.items()}}
+
+
+def _type_name(hint) -> str:
+    args = typing.get_args(hint)
+    if hint in (int, float, str, bool):
+        return {int: "an integer", float: "a number", str: "a string", bool: "true or false"}[hint]
+    if typing.get_origin(hint) is tuple and args:
+        inner = _type_name(args[0]).removeprefix("an ").removeprefix("a ")
+        return (f"a list of {inner}s" if len(args) == 2 and args[1] is Ellipsis
+                else f"a list of {len(args)} {inner}s")
+    return "a value"
+
+
+def _optional(hint):
+    """X for ``X | None``, else None."""
+    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
+        rest = [a for a in typing.get_args(hint) if a is not type(None)]
+        if len(rest) == 1 and len(typing.get_args(hint)) == 2:
+            return rest[0]
+    return None
+
+
+def _lists_to_tuples(value):
+    if isinstance(value, list):
+        return tuple(_lists_to_tuples(v) for v in value)
+    return value
+
+
+def coerce(key: str, value, hint, *, text: bool = False):
+    """``value`` as a ``hint``: numbers, strings, booleans and lists of them checked; ``text`` (a flag's
+    string) parsed first. A value the env checks itself (opponents) is taken as YAML from text."""
+    def bad(expected):
+        return ValueError(f"setting {key}: expected {expected}, got {value!r}")
+
+    inner = _optional(hint)
+    if inner is not None:
+        if value is None or (text and value.strip().lower() in ("none", "null")):
+            return None
+        return coerce(key, value, inner, text=text)
+    if hint is bool:
+        if text:
+            words = {"true": True, "1": True, "yes": True, "false": False, "0": False, "no": False}
+            if value.strip().lower() in words:
+                return words[value.strip().lower()]
+        elif isinstance(value, bool):
+            return value
+        raise bad(_type_name(hint))
+    if hint in (int, float):
+        if text:
+            try:
+                return hint(value)
+            except ValueError:
+                raise bad(_type_name(hint)) from None
+        if isinstance(value, bool) or not isinstance(value, (int, float) if hint is float else int):
+            raise bad(_type_name(hint))
+        return hint(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise bad(_type_name(hint))
+        return value
+    args = typing.get_args(hint)
+    if typing.get_origin(hint) is tuple and args:
+        items = [x.strip() for x in value.split(",") if x.strip()] if text else value
+        if not isinstance(items, (list, tuple)):
+            raise bad(_type_name(hint))
+        kinds = [args[0]] * len(items) if args[-1] is Ellipsis else list(args)
+        if len(kinds) != len(items):
+            raise bad(_type_name(hint))
+        return tuple(coerce(key, x, k, text=text) for x, k in zip(items, kinds))
+    return _lists_to_tuples(yaml.safe_load(value) if text else value)
+
+
+def _unknown(key: str, allowed) -> ValueError:
+    return ValueError(f"unknown setting {key!r}; expected one of: {', '.join(sorted(allowed))}")
+
+
+def apply_settings(cfg: StudyConfig, settings: Mapping, *, text: bool = False) -> StudyConfig:
+    """``cfg`` with ``settings`` (config.json's shape: StudyConfig's keys, ``dqn`` and ``ppo`` mappings of
+    their flat keys or with a nested ``phi``) set; unknown keys and values of the wrong type refused,
+    naming the key and what it takes."""
+    top, changes = settings_of(), {}
+    for key, value in settings.items():
+        if key in SECTIONS:
+            if not isinstance(value, Mapping):
+                raise ValueError(f"setting {key}: expected a mapping of its keys, got {value!r}")
+            section, allowed = dict(value), settings_of(key)
+            cls = SECTIONS[key]
+            nested = section.pop("phi", {})
+            if not isinstance(nested, Mapping):
+                raise ValueError(f"setting {key}.phi: expected a mapping of phi's keys, got {nested!r}")
+            for k, v in nested.items():
+                if k not in cls.PHI_KEYS:
+                    raise _unknown(f"{key}.phi.{k}", (f"{key}.phi.{n}" for n in cls.PHI_KEYS))
+                section[cls.PHI_KEYS[k]] = v
+            flat_cfg = getattr(cfg, key).to_dict()
+            for k, v in section.items():
+                if k not in allowed:
+                    raise _unknown(f"{key}.{k}", (f"{key}.{n}" for n in allowed))
+                flat_cfg[k] = coerce(f"{key}.{k}", v, allowed[k].hint, text=text)
+            changes[key] = cls.from_dict(flat_cfg)
+        elif key in top:
+            changes[key] = coerce(key, value, top[key].hint, text=text)
+        else:
+            raise _unknown(key, [*top, *SECTIONS])
+    return dataclasses.replace(cfg, **changes)
+
+
+def load_settings(path: Path) -> dict:
+    """A settings file: TOML (.toml) or YAML (.yaml, .yml; .json too, JSON being YAML), a mapping."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ValueError(f"--config {path}: cannot read it ({e.strerror})") from None
+    try:
+        if path.suffix == ".toml":
+            data = tomllib.loads(text)
+        elif path.suffix in (".yaml", ".yml", ".json"):
+            data = yaml.safe_load(text)
+        else:
+            raise ValueError(f"--config {path}: expected a .toml, .yaml, .yml or .json file")
+    except (tomllib.TOMLDecodeError, yaml.YAMLError) as e:
+        raise ValueError(f"--config {path}: not valid {path.suffix[1:].upper()}: {e}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"--config {path}: expected a mapping of settings, got {type(data).__name__}")
+    return data

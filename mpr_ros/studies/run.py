@@ -17,6 +17,8 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing as mp
+import numbers
+import shutil
 import time
 from abc import ABC, abstractmethod
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -162,12 +164,28 @@ class EnvRun(ABC):
         """Release the env (Football's engine)."""
 
 
-def train_run(make: type[EnvRun], cfg: StudyConfig, method_name: str, seed: int, out: Path, progress=None
-              ) -> dict:
-    """Algorithm 1 for one method and seed of ``make``'s env; writes the run's folder, returns its result."""
+def tensorboard_writer(root: Path, method_name: str, seed: int):
+    """A SummaryWriter for one run's curves under ``root``/<method>/seed_<k>, emptied first: a run started
+    again after a kill draws its curves anew, not on top of the aborted ones."""
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError as e:
+        raise RuntimeError(f"--tensorboard needs the tensorboard extra ({e}): pip install -r "
+                           f"requirements-tensorboard.txt, or MPR_EXTRAS=tensorboard source scripts/venv.sh"
+                           ) from e
+    folder = Path(root) / method_name / f"seed_{seed}"
+    shutil.rmtree(folder, ignore_errors=True)
+    return SummaryWriter(str(folder))
+
+
+def train_run(make: type[EnvRun], cfg: StudyConfig, method_name: str, seed: int, out: Path, progress=None,
+              tensorboard: Path | None = None) -> dict:
+    """Algorithm 1 for one method and seed of ``make``'s env; writes the run's folder, returns its result.
+    ``tensorboard``: a folder that also gets the metrics rows' scalars as TensorBoard curves while it runs."""
     torch.set_num_threads(1)
     torch.manual_seed(seed)
     method = get_method(method_name)
+    board = None if tensorboard is None else tensorboard_writer(tensorboard, method_name, seed)
     env = make(cfg, method, seed)
 
     # Lines 2-8 of Algorithm 1: the initial estimate with a uniformly random ego.
@@ -192,6 +210,11 @@ def train_run(make: type[EnvRun], cfg: StudyConfig, method_name: str, seed: int,
             rows.append({"step": next_test, "test_return": test_return,
                          "test_return_ma": float(np.mean(test_returns[-cfg.moving_average:])), **columns,
                          "wall_s": round(time.time() - start, 2), **logs})
+            if board is not None:
+                for key, value in rows[-1].items():
+                    if key != "step" and isinstance(value, numbers.Real):
+                        board.add_scalar(key, value, rows[-1]["step"])
+                board.flush()
             next_test += cfg.test_every
         if progress is not None:
             progress.put(env.steps_per_iteration)
@@ -204,6 +227,8 @@ def train_run(make: type[EnvRun], cfg: StudyConfig, method_name: str, seed: int,
         arrays, reference = env.representations()
         analysis.update(arrays)
     env.close()
+    if board is not None:
+        board.close()
     with writing_run(out, method_name, seed) as folder:
         save_checkpoint(folder / "checkpoint.safetensors", env.learner.state_dict(), {
             "env": cfg.env, "method": method_name, "seed": seed, **env.metadata(),
