@@ -14,8 +14,12 @@ waiting too. Bad records (a step out of range, a duplicate, a record for an epis
 dropped) are counted by reason and dropped.
 
 Episodes are keyed by (source, episode): each bridge of a fleet numbers its episodes from 0, so two sources'
-records of one episode id are two episodes. Every record method takes the ``source`` keyword (default "",
-the one source of a graph without a fleet); what a source is (a namespace, a bridge's name) is the caller's.
+records of one episode id are two episodes. A source whose episode_start goes back to an id below its latest
+one is a bridge that started again (killed and restarted: it numbers from 0 anew): its episodes still
+waiting are dropped, counted as ``episodes_abandoned`` (the one it was killed in, and any whose records will
+not come now), ``source_restarts`` counts it, and its ids are free for the new run. Every record method
+takes the ``source`` keyword (default "", the one source of a graph without a fleet); what a source is (a
+namespace, a bridge's name) is the caller's.
 
 Joint actions are a pair of non-negative integers (discrete actions, the default), or, with
 ``action_sizes=(ego_size, opponent_size)``, the ego's and the opponent's finite float vectors (continuous
@@ -82,6 +86,8 @@ class EpisodeAssembler:
         self.done: set[Key] = set()
         self.counters: Counter = Counter()
         self.completed: list[Episode] = []
+        self.latest_start: dict[str, int] = {}
+        """Per source, the id of its latest episode_start."""
 
     def _reject(self, reason: str, message: str) -> str:
         self.counters["rejected"] += 1
@@ -101,6 +107,8 @@ class EpisodeAssembler:
     def start(self, episode: int, label: str, episode_length: int, *, source: str = "") -> str | None:
         """An episode_start event; returns an error message when rejected."""
         key = (source, episode)
+        if episode < self.latest_start.get(source, -1):
+            self._restart(source)
         p = self._get(key)
         if p is None or p.label is not None:
             return self._reject("duplicate_event", f"episode_start for {_name(key)} seen before")
@@ -108,6 +116,7 @@ class EpisodeAssembler:
             return self._reject("bad_event", f"episode_start of {_name(key)} needs an opponent label "
                                              f"and episode_length >= 1, got {label!r}, {episode_length}")
         p.label, p.episode_length = label, episode_length
+        self.latest_start[source] = episode
         bad = [t for t in p.obs if t > episode_length] + [t for t in p.joint if t >= episode_length]
         for t in bad:
             p.obs.pop(t, None)
@@ -179,6 +188,14 @@ class EpisodeAssembler:
             self._drop(key)
             return None
         return self._maybe_finish(key)
+
+    def _restart(self, source: str) -> None:
+        waiting = [k for k in self.pending if k[0] == source]
+        for key in waiting:
+            del self.pending[key]
+        self.done = {k for k in self.done if k[0] != source}
+        self.counters["episodes_abandoned"] += len(waiting)
+        self.counters["source_restarts"] += 1
 
     def _drop(self, key: Key) -> None:
         self.pending.pop(key, None)

@@ -105,3 +105,16 @@ def test_each_source_keeps_its_own_window_of_pending_episodes():
     feed(a, records(2)[:2], source="/robot1")  # the third of /robot1 pushes out /robot1's oldest only
     assert ("/robot1", 0) not in a.pending and ("/robot2", 0) in a.pending
     assert a.counters["episodes_incomplete"] == 1
+
+
+def test_a_restarted_source_drops_the_episode_it_was_killed_in_and_its_new_run_assembles():
+    """A bridge killed in episode 2 and started again numbers from 0 anew: the episode it was killed in is
+    dropped and counted, its new run's episodes are assembled, and another source loses nothing."""
+    a = EpisodeAssembler(2)
+    first = feed(a, records(0) + records(1) + records(2)[:5], source="/robot1")
+    other = feed(a, records(0) + records(1), source="/robot2")
+    again = feed(a, records(0) + records(1), source="/robot1")
+    assert [e.episode_id for e in first] == [0, 1] and [e.episode_id for e in again] == [0, 1]
+    assert [(e.source, e.episode_id) for e in other] == [("/robot2", 0), ("/robot2", 1)]
+    assert a.counters["episodes_abandoned"] == 1 and a.counters["source_restarts"] == 1
+    assert a.counters["episodes_complete"] == 6 and "rejected" not in a.counters and not a.pending

@@ -49,6 +49,14 @@ class Probe:
         self.node.create_subscription(Float64MultiArray, "observation", self._on_step(self.obs), STEP_QOS)
         self.node.create_subscription(Float64MultiArray, "representation", self._on_step(self.reps), STEP_QOS)
 
+    def watch(self, ns):
+        """({(e, t): values} of observation, of representation) on the absolute topics of ``ns``."""
+        obs, reps = {}, {}
+        self.node.create_subscription(Float64MultiArray, f"{ns}/observation", self._on_step(obs), STEP_QOS)
+        self.node.create_subscription(Float64MultiArray, f"{ns}/representation", self._on_step(reps),
+                                      STEP_QOS)
+        return obs, reps
+
     def _on_diag(self, msg):
         for status in msg.status:
             self.diag[status.name] = parse_counters(status)
@@ -68,12 +76,13 @@ class Probe:
         rclpy.try_shutdown(context=self.ctx)
 
 
-def lockstep(ns, seed, episodes, log):
-    """encoder_node, agent_node and simulator_bridge of one robot in ``ns`` (shipped checkpoint)."""
-    return [start_node("encoder_node", ns, [], DOMAIN, log),
-            start_node("agent_node", ns, [], DOMAIN, log),
-            start_node("simulator_bridge", ns, ["-p", "opponents:=train", "-p", f"seed:={seed}", "-p",
-                                                f"episodes:={episodes}"], DOMAIN, log)]
+def lockstep(ns, seed, episodes, log, encoder=True, bridge=()):
+    """encoder_node (unless ``encoder`` is False), agent_node and simulator_bridge (more parameters:
+    ``bridge``) of one robot in ``ns`` (shipped checkpoint)."""
+    procs = [start_node("encoder_node", ns, [], DOMAIN, log)] if encoder else []
+    return procs + [start_node("agent_node", ns, [], DOMAIN, log),
+                    start_node("simulator_bridge", ns, ["-p", "opponents:=train", "-p", f"seed:={seed}", "-p",
+                                                        f"episodes:={episodes}", *bridge], DOMAIN, log)]
 
 
 def mcap_messages(bag: Path):
@@ -204,3 +213,48 @@ def test_a_robot_away_from_the_trainers_disk_loads_the_bytes_and_refuses_a_forge
                             np.stack([probe.reps[(e, t)] for t in range(T + 1)]), atol=1e-5) for e in whole]
     assert uses_new and uses_new[-1] and uses_new[-3:] == [True] * 3, (whole, uses_new)
     assert "now encoding with " + str(remote) in text
+
+
+def test_one_encoder_serving_two_robots_gives_each_the_representations_of_its_own_encoder(tmp_path):
+    """One encoder_node with namespaces:=[robot1, robot2] beside each robot's agent and bridge, against
+    the same two robots (same seeds, same checkpoint) with an encoder each: every robot's agent receives
+    the same representations, bit for bit, so it plays the same episodes."""
+    seeds = {"robot1": 5, "robot2": 6}
+    shared = [f"/fleet_shared/{r}" for r in seeds]
+    own = [f"/fleet_own/{r}" for r in seeds]
+    episodes = 4
+    probe = Probe("/fleet_shared")
+    seen = {ns: probe.watch(ns) for ns in shared + own}
+    # the probe's observation subscription is the third the bridge waits for, so it misses no step
+    bridge = ["-p", "min_subscribers:=3", "-p", "min_episode_subscribers:=2"]
+    log_path = tmp_path / "encoders.log"
+    with open(log_path, "w") as log:
+        procs = [start_node("encoder_node", "/fleet_shared",
+                            ["-p", f"namespaces:=[{','.join(shared)}]"], DOMAIN, log)]
+        bridges = []
+        for ns_shared, ns_own, seed in zip(shared, own, seeds.values()):
+            robots = (lockstep(ns_shared, seed, episodes, log, encoder=False, bridge=bridge),
+                      lockstep(ns_own, seed, episodes, log, bridge=bridge))
+            procs += robots[0] + robots[1]
+            bridges += [robots[0][-1], robots[1][-1]]
+        try:
+            want = {(e, t) for e in range(episodes) for t in range(T + 1)}
+            probe.spin_until(lambda: all(set(reps) >= want for _, reps in seen.values())
+                             and all(p.poll() is not None for p in bridges), 240,
+                             "every robot's episodes and the bridges' exit")
+            probe.spin_until(lambda: probe.diag.get("/fleet_shared/encoder_node"), 5, "the diagnostics")
+            diag = dict(probe.diag["/fleet_shared/encoder_node"])
+        finally:
+            probe.close()
+            stop_all(procs)
+    text = log_path.read_text()
+    assert all(p.returncode == 0 for p in bridges), text[-3000:]
+    assert diag["observations_processed"] == 2 * episodes * (T + 1) and diag["rejected"] == 0, diag
+    assert {diag[f"episode{ns}"] for ns in shared} == {episodes - 1}
+    for ns_shared, ns_own in zip(shared, own):
+        (obs_a, reps_a), (obs_b, reps_b) = seen[ns_shared], seen[ns_own]
+        assert set(reps_a) == set(reps_b) == set(obs_a) == set(obs_b) == want
+        assert all(np.array_equal(reps_a[k], reps_b[k]) and np.array_equal(obs_a[k], obs_b[k]) for k in want)
+    # the two robots played different episodes, so the shared encoder kept their states apart
+    (_, reps_1), (_, reps_2) = seen[shared[0]], seen[shared[1]]
+    assert any(not np.array_equal(reps_1[k], reps_2[k]) for k in want)

@@ -111,15 +111,19 @@ class AgentNode(EpisodeNode):
         self.get_logger().info(f"now acting with {self.checkpoint_path}")
 
     def on_episode(self, msg: DiagnosticStatus) -> None:
+        before = self.episode
         if self.follow_episode(msg) != EPISODE_START:
             return
         e = self.episode
+        restarted = before is not None and e < before  # nothing of the old run is answered
+        if restarted:
+            self.last = None
         if self.policy is not None:
             self.play = make_policy(self.policy, int(self.rng.integers(2**31)), self.spec.action_space)
-        self.lengths = {k: v for k, v in self.lengths.items() if k >= e - 1}
+        self.lengths = {k: v for k, v in self.lengths.items() if k >= e - 1 and not restarted}
         self.lengths[e] = self.episode_length
         for store in (self.obs, self.reps):
-            for key in [k for k in store if k[0] < e]:
+            for key in [k for k in store if k[0] < e or restarted and k[0] > e]:
                 del store[key]
                 self.reject("stale_episode", f"{key} of an episode that never started")
         for key in sorted(self.obs):

@@ -161,9 +161,13 @@ class EpisodeNode(CountedNode):
         self.received_bytes: tuple[str, bytes] | None = None
         """The latest checkpoint_data: (sha256, bytes)."""
 
-    def subscribe_checkpoints(self) -> None:
-        self.create_subscription(String, "checkpoint", self.on_checkpoint, LATCHED_QOS)
-        self.create_subscription(UInt8MultiArray, "checkpoint_data", self.on_checkpoint_data, LATCHED_QOS)
+    def subscribe_checkpoints(self, namespace: str = "") -> None:
+        """The checkpoint topics under relative names (remappable), or in ``namespace`` when given."""
+        def name(topic: str) -> str:
+            return topic_in(namespace, topic) if namespace else topic
+        self.create_subscription(String, name("checkpoint"), self.on_checkpoint, LATCHED_QOS)
+        self.create_subscription(UInt8MultiArray, name("checkpoint_data"), self.on_checkpoint_data,
+                                 LATCHED_QOS)
         self.create_timer(1.0, self.expire_announcement)
 
     def load_checkpoint(self, path: str, data: bytes | None = None):
@@ -234,12 +238,16 @@ class EpisodeNode(CountedNode):
         self.counters["checkpoints_received"] += 1
         self.counters["checkpoints_from_bytes" if data is not None else "checkpoints_from_path"] += 1
         self.pending_checkpoint = (path, sha256, loaded)
-        if self.ended:
+        if self.between_episodes():
             self.swap_checkpoint()
         else:
             origin = "its bytes" if data is not None else "the file"
             self.get_logger().info(f"checkpoint {path} loaded from {origin}; switching at the next episode "
                                    f"start")
+
+    def between_episodes(self) -> bool:
+        """No episode is running, so a loaded checkpoint can be switched in at once."""
+        return self.ended
 
     def swap_checkpoint(self) -> None:
         if self.pending_checkpoint is None:
@@ -254,12 +262,16 @@ class EpisodeNode(CountedNode):
         return {"checkpoint": self.checkpoint_path, "checkpoint_sha256": self.checkpoint_sha256,
                 "episode": -1 if self.episode is None else self.episode}
 
-    def follow_episode(self, msg) -> str | None:
+    def follow_episode(self, msg, follow=None) -> str | None:
         """Check an episode event against the current episode and move on with it.
 
-        Returns EPISODE_START or EPISODE_END when the event moved the episode on; None for a repeated
-        episode_start (counted) or a rejected event (logged, counted).
+        ``follow``: what holds the episode, length and ended (this node; an encoder serving several
+        sources, the source's). Returns EPISODE_START or EPISODE_END when the event moved the episode on;
+        None for a repeated episode_start (counted) or a rejected event (logged, counted). An episode_start
+        below the current episode is the bridge's new run after a restart (counted as ``bridge_restarts``):
+        the caller drops what it kept of the old run.
         """
+        f = self if follow is None else follow
         try:
             event = parse_episode_event(msg)
         except ContractError as err:
@@ -267,21 +279,24 @@ class EpisodeNode(CountedNode):
             return None
         e = event["episode"]
         if event["kind"] == EPISODE_START:
-            if e == self.episode:
+            if e == f.episode:
                 self.counters["duplicate_episode_start"] += 1
                 return None
-            if self.episode is not None and e < self.episode:
-                self.reject("stale_episode", f"episode_start for {e}, expected one after {self.episode}")
-                return None
+            if f.episode is not None and e < f.episode:
+                # a bridge publishes its episodes in order on a reliable topic: one that goes back was
+                # killed and started again, and numbers from 0 anew
+                self.counters["bridge_restarts"] += 1
+                self.get_logger().warning(f"episode_start for {e} after episode {f.episode}: the bridge "
+                                          f"started again; following its new run")
             self.swap_checkpoint()
-            self.episode, self.episode_length, self.ended = e, event["episode_length"], False
+            f.episode, f.episode_length, f.ended = e, event["episode_length"], False
             self.counters["episodes_started"] += 1
             return EPISODE_START
-        if e != self.episode:
+        if e != f.episode:
             self.reject("unknown_episode",
-                        f"episode_end for {e}, expected the current episode {self.episode}")
+                        f"episode_end for {e}, expected the current episode {f.episode}")
             return None
-        self.ended = True
+        f.ended = True
         self.counters["episodes_ended"] += 1
         self.swap_checkpoint()
         return EPISODE_END

@@ -21,6 +21,13 @@ observation is dropped or processed twice. It is read from the announced path wh
 announced SHA-256, else from the bytes of that hash (common.EpisodeNode). A checkpoint of another spec
 (labels, spaces) is rejected naming both. ``observations_processed`` and ``checkpoint_loads`` in diagnostics
 count it.
+
+One robot or N: ``namespaces:=[/robot1,/robot2]`` (or a comma list) serves the robots of those namespaces
+from one process, one phi: each namespace is one source, with its own episode, recurrent state, pending
+observations and cache, and its representation and nearest_opponent go to that namespace's topics, so each
+robot's agent_node runs unchanged. A new checkpoint is read from the first namespace's checkpoint topics
+(the trainer announces it in each) and each source switches to it at its own next episode start. Without
+``namespaces``, the node's own namespace under relative names (remappable).
 """
 from __future__ import annotations
 
@@ -32,7 +39,7 @@ from msg_bridge.contract import (EPISODE_START, StepData, nearest_opponent_statu
 from msg_bridge.errors import ContractError
 from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
 from mpr_ros.checkpoint import CheckpointError, file_sha256
-from mpr_ros.nodes.common import EpisodeNode, declare, run
+from mpr_ros.nodes.common import EpisodeNode, declare, declare_namespaces, run, topic_in
 from mpr_ros.envs import describe_spec, spec_identity
 from mpr_ros.policy import SHIPPED_CHECKPOINT, EpisodeEncoder, load_encoder
 
@@ -60,15 +67,9 @@ class EncoderNode(EpisodeNode):
         self.obs_labels = tuple(self.spec["obs_labels"])
         self.z_labels = tuple(f"z_{i}" for i in range(self.encoder.embedding_dim))
 
-        self.rep_pub = self.create_publisher(Float64MultiArray, "representation", STEP_QOS)
-        self.near_pub = self.create_publisher(DiagnosticStatus, "nearest_opponent", STEP_QOS)
-        self.create_subscription(Float64MultiArray, "observation", self.on_observation, STEP_QOS)
-        self.create_subscription(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
-        self.subscribe_checkpoints()
-
-        self.next_step = 0
-        self.last: tuple[tuple[int, int], list] | None = None
-        self.pending: dict[tuple[int, int], StepData] = {}
+        namespaces = declare_namespaces(self, "are encoded (one source each)")
+        self.sources = [Source(self, ns) for ns in namespaces] if namespaces else [Source(self, "")]
+        self.subscribe_checkpoints(namespaces[0] if namespaces else "")
         self.get_logger().info(
             f"checkpoint {self.checkpoint_path} ({self.encoder.metadata['method']}"
             f"{', representation only' if self.encoder.metadata.get('representation_only') else ''}), env "
@@ -98,59 +99,106 @@ class EncoderNode(EpisodeNode):
         self.counters["processed_since_checkpoint"] = 0
         self.get_logger().info(f"now encoding with {self.checkpoint_path}")
 
+    def between_episodes(self) -> bool:
+        return all(source.ended for source in self.sources)
+
+    def diagnostics_extra(self) -> dict:
+        extra = self.checkpoint_extra()
+        episodes = {source.name: -1 if source.episode is None else source.episode for source in self.sources}
+        if len(self.sources) == 1:
+            extra["episode"] = episodes[self.sources[0].name]
+        else:  # the node follows no episode of its own: each source's, by its namespace
+            del extra["episode"]
+            extra.update({f"episode{name}": e for name, e in episodes.items()})
+        return {**extra, "novelty_threshold": f"{self.encoder.novelty_threshold:g}"}
+
+
+class Source:
+    """One robot's stream through the encoder: its topics, episode, recurrent state and waiting steps.
+
+    ``ns`` "" is the node's own namespace under relative names. Its episode runs on the phi that was
+    current at its episode_start (``encoder``), whatever another source switched to since.
+    """
+
+    def __init__(self, node: EncoderNode, ns: str):
+        self.node, self.name = node, ns or node.get_namespace()
+
+        def name(topic: str) -> str:
+            return topic_in(ns, topic) if ns else topic
+        self.rep_pub = node.create_publisher(Float64MultiArray, name("representation"), STEP_QOS)
+        self.near_pub = node.create_publisher(DiagnosticStatus, name("nearest_opponent"), STEP_QOS)
+        node.create_subscription(Float64MultiArray, name("observation"), self.on_observation, STEP_QOS)
+        node.create_subscription(DiagnosticStatus, name("episode"), self.on_episode, EVENT_QOS)
+        self.episode: int | None = None
+        self.episode_length = 0
+        self.ended = True
+        self.encoder: EpisodeEncoder = node.encoder
+        self.state = None
+        self.next_step = 0
+        self.last: tuple[tuple[int, int], list] | None = None
+        self.pending: dict[tuple[int, int], StepData] = {}
+
     # --- episodes ----------------------------------------------------------------------------
     def on_episode(self, msg: DiagnosticStatus) -> None:
-        if self.follow_episode(msg) != EPISODE_START:
+        before = self.episode
+        if self.node.follow_episode(msg, self) != EPISODE_START:
             return
-        self.encoder.reset()
+        restarted = before is not None and self.episode < before  # nothing of the old run is answered
+        if restarted:
+            self.last = None
+        self.encoder, self.state = self.node.encoder, None
         self.next_step = 0
-        for key in sorted(k for k in self.pending if k[0] <= self.episode):
+        for key in sorted(k for k in self.pending if k[0] <= self.episode or restarted):
             step = self.pending.pop(key)
             if key[0] == self.episode:
                 self.process(step)
             else:
-                self.reject("stale_episode", f"observation {key} of an episode that never started")
+                self.node.reject("stale_episode", f"observation {key} of an episode that never started")
 
     # --- observations ------------------------------------------------------------------------
     def on_observation(self, msg: Float64MultiArray) -> None:
-        self.counters["observations_received"] += 1
+        node = self.node
+        node.counters["observations_received"] += 1
         try:
-            step = unpack_step(msg, self.obs_labels)
+            step = unpack_step(msg, node.obs_labels)
         except ContractError as err:
-            self.reject(err.reason, f"observation: {err}")
+            node.reject(err.reason, f"observation: {err}")
             return
         e, t = step.key
         if self.episode is not None and e == self.episode:
             self.process(step)
         elif self.episode is None or e == self.episode + 1:
             if len(self.pending) >= MAX_PENDING:
-                self.reject("pending_overflow", f"observation {step.key}: {MAX_PENDING} already wait for "
+                node.reject("pending_overflow", f"observation {step.key}: {MAX_PENDING} already wait for "
                                                 "their episode_start")
                 return
             self.pending[step.key] = step  # waits for its episode_start
         elif e < self.episode:
-            self.reject("stale_episode", f"observation {step.key}, expected episode {self.episode}")
+            node.reject("stale_episode", f"observation {step.key}, expected episode {self.episode}")
         else:
-            self.reject("unknown_episode", f"observation {step.key}: episode {e} has not started (current "
+            node.reject("unknown_episode", f"observation {step.key}: episode {e} has not started (current "
                                            f"{self.episode})")
 
     def process(self, step: StepData) -> None:
+        node = self.node
         e, t = step.key
         if self.last is not None and self.last[0] == step.key:
-            self.counters["duplicate_observations"] += 1
+            node.counters["duplicate_observations"] += 1
             for out in self.last[1]:
                 self.publish(out)
             return
         if t != self.next_step or t > self.episode_length:
-            self.reject("wrong_step", f"observation {step.key}, expected step {self.next_step} of episode "
+            node.reject("wrong_step", f"observation {step.key}, expected step {self.next_step} of episode "
                                       f"{e} "
                                       f"(length {self.episode_length})")
             return
+        self.encoder.state = self.state
         z = self.encoder.step(step.values)
+        self.state = self.encoder.state
         self.next_step += 1
-        self.counters["observations_processed"] += 1
-        self.counters["processed_since_checkpoint"] += 1
-        outs = [pack_step(e, t, self.z_labels, z)]
+        node.counters["observations_processed"] += 1
+        node.counters["processed_since_checkpoint"] += 1
+        outs = [pack_step(e, t, node.z_labels, z)]
         self.last = (step.key, outs)
         self.publish(outs[0])  # first: the agent waits for the representation, no one for the readout
         reading = self.encoder.nearest(z)
@@ -161,12 +209,9 @@ class EncoderNode(EpisodeNode):
     def publish(self, msg) -> None:
         if isinstance(msg, Float64MultiArray):
             self.rep_pub.publish(msg)
-            self.counters["representations_published"] += 1
+            self.node.counters["representations_published"] += 1
         else:
             self.near_pub.publish(msg)
-
-    def diagnostics_extra(self) -> dict:
-        return {**self.checkpoint_extra(), "novelty_threshold": f"{self.encoder.novelty_threshold:g}"}
 
 
 def main(args=None) -> int:

@@ -55,6 +55,9 @@ source, so the namespace they came on tells them apart, and episodes are assembl
 The episode events name their bridge's source; a namespace whose events name a second source (two bridges
 in one namespace, whose steps cannot be told apart) has those events rejected (``rejected_shared_namespace``).
 Refits use every source's episodes, and each written checkpoint lists the sources it saw (``sources``).
+Diagnostics count each namespace's complete episodes (``episodes_from/robot1``). A bridge killed and started
+again numbers its episodes from 0 anew: the episode it was killed in is dropped and counted
+(``episodes_abandoned``, ``source_restarts``; mpr_ros.episodes) and its new run's episodes are used.
 
 Given no ``env`` parameter, the trainer takes the env from its starting checkpoint's spec, or else from the
 bridge's latched ``env_spec`` topic (messages before it are counted as ``rejected_no_spec`` and dropped; an
@@ -280,6 +283,8 @@ class TrainerNode(CountedNode):
         for episode in self.assembler.take():
             self.buffer.append(episode)
             self.since_refit += 1
+            if self.namespaces:
+                self.counters[f"episodes_from{episode.source}"] += 1
         if self.since_refit >= self.refit_every:
             self.maybe_refit()
 
