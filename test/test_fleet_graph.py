@@ -9,6 +9,7 @@ trainer's reader.
 import hashlib
 import subprocess
 import sys
+import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -25,7 +26,7 @@ from conftest import gone, graph_env, spin_until, start_node, started_pids, stop
 from msg_bridge.bag import read_bag
 from msg_bridge.contract import (checkpoint_announcement, checkpoint_data, parse_counters,
                                  parse_episode_event, unpack_step)
-from msg_bridge.qos import DIAGNOSTICS_QOS, LATCHED_QOS, STEP_QOS
+from msg_bridge.qos import DIAGNOSTICS_QOS, EVENT_QOS, LATCHED_QOS, STEP_QOS
 from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
 from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
 
@@ -70,6 +71,10 @@ class Probe:
 
     def spin_until(self, cond, timeout, what):
         spin_until(self.executor, cond, timeout, what)
+
+    def spin_for(self, seconds):
+        until = time.monotonic() + seconds
+        self.spin_until(lambda: time.monotonic() > until, seconds + 5, f"{seconds} s")
 
     def close(self):
         self.node.destroy_node()
@@ -258,3 +263,69 @@ def test_one_encoder_serving_two_robots_gives_each_the_representations_of_its_ow
     # the two robots played different episodes, so the shared encoder kept their states apart
     (_, reps_1), (_, reps_2) = seen[shared[0]], seen[shared[1]]
     assert any(not np.array_equal(reps_1[k], reps_2[k]) for k in want)
+
+
+def test_a_bridge_killed_mid_episode_and_started_again_costs_only_that_episode(tmp_path):
+    """Two robots into one trainer; robot2's bridge is SIGKILLed in the middle of an episode and started
+    again: robot1 goes on, the trainer drops the episode robot2 was killed in and counts it
+    (episodes_abandoned), and assembles every complete episode either bridge reported in its episode_end
+    events, robot2's new run included (its encoder and agent follow the new run: bridge_restarts)."""
+    robots = ("/fleet_kill/robot1", "/fleet_kill/robot2")
+    episodes = {robots[0]: 16, robots[1]: 6}
+    probe = Probe("/fleet_kill")
+    starts, ends = defaultdict(list), defaultdict(list)
+
+    def on_event(ns):
+        def on(msg):
+            ev = parse_episode_event(msg)
+            (starts if ev["kind"] == "episode_start" else ends)[ns].append(ev)
+        return on
+    for ns in robots:
+        probe.node.create_subscription(DiagnosticStatus, f"{ns}/episode", on_event(ns), EVENT_QOS)
+    victim_obs, _ = probe.watch(robots[1])
+    # encoder, agent and trainer on observation; and the probe on episode
+    bridge = ["-p", "min_subscribers:=3", "-p", "min_episode_subscribers:=4"]
+    trainer_name = "/fleet_kill/trainer_node"
+    log_path = tmp_path / "kill.log"
+    with open(log_path, "w") as log:
+        procs = [start_node("trainer_node", "/fleet_kill",
+                            ["-p", f"namespaces:=[{','.join(robots)}]", "-p", "refit_every:=1000", "-p",
+                             f"output:={tmp_path / 'phi.safetensors'}", "-p",
+                             f"checkpoint:={SHIPPED_CHECKPOINT}"], DOMAIN, log)]
+        for i, ns in enumerate(robots):
+            procs += lockstep(ns, 20 + i, episodes[ns], log, bridge=bridge)
+        survivor, victim = procs[3], procs[-1]
+        try:
+            # a few steps into its third episode: every node has had that episode's start
+            probe.spin_until(lambda: len(ends[robots[1]]) >= 2 and (len(ends[robots[1]]), 3) in victim_obs,
+                             180, "robot2 in its third episode")
+            victim.kill()
+            victim.wait()
+            probe.spin_for(2.0)  # what the killed bridge had sent arrives
+            first_run = ({e["episode"] for e in starts[robots[1]]},
+                         [e for e in ends[robots[1]] if e["status"] == "complete"])
+            procs.append(start_node("simulator_bridge", robots[1],
+                                    ["-p", "opponents:=train", "-p", "seed:=21", "-p",
+                                     f"episodes:={episodes[robots[1]]}", *bridge], DOMAIN, log))
+            again = procs[-1]
+            probe.spin_until(lambda: again.poll() is not None and survivor.poll() is not None, 240,
+                             "both bridges' last episodes")
+            want = {ns: len([e for e in ends[ns] if e["status"] == "complete"]) for ns in robots}
+            probe.spin_until(lambda: all(probe.diag.get(trainer_name, {}).get(f"episodes_from{ns}", 0)
+                                         >= want[ns] for ns in robots), 30, "the trainer's episodes")
+            probe.spin_for(1.5)  # the diagnostics after the last episode
+            diag = dict(probe.diag[trainer_name])
+        finally:
+            probe.close()
+            stop_all(procs)
+    text = log_path.read_text()
+    assert again.returncode == 0 and survivor.returncode == 0, text[-3000:]
+    # the first run: killed in an episode it had started, after the complete ones
+    assert len(first_run[0]) == len(first_run[1]) + 1 >= 3
+    assert len(ends[robots[0]]) == episodes[robots[0]] and len(want) == 2
+    assert want[robots[1]] == len(first_run[1]) + episodes[robots[1]]
+    assert {e["status"] for ns in robots for e in ends[ns]} == {"complete"}
+    assert all(diag[f"episodes_from{ns}"] == want[ns] for ns in robots), diag
+    assert diag["episodes_abandoned"] == 1 and diag["source_restarts"] == 1, diag
+    assert diag.get("episodes_incomplete", 0) == 0, diag
+    assert "the bridge started again" in text
