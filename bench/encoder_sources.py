@@ -114,8 +114,12 @@ def measure(deployment: str, n: int, episodes: int, warmup: int, tag: str, env: 
     finally:
         for p in procs:
             p.terminate()
-        for p in procs:
-            p.wait(timeout=30)
+        for p in procs:  # a busy machine can take long to stop one
+            try:
+                p.wait(timeout=120)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
     return np.asarray(latencies) * 1e6

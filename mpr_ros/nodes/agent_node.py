@@ -9,9 +9,10 @@ Acts greedily by default (``epsilon``), with the DQN of the checkpoint (Push), o
 observation of an episode (t = episode_length, known from episode_start). A repeated observation (e, t) (the
 bridge re-publishes after an action timeout) gets the same action again, from the cache. Observations and
 representations wait (keyed by (e, t)) until their partner and their episode_start are in; anything older
-than the current episode is dropped and counted. A checkpoint announcement is loaded at once, from the file or
-its bytes as encoder_node does (a damaged file, one for another env or of another SHA-256 is rejected and the
-old one stays), and switched in at the next episode start.
+than the current episode is dropped and counted, except an episode_start that goes back: the bridge
+started again (``bridge_restarts``), and what was kept of its old run is dropped. A checkpoint announcement
+is loaded at once, from the file or its bytes as encoder_node does (a damaged file, one for another env or of
+another SHA-256 is rejected and the old one stays), and switched in at the next episode start.
 """
 from __future__ import annotations
 
