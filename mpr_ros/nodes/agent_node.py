@@ -9,9 +9,10 @@ Acts greedily by default (``epsilon``), with the DQN of the checkpoint (Push), o
 observation of an episode (t = episode_length, known from episode_start). A repeated observation (e, t) (the
 bridge re-publishes after an action timeout) gets the same action again, from the cache. Observations and
 representations wait (keyed by (e, t)) until their partner and their episode_start are in; anything older
-than the current episode is dropped and counted. A checkpoint announcement is loaded at once, from the file or
-its bytes as encoder_node does (a damaged file, one for another env or of another SHA-256 is rejected and the
-old one stays), and switched in at the next episode start.
+than the current episode is dropped and counted, except an episode_start that goes back: the bridge
+started again (``bridge_restarts``), and what was kept of its old run is dropped. A checkpoint announcement
+is loaded at once, from the file or its bytes as encoder_node does (a damaged file, one for another env or of
+another SHA-256 is rejected and the old one stays), and switched in at the next episode start.
 """
 from __future__ import annotations
 
@@ -111,15 +112,19 @@ class AgentNode(EpisodeNode):
         self.get_logger().info(f"now acting with {self.checkpoint_path}")
 
     def on_episode(self, msg: DiagnosticStatus) -> None:
+        before = self.episode
         if self.follow_episode(msg) != EPISODE_START:
             return
         e = self.episode
+        restarted = before is not None and e < before  # nothing of the old run is answered
+        if restarted:
+            self.last = None
         if self.policy is not None:
             self.play = make_policy(self.policy, int(self.rng.integers(2**31)), self.spec.action_space)
-        self.lengths = {k: v for k, v in self.lengths.items() if k >= e - 1}
+        self.lengths = {k: v for k, v in self.lengths.items() if k >= e - 1 and not restarted}
         self.lengths[e] = self.episode_length
         for store in (self.obs, self.reps):
-            for key in [k for k in store if k[0] < e]:
+            for key in [k for k in store if k[0] < e or restarted and k[0] > e]:
                 del store[key]
                 self.reject("stale_episode", f"{key} of an episode that never started")
         for key in sorted(self.obs):
