@@ -13,6 +13,7 @@ import re
 import struct
 import tempfile
 from pathlib import Path
+from typing import Sequence
 
 import torch
 from safetensors import SafetensorError, safe_open
@@ -24,6 +25,42 @@ FORMAT = "mpr_ros.checkpoint/1"
 
 class CheckpointError(ValueError):
     """A checkpoint file that cannot be read as one of ours."""
+
+
+class UntrustedCheckpoint(CheckpointError):
+    """A checkpoint path outside the directories a node loads from (trusted_path)."""
+
+
+def check_path_form(path: str, allowed: Sequence[Path]) -> list[Path]:
+    """trusted_path's checks of the name alone (absolute, no ``..``), for a path that names no file here (a
+    checkpoint that comes as bytes); returns the allowed directories' real paths."""
+    roots = [Path(os.path.realpath(d)) for d in allowed]
+    where = ", ".join(str(r) for r in roots) or "(none)"
+    if not os.path.isabs(path):
+        raise UntrustedCheckpoint(f"checkpoint path {path!r} is relative; expected an absolute path under "
+                                  f"the checkpoint_dir {where}")
+    if ".." in Path(path).parts:
+        raise UntrustedCheckpoint(f"checkpoint path {path} contains '..'; expected a path under the "
+                                  f"checkpoint_dir {where} without it")
+    return roots
+
+
+def trusted_path(path: str, allowed: Sequence[Path]) -> Path:
+    """The real path of ``path`` when it lies under one of the ``allowed`` directories.
+
+    A node loads what any participant of the DDS domain announces, so it reads files only from where its
+    operator said checkpoints come from. The path must be absolute and free of ``..`` (refused even when it
+    would resolve inside: an announcement that climbs is not one a trainer writes); symlinks are resolved
+    (realpath), so a link under an allowed directory to a file elsewhere is refused too. Returns the
+    resolved path, which is what the caller should open. UntrustedCheckpoint names what was wrong.
+    """
+    roots = check_path_form(path, allowed)
+    where = ", ".join(str(r) for r in roots) or "(none)"
+    real = Path(os.path.realpath(path))
+    if not any(real.is_relative_to(r) for r in roots):
+        shown = path if str(real) == path else f"{path} (real path {real})"
+        raise UntrustedCheckpoint(f"checkpoint {shown} is outside the checkpoint_dir {where}")
+    return real
 
 
 def atomic_write(path: Path, write) -> None:
@@ -57,7 +94,8 @@ def load_checkpoint(path: Path) -> tuple[dict[str, torch.Tensor], dict]:
     """Read (tensors, metadata) from a checkpoint written by save_checkpoint."""
     path = Path(path)
     if not path.is_file():
-        raise CheckpointError(f"checkpoint {path} does not exist")
+        raise CheckpointError(f"checkpoint {path} is not a regular file" if path.exists()
+                              else f"checkpoint {path} does not exist")
     try:
         with safe_open(path, framework="pt") as f:
             header = f.metadata() or {}
@@ -102,8 +140,28 @@ def versioned_path(output: Path, n: int) -> Path:
     return output.with_name(f"{output.stem}_{n}{output.suffix or '.safetensors'}")
 
 
+def _versions(output: Path) -> dict[int, Path]:
+    pattern = re.compile(rf"^{re.escape(output.stem)}_(\d+){re.escape(output.suffix or '.safetensors')}$")
+    return {int(m.group(1)): p for p in output.parent.glob(f"{output.stem}_*")
+            if (m := pattern.match(p.name))}
+
+
 def next_version(output: Path) -> int:
     """1 + the highest version already written beside output, so that nothing is written over."""
-    pattern = re.compile(rf"^{re.escape(output.stem)}_(\d+){re.escape(output.suffix or '.safetensors')}$")
-    found = [int(m.group(1)) for p in output.parent.glob(f"{output.stem}_*") if (m := pattern.match(p.name))]
-    return max(found, default=0) + 1
+    return max(_versions(output), default=0) + 1
+
+
+def latest_version(output: Path) -> Path | None:
+    """The highest version written beside output (where a restarted trainer goes on from), or None."""
+    found = _versions(output)
+    return found[max(found)] if found else None
+
+
+def remove_temporaries(output: Path) -> list[Path]:
+    """Delete the temporary files atomic_write left beside output's versions when its process was killed
+    mid-write (no reader opens them: they are never announced); returns those removed."""
+    gone = []
+    for p in output.parent.glob(f".{output.stem}_*.tmp"):
+        p.unlink(missing_ok=True)
+        gone.append(p)
+    return gone

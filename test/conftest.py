@@ -30,15 +30,17 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 KINDS = {
-    "unit": ("test_adapter", "test_assembly", "test_buffer", "test_contract", "test_core_is_ros_free",
+    "unit": ("test_adapter", "test_assembly", "test_buffer", "test_checkpoint_trust", "test_contract",
+             "test_core_is_ros_free",
              "test_distance", "test_dqn", "test_encoder", "test_envs", "test_flake8", "test_football",
              "test_football_simulation", "test_keep_env", "test_keep_simulation", "test_layers",
              "test_oracle", "test_parallel_env", "test_push_env", "test_readme_results",
              "test_representation", "test_reproduction", "test_simulation", "test_spec", "test_thresholds"),
     "graph": ("test_adapter_graph", "test_fleet_graph", "test_graph", "test_graph_football",
               "test_graph_keep", "test_graph_pettingzoo", "test_launch", "test_recorder", "test_spec_graph",
-              "test_trainer_online", "test_trainer_online_keep", "test_user_env"),
-    "bag": ("test_bag", "test_bag_damage", "test_bag_foxglove", "test_bag_without_torch"),
+              "test_supervision", "test_trainer_online", "test_trainer_online_keep", "test_trainer_restart",
+              "test_user_env"),
+    "bag": ("test_bag", "test_bag_append", "test_bag_damage", "test_bag_foxglove", "test_bag_without_torch"),
     "study": ("test_fit", "test_fit_keep", "test_football_pool", "test_keep_study", "test_study",
               "test_study_shared"),
     "package": ("test_package",),

@@ -244,8 +244,9 @@ def test_bad_input_is_counted_dropped_and_the_graph_goes_on(tmp_path):
                                 20, f"rejection of {path.name}")
         node.destroy_publisher(ck_pub)
 
+    trusted = ["-p", f"checkpoint_dir:={tmp_path}"]  # the damaged files are refused by their content
     listener, diag, _ = run_graph(tmp_path, 2, episodes=4, bridge=["-p", "seed:=1", "-p", "opponents:=0.5"],
-                                  during=inject)
+                                  encoder=trusted, agent=trusted, during=inject)
     assert [e["return"] for e in listener.ends] == in_process(1, "0.5", 4)  # bad input changed nothing
     for name in ("encoder_node", "agent_node"):
         d = diag[name]

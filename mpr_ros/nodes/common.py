@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import collections
 import faulthandler
+import os
 import signal
 import time
 from pathlib import Path
@@ -21,7 +22,8 @@ from msg_bridge.contract import (EPISODE_END, EPISODE_START, CheckpointAnnouncem
                                  diagnostics_array, parse_checkpoint_announcement, parse_checkpoint_data,
                                  parse_episode_event)
 from msg_bridge.errors import ContractError
-from mpr_ros.checkpoint import CheckpointError, file_sha256
+from mpr_ros.checkpoint import (CheckpointError, UntrustedCheckpoint, check_path_form, file_sha256,
+                                trusted_path)
 from mpr_ros.envs.parallel import ParallelSetup
 from mpr_ros.nodes.graph import PETTINGZOO
 from msg_bridge.qos import DIAGNOSTICS_QOS, LATCHED_QOS
@@ -147,6 +149,15 @@ class EpisodeNode(CountedNode):
     of another hash, or no bytes of the announced hash within BYTES_WAIT_S, is refused (logged, counted as
     ``rejected_checkpoint_hash``) and the old checkpoint stays. A bare-path announcement (no hash) loads the
     path, as one published by hand always has.
+
+    Which files: any participant of the domain can announce, so a file is read only from under the
+    ``checkpoint_dir`` directories (checkpoint.trusted_path: absolute, no ``..``, symlinks resolved); by
+    default the directory of the checkpoint the node started with (the shipped data dir for the shipped
+    one), which mpr_graph --train sets to the trainer's output directory. Any other path that is a file here
+    is refused (``rejected_checkpoint_dir``), whatever its hash. The bytes have no file here, so the directory
+    cannot vouch for them: their SHA-256 proves them whole, not who sent them (without DDS Security nothing
+    can), so ``checkpoint_bytes:=false`` refuses them (``rejected_checkpoint_bytes``) on a node that shares
+    the trainer's disk, as every node mpr_graph starts does.
     """
 
     def __init__(self, name: str, **kwargs):
@@ -162,6 +173,17 @@ class EpisodeNode(CountedNode):
         """The latest checkpoint_data: (sha256, bytes)."""
 
     def subscribe_checkpoints(self) -> None:
+        """Declare checkpoint_dir and checkpoint_bytes (after ``checkpoint_path`` is set: the default
+        directory is its) and subscribe to the checkpoint topics."""
+        dirs = declare(self, "checkpoint_dir", "", "Comma list of directories announced checkpoint files are "
+                                                   "loaded from (symlinks resolved; others are refused); "
+                                                   "empty = the directory of the starting checkpoint.")
+        self.checkpoint_dirs = [Path(d.strip()) for d in dirs.split(",") if d.strip()] or [
+            Path(self.checkpoint_path).absolute().parent]
+        self.accept_bytes = declare(self, "checkpoint_bytes", True,
+                                    "Load an announced checkpoint from its bytes on checkpoint_data when "
+                                    "the file is not here (a robot that does not share the trainer's "
+                                    "disk); false: files under checkpoint_dir only.")
         self.create_subscription(String, "checkpoint", self.on_checkpoint, LATCHED_QOS)
         self.create_subscription(UInt8MultiArray, "checkpoint_data", self.on_checkpoint_data, LATCHED_QOS)
         self.create_timer(1.0, self.expire_announcement)
@@ -184,19 +206,34 @@ class EpisodeNode(CountedNode):
             return
         self.awaiting_bytes = None
         path, sha256 = announced.path, announced.sha256
-        if sha256 is None:
-            self.load_announced(path, "", None)
+        real = None
+        try:
+            check_path_form(path, self.checkpoint_dirs)
+            if sha256 is None or os.path.lexists(path):
+                real = trusted_path(path, self.checkpoint_dirs)
+        except UntrustedCheckpoint as err:
+            self.reject("checkpoint_dir", f"{err}; keeping {self.checkpoint_path}")
             return
-        if Path(path).is_file():
+        if sha256 is None:
+            self.load_announced(path, "", None, real)
+            return
+        if real is not None:
             try:
-                here = file_sha256(Path(path))
+                here = file_sha256(real) if real.is_file() else "none (not a regular file)"
             except OSError as err:
                 here = f"unreadable ({err})"
             if here == sha256:
-                self.load_announced(path, sha256, None)
+                self.load_announced(path, sha256, None, real)
                 return
             self.reject("checkpoint_hash", f"checkpoint {path} here has sha256 {here}, the announcement "
                                            f"{sha256}; not loading that file")
+            if not self.accept_bytes:
+                return
+        if not self.accept_bytes:
+            self.reject("checkpoint_bytes", f"checkpoint {path} is not a file here and this node takes no "
+                                            f"checkpoint bytes (checkpoint_bytes false); keeping "
+                                            f"{self.checkpoint_path}")
+            return
         if self.received_bytes is not None and self.received_bytes[0] == sha256:
             self.load_announced(path, sha256, self.received_bytes[1])
         else:
@@ -224,9 +261,10 @@ class EpisodeNode(CountedNode):
                                        f"the file nor bytes of that hash within {BYTES_WAIT_S:g} s; keeping "
                                        f"{self.checkpoint_path}")
 
-    def load_announced(self, path: str, sha256: str, data: bytes | None) -> None:
+    def load_announced(self, path: str, sha256: str, data: bytes | None, real: Path | None = None) -> None:
+        """Load the announced checkpoint (from ``real``, the file's resolved path, or from data)."""
         try:
-            loaded = self.load_checkpoint(path, data)
+            loaded = self.load_checkpoint(str(real) if data is None else path, data)
         except (CheckpointError, ValueError) as err:
             self.reject("checkpoint", f"expected a readable {self.env} checkpoint; keeping "
                                       f"{self.checkpoint_path}: {err}")

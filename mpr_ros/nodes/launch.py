@@ -26,11 +26,23 @@ forwards their output line by line with a ``[<node>]`` prefix, and runs a listen
 process that prints each episode's return and the nearest-known-opponent readout (the majority over the
 encoder's last 10 readings of the episode).
 
-Stops when the bridge is done (it exits after ``--episodes``), on Ctrl-C / SIGINT / SIGTERM, or when a node
-exits by itself (a crash): every remaining node gets SIGINT (its clean ROS shutdown), then SIGTERM and
-SIGKILL to its process group after ``--stop-timeout`` s; each child also gets SIGTERM if this launcher dies
-(PR_SET_PDEATHSIG), so no orphan is left. Exit code 0 when the bridge finished (or the user stopped the graph)
-and every node stopped cleanly; 1 when a node crashed or had to be killed; 2 for bad arguments.
+Supervision (SUPERVISION, by node): a ``required`` node's exit stops the graph; a ``respawn`` node that
+exits by itself is started again after a backoff (``--respawn-delay`` s, doubled at each restart up to
+RESPAWN_DELAY_MAX), at most ``--max-respawns`` times (then it counts as a crash), each restart printed as
+``[launch] respawn <n> of <node>``. A respawned recorder adds the next file to the same bag
+(``append:=true``; metadata.yaml lists every file), so the graph keeps playing and only the messages in
+flight while no recorder listened are missing; a respawned trainer goes on from its newest checkpoint
+(``resume:=true``) and announces it again. The bridge, encoder_node and agent_node are required: the robot
+cannot act without any of them, and a restarted encoder would encode the rest of the running episode from a
+fresh recurrent state, a representation the agent was never trained on; stopping the graph is the honest
+answer (the monitor is a thread of this process: it lives and dies with the launcher).
+
+Stops when the bridge is done (it exits after ``--episodes``), on Ctrl-C / SIGINT / SIGTERM, or when a
+required node exits by itself (a crash): every remaining node gets SIGINT (its clean ROS shutdown), then
+SIGTERM and SIGKILL to its process group after ``--stop-timeout`` s; each child also gets SIGTERM if this
+launcher dies (PR_SET_PDEATHSIG), so no orphan is left. Exit code 0 when the bridge finished (or the user
+stopped the graph) and every node stopped cleanly (a respawned node: its last run); 1 when a node crashed,
+used up its respawns or had to be killed; 2 for bad arguments.
 
 (``python -m mpr_ros.nodes.launch`` is the same command.) The launcher sits above the nodes: it imports
 graph_monitor, and nothing but its entry point imports it; the names it shares with the nodes are in
@@ -61,6 +73,13 @@ from mpr_ros.nodes.graph_monitor import GraphMonitor
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
 """mpr_ros/, whose parent goes first on the children's PYTHONPATH (they import the same mpr_ros)."""
 CLEAN_EXIT = (0, -signal.SIGINT, 128 + signal.SIGINT)
+REQUIRED, RESPAWN = "required", "respawn"
+SUPERVISION = {"simulator_bridge": REQUIRED, "encoder_node": REQUIRED, "agent_node": REQUIRED,
+               COMPOSED: REQUIRED, "recorder": RESPAWN, "trainer_node": RESPAWN}
+"""What the launcher does when each node exits by itself (the module docstring says why)."""
+RESPAWN_PARAMS = {"recorder": ["-p", "append:=true"], "trainer_node": ["-p", "resume:=true"]}
+"""What a respawned node is told: go on with the bag / the checkpoints its first run began."""
+RESPAWN_DELAY_MAX = 30.0
 
 
 def default_params_file() -> Path:
@@ -95,6 +114,8 @@ class Child:
     stop_requested: bool = False
     killed: bool = False
     thread: threading.Thread | None = None
+    node: str = ""
+    respawns: int = 0
     ready_marker: str = ""
     ready: threading.Event = field(default_factory=threading.Event)
 
@@ -120,16 +141,29 @@ class Launcher:
             self.out.write(text + "\n")
             self.out.flush()
 
-    def start(self, name: str, cmd: list[str], env: dict) -> Child:
-        child = Child(name, cmd)
-        child.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                      stderr=subprocess.STDOUT, env=env, start_new_session=True,
-                                      preexec_fn=_set_pdeathsig, text=True, bufsize=1, errors="replace")
-        child.thread = threading.Thread(target=self._forward, args=(child,), daemon=True, name=f"log-{name}")
-        child.thread.start()
+    def start(self, name: str, cmd: list[str], env: dict, node: str = "") -> Child:
+        child = Child(name, cmd, node=node or name)
+        self._spawn(child, env)
         self.children.append(child)
         self.say(f"[launch] started {name} (pid {child.pid})")
         return child
+
+    def _spawn(self, child: Child, env: dict) -> None:
+        child.proc = subprocess.Popen(child.cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                      stderr=subprocess.STDOUT, env=env, start_new_session=True,
+                                      preexec_fn=_set_pdeathsig, text=True, bufsize=1, errors="replace")
+        child.thread = threading.Thread(target=self._forward, args=(child,), daemon=True,
+                                        name=f"log-{child.name}")
+        child.thread.start()
+
+    def respawn(self, child: Child, env: dict) -> None:
+        """Start a respawn node again in its place, told to go on (RESPAWN_PARAMS)."""
+        child.thread.join(timeout=2.0)
+        child.respawns += 1
+        if child.respawns == 1:
+            child.cmd = child.cmd + RESPAWN_PARAMS.get(child.node, [])
+        self._spawn(child, env)
+        self.say(f"[launch] respawn {child.respawns} of {child.name} (pid {child.pid})")
 
     def _forward(self, child: Child) -> None:
         for line in child.proc.stdout:
@@ -233,6 +267,11 @@ def node_params(args, name: str, checkpoint: str, robot: int = 0, robots: tuple[
         p.update(checkpoint=checkpoint)
     elif name in ("agent_node", COMPOSED):  # composed, each of the two nodes takes the ones it declares
         p.update(checkpoint=checkpoint, seed=seed, epsilon=args.epsilon, policy=args.policy)
+    if name in ("encoder_node", "agent_node", COMPOSED):
+        # every node shares this machine's disk: checkpoints come as files, from the trainer's directory
+        p.update(checkpoint_bytes=False)
+        if args.train:
+            p.update(checkpoint_dir=str(Path(args.train_output).absolute().parent))
     elif name == "trainer_node":
         p.update(checkpoint=checkpoint, output=str(Path(args.train_output).absolute()),
                  refit_every=args.refit_every, epochs=args.epochs, seed=args.seed)
@@ -317,6 +356,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-timeout", type=float, default=10.0,
                    help="seconds a node gets to stop on SIGINT before SIGTERM/SIGKILL (default 10)")
     p.add_argument("--no-monitor", action="store_true", help="do not print per-episode readouts")
+    p.add_argument("--max-respawns", type=int, default=5,
+                   help="restarts of a respawn node (recorder, trainer) before its exit stops the graph "
+                        "(default 5)")
+    p.add_argument("--respawn-delay", type=float, default=1.0,
+                   help="seconds before the first restart of a respawn node, doubled at each next one "
+                        f"(at most {RESPAWN_DELAY_MAX:.0f}; default 1)")
     return p
 
 
@@ -348,9 +393,9 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError as e:  # the env's extra is missing; the error names the install command
         parser.error(str(e))
     if args.episodes < 0 or args.refit_every < 1 or args.epochs < 1 or not args.ns.startswith("/") \
-            or args.fleet < 0:
-        parser.error("--episodes >= 0, --refit-every >= 1, --epochs >= 1, --fleet >= 0 and an absolute --ns "
-                     "are required")
+            or args.fleet < 0 or args.max_respawns < 0 or args.respawn_delay < 0:
+        parser.error("--episodes >= 0, --refit-every >= 1, --epochs >= 1, --fleet >= 0, --max-respawns >= 0, "
+                     "--respawn-delay >= 0 and an absolute --ns are required")
     try:
         params_file = args.params_file or default_params_file()
     except FileNotFoundError as e:
@@ -415,7 +460,7 @@ def main(argv: list[str] | None = None) -> int:
             cmd = [sys.executable, "-m", f"mpr_ros.nodes.{name}", "--ros-args",
                    "--params-file", str(params_file), "-r", f"__ns:={ns}",
                    *node_params(args, name, checkpoint, robot, robots)]
-            child = launcher.start(label, cmd, env)
+            child = launcher.start(label, cmd, env, node=name)
             if name == "recorder":
                 # discovery between the recorder and each node takes its own time (under load, seconds):
                 # the bridge, which starts the episodes, waits until the recorder sees every publisher
@@ -427,6 +472,7 @@ def main(argv: list[str] | None = None) -> int:
                     code = 1
                     break
         bridges = [c for c in launcher.children if c.name.startswith("simulator_bridge")]
+        due: dict[str, float] = {}  # the respawn nodes that exited, and when each starts again
         while not stop.is_set() and code == 0:
             failed = [b for b in bridges if not b.alive() and b.proc.returncode != 0]
             if failed:
@@ -436,12 +482,27 @@ def main(argv: list[str] | None = None) -> int:
             if bridges and not any(b.alive() for b in bridges):
                 reason["why"] = "bridge done"
                 break
-            crashed = [c for c in launcher.children if c not in bridges and not c.alive()]
-            if crashed:
-                c = crashed[0]
-                reason["why"] = f"{c.name} exited by itself with code {c.proc.returncode}"
+            now = time.monotonic()
+            for c in launcher.children:
+                if c.name in due and now >= due[c.name]:
+                    del due[c.name]
+                    launcher.respawn(c, env)
+            crashed = [c for c in launcher.children
+                       if c not in bridges and c.name not in due and not c.alive()]
+            given_up = [c for c in crashed
+                        if SUPERVISION[c.node] != RESPAWN or c.respawns >= args.max_respawns]
+            if given_up:
+                c = given_up[0]
+                spent = f" after {c.respawns} respawns" if SUPERVISION[c.node] == RESPAWN else ""
+                reason["why"] = (f"{c.name} ({SUPERVISION[c.node]}) exited by itself with code "
+                                 f"{c.proc.returncode}{spent}")
                 code = 1
                 break
+            for c in crashed:
+                delay = min(args.respawn_delay * 2 ** c.respawns, RESPAWN_DELAY_MAX)
+                launcher.say(f"[launch] {c.name} (respawn) exited with code {c.proc.returncode}: restarting "
+                             f"in {delay:g} s ({c.respawns + 1} of {args.max_respawns})")
+                due[c.name] = now + delay
             stop.wait(0.1)
         if reason["why"] == "bridge done":
             for monitor in monitors:
@@ -457,7 +518,8 @@ def main(argv: list[str] | None = None) -> int:
         clean = rc == 0 or (c.stop_requested and rc in CLEAN_EXIT)
         if c.killed or not clean:
             code = 1
-        launcher.say(f"[launch] {c.name}: exit code {rc}{' (killed)' if c.killed else ''}")
+        respawned = f" (respawned {c.respawns} times)" if c.respawns else ""
+        launcher.say(f"[launch] {c.name}: exit code {rc}{' (killed)' if c.killed else ''}{respawned}")
     s = [x for monitor in monitors if monitor.node is not None for x in monitor.node.summaries]
     if s:
         mean = sum(x.ret for x in s) / len(s)

@@ -23,7 +23,13 @@ listed topic has a matched publisher, and mpr_graph starts the bridge only then.
 
 The writer closes a chunk at ``chunk_size`` bytes or ``flush_interval`` seconds, so a killed recorder loses
 at most that; on shutdown (Ctrl-C, SIGINT from the launcher) it closes the bag: summary, footer,
-metadata.yaml. ``output`` must not exist yet (or be an empty directory): nothing is written over.
+metadata.yaml. ``output`` must not exist yet (or be an empty directory): nothing is written over, except
+with ``append:=true`` (what mpr_graph gives a respawned recorder), which adds the next file
+(``<bag>_<n>.mcap``) to the bag there, metadata.yaml listing every file.
+
+A write that fails (a full disk) ends the bag at its last whole chunk (BagWriter: cut back, closed with a
+summary when that still fits): the recorder logs one error naming the bag and the space left, then counts
+and drops what arrives (``dropped_write_failed``) and keeps running, so nothing else in the graph notices.
 
     python -m mpr_ros.nodes.recorder --ros-args -r __ns:=/mpr -p output:=bags/run1
 """
@@ -38,6 +44,7 @@ from msg_bridge.bag import BagWriter
 from msg_bridge.bag.schema import message_class
 from msg_bridge.bag.writer import COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL
 from msg_bridge.contract import TOPIC_TYPES
+from msg_bridge.errors import BagError
 from msg_bridge.qos import TOPIC_QOS, describe
 from mpr_ros.nodes.common import CountedNode, declare, declare_namespaces, run, topic_in
 from mpr_ros.nodes.graph import RECORDER_READY
@@ -83,6 +90,8 @@ class Recorder(CountedNode):
         wait_for = declare(self, "wait_for", "", "Comma list of recorded topics whose publishers must be "
                                                  "matched before the recorder logs that it is ready (the "
                                                  "launcher starts the bridge then).")
+        append = declare(self, "append", False, "Add the next file to the bag at output when it exists "
+                                                "(a restarted recorder) instead of refusing it.")
         namespaces = declare_namespaces(self, "are recorded")
         if not output:
             raise ValueError("parameter 'output' (the bag directory to create) is required")
@@ -92,7 +101,7 @@ class Recorder(CountedNode):
             raise ValueError(f"wait_for names topics that are not recorded: "
                              f"{sorted(set(self.wait_for) - set(self.names))}")
         self.writer = BagWriter(output, chunk_size=chunk_size, flush_interval=flush_interval,
-                                compression=compression, on_flush=self.on_flush)
+                                compression=compression, on_flush=self.on_flush, append=append)
         self.channels: dict[str, int] = {}
         self.full_names: dict[str, str] = {}
         """Each subscribed topic (as created) -> its resolved name, the bag's topic."""
@@ -111,7 +120,7 @@ class Recorder(CountedNode):
                     record_qos(TOPIC_QOS[name]), raw=True)
         self.wait_for = [t for t in self.raw_subscriptions if self.relative[t] in self.wait_for]
         self.ready_timer = self.create_timer(0.1, self.check_ready)
-        self.flush_timer = self.create_timer(min(0.25, flush_interval / 2), self.writer.maybe_flush)
+        self.flush_timer = self.create_timer(min(0.25, flush_interval / 2), self.maybe_flush)
         self.get_logger().info(
             f"recording {len(self.names)} topics to {self.writer.path} (chunks of {chunk_size} bytes or "
             f"{flush_interval} s, {compression}): "
@@ -131,20 +140,43 @@ class Recorder(CountedNode):
         return channel
 
     def on_message(self, topic: str, data: bytes, info: dict) -> None:
-        channel = self.channels.get(topic)
-        if channel is None:
-            channel = self.add_channel(topic)
-        self.writer.write(channel, data, info["received_timestamp"], info["source_timestamp"])
         self.counters[f"received_{self.relative[topic].lstrip('/')}"] += 1
+        if self.writer.failed:
+            self.counters["dropped_write_failed"] += 1
+            return
+        try:
+            channel = self.channels.get(topic)
+            if channel is None:
+                channel = self.add_channel(topic)
+            self.writer.write(channel, data, info["received_timestamp"], info["source_timestamp"])
+        except BagError as err:
+            self.write_failed(err)
+            return
         self.counters["messages_written"] += 1
+
+    def maybe_flush(self) -> None:
+        if self.writer.failed:
+            return
+        try:
+            self.writer.maybe_flush()
+        except BagError as err:
+            self.write_failed(err)
+
+    def write_failed(self, err: BagError) -> None:
+        self.counters["write_failures"] += 1
+        self.get_logger().error(f"{err}; recording stopped, the rest of the graph goes on")
 
     def on_flush(self, stats) -> None:
         self.counters["chunks_flushed"] = stats.chunks
         self.counters["messages_flushed"] = stats.messages
 
     def destroy_node(self) -> None:
-        path = self.writer.close()
-        text = (f"closed bag {path}: {self.counters['messages_written']} messages on {len(self.channels)} "
+        try:
+            path = self.writer.close()
+        except BagError as err:
+            path = self.writer.path
+            self.write_failed(err)
+        text = (f"closed bag {path}: {self.writer.stats.messages} messages on {len(self.channels)} "
                 f"topics, {self.writer.stats.chunks} chunks")
         if self.context.ok():
             self.get_logger().info(text)

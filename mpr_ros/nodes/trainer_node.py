@@ -65,6 +65,12 @@ on the buffered episodes in a worker thread, so the subscriptions keep draining 
 ``<output stem>_<n>.safetensors`` atomically (a new name per version: a reader never sees a half-written
 file, and the file it loaded stays). Each fit starts from the previous one's phi; the first from the
 ``checkpoint`` parameter, whose q.* weights every written checkpoint keeps, so agent_node goes on acting.
+A write that fails (a full disk) is logged with the space left and counted (``write_failed``); the
+temporary file is removed and the last good checkpoint stays announced (the latched topics keep it).
+
+``resume:=true`` (what mpr_graph gives a respawned trainer): start from the newest
+``<output stem>_<n>.safetensors`` when there is one, announce it at once, and remove the temporary files of
+a write the previous process did not finish.
 
     python -m mpr_ros.nodes.trainer_node --ros-args -p checkpoint:=/abs/start.safetensors \
         -p output:=/tmp/train/phi.safetensors -p refit_every:=20
@@ -72,6 +78,7 @@ file, and the file it loaded stays). Each fit starts from the previous one's phi
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 import threading
 import time
@@ -85,7 +92,8 @@ from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
 from msg_bridge import contract, qos
 from msg_bridge.errors import ContractError
-from mpr_ros.checkpoint import CheckpointError, load_checkpoint, next_version, versioned_path
+from mpr_ros.checkpoint import (CheckpointError, latest_version, load_checkpoint, next_version,
+                                remove_temporaries, versioned_path)
 from mpr_ros.episodes import EpisodeAssembler
 from mpr_ros.fit import FitConfig, action_sizes, fit, write_checkpoint
 from mpr_ros.nodes.bag_training import fit_from_bags
@@ -125,6 +133,8 @@ class TrainerNode(CountedNode):
                                                      "out and reported.")
         self.refit_every = param("refit_every", 20, "Complete episodes between refits of phi.")
         self.max_episodes = param("max_episodes", 500, "Most recent complete episodes kept in the buffer.")
+        resume = param("resume", False, "Go on from the newest <stem>_<n>.safetensors beside output (a "
+                                        "restarted trainer): start from it and announce it.")
         self.namespaces = declare_namespaces(self, "are read (a fleet: one namespace per bridge) and the "
                                                    "checkpoint topics published")
         self.config = FitConfig(
@@ -145,18 +155,18 @@ class TrainerNode(CountedNode):
         self.spec = env_spec(self.env) if self.env else None
         self.start = None
         if start:
-            tensors, metadata = load_checkpoint(Path(start))
-            spec = checkpoint_spec(metadata, f"checkpoint {start}")
-            if self.spec is None:
-                self.spec = resolve_spec(spec)
-            elif spec_identity(spec) != spec_identity(spec_dict(self.spec)):
-                raise CheckpointError(f"checkpoint {start} is of env spec {describe_spec(spec)}, not of env "
-                                      f"{describe_spec(spec_dict(self.spec))}")
-            self.start = (tensors, metadata)
+            self.start = self.load_start(start)
         else:
             self.get_logger().warning("no starting checkpoint: phi starts fresh and the outputs are "
                                       "representation-only (agent_node cannot act on them)")
 
+        self.announced: Path | None = None
+        resumed = latest_version(self.output) if resume else None
+        if resumed is not None:
+            for stale in remove_temporaries(self.output):
+                self.get_logger().info(f"removed {stale}, the unfinished write of an earlier run")
+            self.start = self.load_start(str(resumed))
+            self.get_logger().info(f"resuming from {resumed}")
         self.assembler = None
         if self.spec is not None:
             self.use_spec(self.spec)
@@ -193,11 +203,24 @@ class TrainerNode(CountedNode):
                                          partial(self.on_joint_action, ns), qos.STEP_QOS),
                 self.create_subscription(DiagnosticStatus, name(ns, "episode"), partial(self.on_episode, ns),
                                          qos.EVENT_QOS)]
+        if resumed is not None:
+            self.announce(resumed)
         self.get_logger().info(
             f"sources: the namespaces {', '.join(sources)}; "
             f"refit every {self.refit_every} episodes ({self.config.epochs} epochs), buffer "
             f"{self.max_episodes}, output {versioned_path(self.output, self.version)}; QoS observation/"
             f"joint_action {qos.describe(qos.STEP_QOS)}, checkpoint {qos.describe(qos.LATCHED_QOS)}")
+
+    def load_start(self, start: str) -> tuple[dict, dict]:
+        """(tensors, metadata) of a starting checkpoint, whose spec must be the trainer's (or becomes it)."""
+        tensors, metadata = load_checkpoint(Path(start))
+        spec = checkpoint_spec(metadata, f"checkpoint {start}")
+        if self.spec is None:
+            self.spec = resolve_spec(spec)
+        elif spec_identity(spec) != spec_identity(spec_dict(self.spec)):
+            raise CheckpointError(f"checkpoint {start} is of env spec {describe_spec(spec)}, not of env "
+                                  f"{describe_spec(spec_dict(self.spec))}")
+        return tensors, metadata
 
     # --- input ----------------------------------------------------------------------------
 
@@ -307,6 +330,13 @@ class TrainerNode(CountedNode):
             sources = sorted({self.source_names.get(e.source, e.source) for e in episodes})
             written = write_checkpoint(path, result, env=self.spec.name, obs_labels=self.spec.obs_labels,
                                        representation_only=self.representation_only, sources=sources)
+        except OSError as e:  # a full disk: atomic_write removed its temporary file
+            self.counters["write_failed"] += 1
+            log.error(f"could not write checkpoint {path} ({e.strerror or e}; "
+                      f"{shutil.disk_usage(path.parent).free} bytes left on its filesystem): no file "
+                      f"written; "
+                      f"still announcing {self.announced or 'none yet'}")
+            return
         except Exception as e:  # a failed fit must not stop the node; it is logged and counted
             self.counters["fit_failed"] += 1
             log.error(f"refit on {len(episodes)} episodes failed: {e!r}")
@@ -336,6 +366,7 @@ class TrainerNode(CountedNode):
         for pub in self.pub_checkpoint:
             pub.publish(announcement)
         self.counters["checkpoints_published"] += 1
+        self.announced = Path(path)
 
     def _offline(self) -> None:
         log = self.get_logger()

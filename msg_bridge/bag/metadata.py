@@ -124,11 +124,15 @@ def write_metadata(bag_dir: Path, metadata: dict, sync: bool = True) -> Path:
     is the price of rewriting the file at every chunk of a recording."""
     path = Path(bag_dir) / METADATA_FILE
     tmp = path.with_name(f".{METADATA_FILE}.tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(dump(metadata))
-        if sync:
-            f.flush()
-            os.fsync(f.fileno())
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(dump(metadata))
+            if sync:
+                f.flush()
+                os.fsync(f.fileno())
+    except OSError:
+        tmp.unlink(missing_ok=True)  # a full disk: the previous metadata.yaml stays, and no stray part
+        raise
     os.replace(tmp, path)
     return path
 

@@ -25,8 +25,10 @@ test_bag.py reads our files with the mcap library (CRCs checked), rosbags and Fo
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
+import shutil
 import struct
 import time
 import zlib
@@ -102,22 +104,25 @@ class BagWriter:
     def __init__(self, path, chunk_size: int = DEFAULT_CHUNK_SIZE,
                  flush_interval: float = DEFAULT_FLUSH_INTERVAL, compression: str = "zstd",
                  custom_data: dict[str, str] | None = None,
-                 on_flush: Callable[[WriterStats], None] | None = None):
+                 on_flush: Callable[[WriterStats], None] | None = None, append: bool = False):
         if chunk_size < 1 or not flush_interval > 0:
             raise BagError(f"chunk_size must be >= 1 and flush_interval > 0, got {chunk_size}, "
                            f"{flush_interval}")
         self.path = Path(path).absolute()
-        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
+        started = self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir()))
+        if started and not append:
             raise BagError(f"{self.path} already exists and is not an empty directory; a bag is never "
                            f"written over: choose a new name")
+        self._earlier_files, self._earlier_topics = _earlier(self.path) if started else ([], [])
         self.compression, self._compress = _compressor(compression)
         self.chunk_size = int(chunk_size)
         self.flush_interval = float(flush_interval)
         self.custom_data = dict(custom_data or {})
         self.on_flush = on_flush
         self.path.mkdir(parents=True, exist_ok=True)
-        self.file = self.path / f"{self.path.name}_0.mcap"
-        self._file = open(self.file, "xb")
+        self.file = self.path / f"{self.path.name}_{len(self._earlier_files)}.mcap"
+        # unbuffered: after a failed write (a full disk) no buffered bytes are left to land later
+        self._file = open(self.file, "xb", buffering=0)
         self._offset = 0
         self._schemas: dict[str, Schema] = {}
         self._channels: dict[int, Channel] = {}
@@ -129,10 +134,13 @@ class BagWriter:
         self._chunk_start = self._chunk_end = 0
         self._chunk_opened = 0.0
         self._chunk_indexes: list[ChunkIndex] = []
+        self._chunk_counts: list[dict[int, int]] = []  # each chunk's messages per channel
         self._start = 2 ** 63
         self._end = 0
         self.stats = WriterStats()
         self.closed = False
+        self.failed = ""
+        """Why the bag ended early (a write failed: a full disk), else ''."""
         self._emit(MCAP0_MAGIC)
         self._emit_record(Header(profile=PROFILE,
                                  library=f"mpr_ros msg_bridge.bag (mcap-python {MCAP_VERSION})"))
@@ -142,8 +150,65 @@ class BagWriter:
     # --- low level --------------------------------------------------------------------------
 
     def _emit(self, data: bytes) -> None:
-        self._file.write(data)
+        view = memoryview(data)
+        while view:  # a raw write may take only part (a disk filling up); the next one raises then
+            view = view[self._file.write(view):]
         self._offset += len(data)
+
+    @contextlib.contextmanager
+    def _guard(self, what: str):
+        """Records written inside go to the file whole or not at all: an OSError (a full disk) cuts the
+        file back to where they began and ends the bag there (_fail)."""
+        good = self._offset
+        try:
+            yield
+        except OSError as err:
+            self._fail(err, good, what)
+
+    def _fail(self, err: OSError, good: int, what: str) -> None:
+        """The file cut back to ``good`` (its last whole record) and closed with a summary, giving up whole
+        chunks from its end until the summary fits (indexed readers need one); a BagError naming the bag,
+        the space left and what it keeps."""
+        lost = sum(len(v) for v in self._index.values())
+        self._chunk, self._index = bytearray(), defaultdict(list)
+        free = shutil.disk_usage(self.path).free
+        given_up = 0
+        while True:
+            os.ftruncate(self._file.fileno(), good)
+            self._file.seek(good)  # the file position stays where the failed write left it
+            self._offset = good
+            try:
+                self._emit(summary_tail(good, self._metadata(), list(self._schemas.values()),
+                                        list(self._channels.values()), dict(self._flushed),
+                                        self._chunk_indexes))
+                ending = "closed with its summary"
+                break
+            except OSError:
+                if not self._chunk_indexes:
+                    os.ftruncate(self._file.fileno(), good)
+                    ending = "without a summary (the reader recovers it; `mpr_bag reindex` indexes it)"
+                    break
+                good = self._chunk_indexes.pop().chunk_start_offset
+                for cid, n in self._chunk_counts.pop().items():
+                    self._flushed[cid] -= n
+                    self.stats.messages -= n
+                self.stats.chunks -= 1
+                given_up += 1
+                self._start = min((c.message_start_time for c in self._chunk_indexes), default=2 ** 63)
+                self._end = max((c.message_end_time for c in self._chunk_indexes), default=0)
+        if given_up:
+            ending += f" (its last {given_up} chunks given up to make room for it)"
+        self._file.close()
+        self.closed = True
+        try:
+            meta.write_metadata(self.path, self._metadata(), sync=False)
+        except OSError:
+            pass  # the metadata.yaml of the previous flush stays
+        self.failed = (f"bag {self.path}: writing {what} to {self.file.name} failed ({err.strerror or err}; "
+                       f"{free} bytes left on its filesystem): the bag ends at its last whole chunk, "
+                       f"{self.stats.chunks} chunks with {self.stats.messages} messages, {ending}; "
+                       f"{lost} messages of the open chunk are lost")
+        raise BagError(self.failed) from err
 
     def _emit_record(self, record) -> int:
         builder = RecordBuilder()
@@ -167,6 +232,11 @@ class BagWriter:
         type_name = full_type(type_name)
         if any(t.name == topic for t in self._topics.values()):
             raise BagError(f"topic {topic} was added before")
+        with self._guard(f"topic {topic}"):
+            return self._add_channel(topic, type_name, offered_qos, definition, topic_type_hash)
+
+    def _add_channel(self, topic: str, type_name: str, offered_qos: Sequence, definition: str | None,
+                     topic_type_hash: str | None) -> int:
         schema = self._schemas.get(type_name)
         if schema is None:
             text = definition if definition is not None else message_definition(type_name)
@@ -236,6 +306,16 @@ class BagWriter:
         self._check_open()
         if not self._chunk:
             return
+        with self._guard(f"chunk {self.stats.chunks + 1}"):
+            self._write_chunk()
+        try:
+            meta.write_metadata(self.path, self._metadata(), sync=False)
+        except OSError as err:
+            self._fail(err, self._offset, "metadata.yaml")
+        if self.on_flush is not None:
+            self.on_flush(self.stats)
+
+    def _write_chunk(self) -> None:
         data = bytes(self._chunk)
         messages = sum(len(v) for v in self._index.values())
         compressed = self._compress(data)
@@ -248,7 +328,9 @@ class BagWriter:
         for cid, records in self._index.items():
             offsets[cid] = self._offset
             self._emit(message_index(cid, records))
+        for cid, records in self._index.items():  # counted once the whole chunk is in the file
             self._flushed[cid] += len(records)
+        self._chunk_counts.append({cid: len(records) for cid, records in self._index.items()})
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=self._chunk_start, message_end_time=self._chunk_end,
             chunk_start_offset=chunk_start, chunk_length=chunk_length, message_index_offsets=offsets,
@@ -262,9 +344,6 @@ class BagWriter:
         self.stats.chunks += 1
         self.stats.messages += messages
         self.stats.bytes = self._offset
-        meta.write_metadata(self.path, self._metadata(), sync=False)
-        if self.on_flush is not None:
-            self.on_flush(self.stats)
 
     # --- closing ----------------------------------------------------------------------------
 
@@ -273,13 +352,25 @@ class BagWriter:
             raise BagError(f"bag {self.path} is closed")
 
     def _metadata(self) -> dict:
-        """metadata.yaml of what the file holds: the flushed chunks (every message, once closed)."""
+        """metadata.yaml of what the files hold: the earlier files' entries as they were, and this file's
+        flushed chunks (every message, once closed)."""
         count = sum(self._flushed.values())
         start = self._start if count else 0
         end = self._end if count else 0
-        return meta.metadata_dict([{"path": self.file.name, "start_ns": start, "end_ns": end,
-                                    "message_count": count}], self._topic_records(self._flushed), start, end,
-                                  self.custom_data)
+        files = self._earlier_files + [{"path": self.file.name, "start_ns": start, "end_ns": end,
+                                        "message_count": count}]
+        topics = {t.name: meta.TopicRecord(t.name, t.type, t.offered_qos_profiles, t.type_description_hash,
+                                           t.message_count, t.serialization_format)
+                  for t in self._earlier_topics}
+        for t in self._topic_records(self._flushed):
+            earlier = topics.get(t.name)
+            topics[t.name] = t if earlier is None else meta.TopicRecord(
+                t.name, t.type, t.offered_qos_profiles, t.type_description_hash,
+                earlier.message_count + t.message_count, t.serialization_format)
+        spans = [(f["start_ns"], f["end_ns"]) for f in files if f["message_count"]]
+        first = min((a for a, _ in spans), default=0)
+        last = max((b for _, b in spans), default=0)
+        return meta.metadata_dict(files, list(topics.values()), first, last, self.custom_data)
 
     def close(self) -> Path:
         """Flush, write the summary and footer, then metadata.yaml. Returns the bag directory."""
@@ -287,10 +378,10 @@ class BagWriter:
             return self.path
         self.flush()
         info = self._metadata()
-        self._emit(summary_tail(self._offset, info, list(self._schemas.values()),
-                                list(self._channels.values()), dict(self._counts), self._chunk_indexes))
-        self._file.flush()
-        os.fsync(self._file.fileno())
+        with self._guard("the summary"):
+            self._emit(summary_tail(self._offset, info, list(self._schemas.values()),
+                                    list(self._channels.values()), dict(self._counts), self._chunk_indexes))
+            os.fsync(self._file.fileno())
         self._file.close()
         self.closed = True
         meta.write_metadata(self.path, info)
@@ -301,6 +392,24 @@ class BagWriter:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _earlier(path: Path) -> tuple[list[dict], list[meta.TopicRecord]]:
+    """The files and topics (with their counts) that a bag's metadata.yaml lists, to go on after them."""
+    if not path.is_dir():
+        raise BagError(f"{path} is not a bag directory to add a file to")
+    info = meta.read_metadata(path)
+    files = [{"path": f["path"], "start_ns": f["starting_time"]["nanoseconds_since_epoch"],
+              "end_ns": f["starting_time"]["nanoseconds_since_epoch"] + f["duration"]["nanoseconds"],
+              "message_count": f["message_count"]} for f in info.get("files") or []]
+    if len(files) != len(info["relative_file_paths"]):
+        raise BagError(f"{path / meta.METADATA_FILE}: files and relative_file_paths disagree")
+    topics = [meta.TopicRecord(t["topic_metadata"]["name"], t["topic_metadata"]["type"],
+                               t["topic_metadata"].get("offered_qos_profiles") or [],
+                               t["topic_metadata"].get("type_description_hash", ""), t["message_count"],
+                               t["topic_metadata"].get("serialization_format", "cdr"))
+              for t in info.get("topics_with_message_count") or []]
+    return files, topics
 
 
 def summary_tail(offset: int, info: dict, schemas: list[Schema], channels: list[Channel],
