@@ -4,7 +4,7 @@ trainer comes back and goes on; a killed encoder_node or agent_node (required) s
 (a 2 MiB tmpfs, root only) ends the bag at its last whole chunk and stops the trainer's writes, and the
 episodes go on.
 
-Graphs on ROS_DOMAIN_ID 240..243 (this module's own), localhost discovery.
+Graphs on ROS_DOMAIN_ID 120..123 (this module's own), localhost discovery.
 """
 import ast
 import os
@@ -28,7 +28,7 @@ from msg_bridge.bag.reader import BagReader
 from msg_bridge.contract import unpack_step
 from mpr_ros.checkpoint import load_checkpoint
 
-DOMAIN = 240  # 240..243: this module's own (test_trainer_restart 244..245, the other graph tests 1..230)
+DOMAIN = 120  # 120..123: this module's own (test_trainer_restart 124..125)
 
 
 class Graph:

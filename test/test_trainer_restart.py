@@ -3,7 +3,7 @@ newest checkpoint, and encoder_node loads announced files only from its checkpoi
 
 Real processes: the checkpoint writer the trainer uses (checkpoint.save_checkpoint) is SIGKILLed 100 times
 while a reader process polls the path it writes; trainer_node and encoder_node run as nodes on ROS_DOMAIN_ID
-244..245 (this module's own), checked by what arrives on the topics.
+124..125 (this module's own), checked by what arrives on the topics.
 """
 import hashlib
 import json
@@ -24,7 +24,7 @@ from mpr_ros.checkpoint import file_sha256, load_checkpoint, save_checkpoint
 from mpr_ros.policy import SHIPPED_CHECKPOINT
 from diagnostic_msgs.msg import DiagnosticArray
 
-DOMAIN = 244  # 244..245: this module's own (test_supervision 240..243, the other graph tests 1..230)
+DOMAIN = 124  # 124..125: this module's own (test_supervision 120..123)
 KILLS = 100
 
 # Forks writers of the trainer's checkpoint writer, each rewriting one path in a loop, and SIGKILLs each
@@ -84,6 +84,7 @@ def test_a_writer_killed_mid_write_100_times_never_leaves_a_partial_file(tmp_pat
     tensors, metadata = load_checkpoint(SHIPPED_CHECKPOINT)
     reference = tmp_path / "reference" / "phi.safetensors"
     save_checkpoint(reference, tensors, metadata)  # the bytes every complete write has
+    save_checkpoint(path, tensors, metadata)  # the trainer's last checkpoint, which each kill may replace
     stop = tmp_path / "stop"
     env = graph_env(DOMAIN)
     reader = subprocess.Popen([sys.executable, "-c", READER, str(path), str(stop), file_sha256(reference)],
@@ -98,7 +99,7 @@ def test_a_writer_killed_mid_write_100_times_never_leaves_a_partial_file(tmp_pat
     killed, read = json.loads(killer.stdout), json.loads(out)
     print(f"{KILLS} SIGKILLs of the checkpoint writer, {killed['mid_write']} inside a write; reader: {read}")
     assert read["partial"] == 0, read
-    assert read["whole"] > 0, read
+    assert read["whole"] == read["reads"] > 0 and read["missing"] == 0, read
     assert killed["mid_write"] >= KILLS // 2, killed  # the kills did land inside writes
     assert file_sha256(path) == file_sha256(reference)  # what a kill left is the last whole write
     assert not [p for p in tmp_path.iterdir() if p.suffix == ".tmp"]
