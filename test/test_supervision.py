@@ -74,6 +74,14 @@ class Graph:
         self.thread.join(timeout=10)
         return self.text
 
+    def __enter__(self) -> "Graph":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.proc.poll() is None:  # a failed wait: nothing may outlive the test
+            self.proc.kill()
+            self.finish(30)
+
 
 def bridge_counters(text: str) -> dict:
     return ast.literal_eval(re.search(r"\[simulator_bridge\] .*done: \d+ episodes, (\{.*\})", text).group(1))
@@ -81,23 +89,21 @@ def bridge_counters(text: str) -> dict:
 
 def test_a_killed_recorder_adds_the_next_file_and_the_bag_lacks_only_what_was_in_flight(tmp_path):
     bag = tmp_path / "bag"
-    episodes = 60
-    graph = Graph(["--episodes", str(episodes), "--ns", "/t_respawn", "--record", str(bag), "--train",
-                   "--refit-every", "100000", "--train-output", str(tmp_path / "train" / "phi.safetensors"),
-                   "--respawn-delay", "0.5"], tmp_path, DOMAIN)
-    try:
+    episodes = 150
+    with Graph(["--episodes", str(episodes), "--ns", "/t_respawn", "--record", str(bag), "--train",
+                "--refit-every", "100000", "--train-output", str(tmp_path / "train" / "phi.safetensors"),
+                "--respawn-delay", "0.5"], tmp_path, DOMAIN) as graph:
         graph.wait_for(r"\[monitor\] episode 5 ", 240)
         os.kill(graph.pid("recorder"), signal.SIGKILL)
         killed_at = graph.episodes()
         graph.wait_for(r"\[launch\] respawn 1 of recorder", 30)
-        graph.wait_for(r"\[recorder\] .*recording", 60)
+        graph.wait_for(r"(?s)\[recorder\] [^\n]*recording \d+ topics.*"
+                       r"\[recorder\] [^\n]*recording \d+ topics",
+                       60)
         os.kill(graph.pid("trainer_node"), signal.SIGKILL)
         graph.wait_for(r"\[launch\] respawn 1 of trainer_node", 30)
+        graph.wait_for(r"(?s)\[trainer_node\] [^\n]*sources: .*\[trainer_node\] [^\n]*sources: ", 120)
         out = graph.finish(300)
-    finally:
-        if graph.proc.poll() is None:
-            graph.proc.send_signal(signal.SIGINT)
-            graph.finish(60)
     assert graph.proc.returncode == 0, out
     assert graph.episodes() == episodes and killed_at < episodes, out
     assert "[launch] recorder (respawn) exited with code -9: restarting in 0.5 s (1 of 5)" in out
@@ -149,16 +155,11 @@ def test_a_killed_recorder_adds_the_next_file_and_the_bag_lacks_only_what_was_in
 
 @pytest.mark.parametrize("node", ["encoder_node", "agent_node"])
 def test_a_required_node_killed_stops_the_graph(tmp_path, node):
-    graph = Graph(["--episodes", "0", "--ns", f"/t_required_{node}"], tmp_path,
-                  DOMAIN + 1 + (node == "agent_node"))
-    try:
+    with Graph(["--episodes", "0", "--ns", f"/t_required_{node}"], tmp_path,
+               DOMAIN + 1 + (node == "agent_node")) as graph:
         graph.wait_for(r"\[monitor\] episode 1 ", 240)
         os.kill(graph.pid(node), signal.SIGKILL)
         out = graph.finish(120)
-    finally:
-        if graph.proc.poll() is None:
-            graph.proc.kill()
-            graph.finish(30)
     assert graph.proc.returncode == 1, out
     assert f"[launch] {node} (required) exited by itself with code -9: stopping 2 running node(s)" in out, out
     assert "respawn" not in out
@@ -194,19 +195,15 @@ def test_a_full_disk_ends_the_bag_at_a_whole_chunk_stops_the_trainer_s_writes_an
     bagfs, trainfs = small_disks
     (bagfs / "filler").write_bytes(bytes(2 * 1024 * 1024 - 256 * 1024))  # 256 KiB left for the bag
     bag, out = bagfs / "bag", trainfs / "phi.safetensors"
-    graph = Graph(["--episodes", "0", "--ns", "/t_full", "--record", str(bag), "--train",
-                   "--refit-every", "3", "--epochs", "1", "--train-output", str(out)], tmp_path, DOMAIN + 3)
-    try:
+    with Graph(["--episodes", "0", "--ns", "/t_full", "--record", str(bag), "--train",
+                "--refit-every", "3", "--epochs", "1", "--train-output", str(out)], tmp_path,
+               DOMAIN + 3) as graph:
         graph.wait_for(r"\[recorder\] .*recording stopped", 300)
         graph.wait_for(r"\[trainer_node\] .*could not write checkpoint", 300)
         after = graph.episodes()
         graph.wait_for(rf"\[monitor\] episode {after + 3} ", 120)  # the episodes go on
         graph.proc.send_signal(signal.SIGINT)
         text = graph.finish(120)
-    finally:
-        if graph.proc.poll() is None:
-            graph.proc.kill()
-            graph.finish(30)
     assert graph.proc.returncode == 0, text
     errors = re.findall(r"\[recorder\] \[ERROR\].*", text)
     assert len(errors) == 1, errors  # one clear error

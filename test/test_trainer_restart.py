@@ -7,7 +7,6 @@ while a reader process polls the path it writes; trainer_node and encoder_node r
 """
 import hashlib
 import json
-import shutil
 import subprocess
 import sys
 
@@ -165,9 +164,8 @@ def test_encoder_loads_announced_files_only_from_its_checkpoint_dir(tmp_path):
     evil = outside / "phi_1.safetensors"
     save_checkpoint(evil, tensors, {**metadata, "note": "planted"})
     (allowed / "link.safetensors").symlink_to(evil)
-    shutil.copy(evil, tmp_path / "relative.safetensors")
     refused_dir = [str(evil), str(allowed / "link.safetensors"), f"{allowed}/../outside/phi_1.safetensors",
-                   "relative.safetensors", "/dev/zero", "/etc/passwd"]
+                   "/dev/zero", "/etc/passwd"]  # a relative path: the contract refuses it (test_contract)
     ns, name = "/t_trust", "/t_trust/encoder_node"
     probe = Probe(ns, DOMAIN + 1)
     with open(tmp_path / "encoder.log", "w") as log:
@@ -206,5 +204,5 @@ def test_encoder_loads_announced_files_only_from_its_checkpoint_dir(tmp_path):
     assert final["checkpoint_sha256"] == file_sha256(good)
     assert final.get("rejected_checkpoint", 0) == 0 and final.get("rejected_checkpoint_hash", 0) == 0, final
     assert f"is outside the checkpoint_dir {allowed}" in log_text and "contains '..'" in log_text
-    assert "is relative" in log_text and f"(real path {evil})" in log_text
+    assert f"(real path {evil})" in log_text
     assert proc.returncode == 0, log_text
