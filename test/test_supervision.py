@@ -105,7 +105,7 @@ def test_a_killed_recorder_adds_the_next_file_and_the_bag_lacks_only_what_was_in
         graph.wait_for(r"(?s)\[trainer_node\] [^\n]*sources: .*\[trainer_node\] [^\n]*sources: ", 120)
         out = graph.finish(300)
     assert graph.proc.returncode == 0, out
-    assert graph.episodes() == episodes and killed_at < episodes, out
+    assert killed_at < episodes, out
     assert "[launch] recorder (respawn) exited with code -9: restarting in 0.5 s (1 of 5)" in out
     assert "[launch] recorder: exit code 0 (respawned 1 times)" in out
     assert "[launch] trainer_node: exit code 0 (respawned 1 times)" in out
@@ -114,6 +114,7 @@ def test_a_killed_recorder_adds_the_next_file_and_the_bag_lacks_only_what_was_in
     info = meta.read_metadata(bag)
     assert info["relative_file_paths"] == ["bag_0.mcap", "bag_1.mcap"], info
     counters = bridge_counters(out)
+    assert counters["episodes_complete"] == episodes, counters  # the graph played on through both kills
     published = counters["observations_published"] + counters.get("observations_republished", 0)
     ours = Counter()
     keys = []
@@ -195,7 +196,7 @@ def test_a_full_disk_ends_the_bag_at_a_whole_chunk_stops_the_trainer_s_writes_an
     bagfs, trainfs = small_disks
     (bagfs / "filler").write_bytes(bytes(2 * 1024 * 1024 - 256 * 1024))  # 256 KiB left for the bag
     bag, out = bagfs / "bag", trainfs / "phi.safetensors"
-    with Graph(["--episodes", "0", "--ns", "/t_full", "--record", str(bag), "--train",
+    with Graph(["--episodes", "0", "--ns", "/t_full", "--opponents", "train", "--record", str(bag), "--train",
                 "--refit-every", "3", "--epochs", "1", "--train-output", str(out)], tmp_path,
                DOMAIN + 3) as graph:
         graph.wait_for(r"\[recorder\] .*recording stopped", 300)
