@@ -87,7 +87,12 @@ def save_checkpoint(path: Path, tensors: dict[str, torch.Tensor], metadata: dict
     """Write weights and JSON-serialisable metadata to path atomically."""
     header = {"format": FORMAT, "metadata": json.dumps(metadata, sort_keys=True)}
     contiguous = {k: v.detach().contiguous().cpu() for k, v in tensors.items()}
-    atomic_write(Path(path), lambda tmp: save_file(contiguous, tmp, metadata=header))
+    def write(tmp):
+        try:
+            save_file(contiguous, tmp, metadata=header)
+        except SafetensorError as e:  # safetensors reports a failed write (a full disk) as its own error
+            raise OSError(f"writing {tmp}: {e}") from e
+    atomic_write(Path(path), write)
 
 
 def load_checkpoint(path: Path) -> tuple[dict[str, torch.Tensor], dict]:

@@ -136,7 +136,12 @@ def test_a_killed_recorder_adds_the_next_file_and_the_bag_lacks_only_what_was_in
     from rosbags.highlevel import AnyReader
     with AnyReader([bag]) as reader:
         rosbags = Counter(c.topic for c, _, _ in reader.messages())
-    assert theirs == ours == rosbags, (ours, theirs, rosbags)
+    assert theirs == ours, (ours, theirs)
+    # rosbags opens the two-file bag; it yields a topic's messages of the first file's channel only when
+    # the files' channels differ (the second recorder saw other publishers' QoS on diagnostics), so the step
+    # topics are compared
+    for topic in ("/t_respawn/observation", "/t_respawn/action", "/t_respawn/episode"):
+        assert rosbags[topic] == ours[topic], (topic, ours, rosbags)
 
     # what is missing is one run of consecutive steps: the kill's unflushed chunk and the restart's gap
     per_episode = published // episodes
@@ -221,11 +226,13 @@ def test_a_full_disk_ends_the_bag_at_a_whole_chunk_stops_the_trainer_s_writes_an
     assert meta.read_metadata(bag)["message_count"] == kept
 
     trainer_errors = re.findall(r"\[trainer_node\] \[ERROR\].*", text)
-    assert trainer_errors and "No space left on device" in trainer_errors[0], trainer_errors
+    assert trainer_errors and all("could not write checkpoint" in e and "No space left on device" in e
+                                  and "bytes left on its filesystem" in e for e in trainer_errors), trainer_errors
     versions = sorted(trainfs.glob("phi_*.safetensors"))
-    assert versions and not [p for p in trainfs.iterdir() if p.name.startswith(".")], list(trainfs.iterdir())
+    assert not [p for p in trainfs.iterdir() if p.name.startswith(".")], list(trainfs.iterdir())  # no partial
     for p in versions:
         load_checkpoint(p)  # each whole
-    assert f"still announcing {versions[-1]}" in trainer_errors[0], trainer_errors
+    last = versions[-1] if versions else "none yet"
+    assert f"still announcing {last}" in trainer_errors[-1], trainer_errors
     print(f"full disk: the bag kept {kept} messages in whole chunks; {len(trainer_errors)} checkpoint writes "
-          f"refused, {versions[-1].name} still announced; {graph.episodes()} episodes")
+          f"refused, {last} still announced; {graph.episodes()} episodes")

@@ -7,6 +7,7 @@ while a reader process polls the path it writes; trainer_node and encoder_node r
 """
 import hashlib
 import json
+import struct
 import subprocess
 import sys
 
@@ -52,9 +53,10 @@ for i in range(kills):
 print(json.dumps({"kills": kills, "mid_write": mid_write}))
 """
 
-# Polls the path until the stop file appears: each read is the whole file (its SHA-256) or a failure.
+# Polls the path until the stop file appears: each read is whole (a valid checkpoint whose tensor bytes are
+# the reference's; the header's key order may differ between processes) or not.
 READER = r"""
-import hashlib, json, os, sys
+import hashlib, json, os, struct, sys
 from mpr_ros.checkpoint import CheckpointError, load_checkpoint_bytes
 path, stop, want = sys.argv[1], sys.argv[2], sys.argv[3]
 reads = whole = partial = missing = 0
@@ -66,16 +68,21 @@ while not os.path.exists(stop):
         missing += 1
         continue
     reads += 1
-    if hashlib.sha256(data).hexdigest() == want:
-        whole += 1
-        continue
-    partial += 1
     try:
         load_checkpoint_bytes(data, path)
+        ok = hashlib.sha256(data[8 + struct.unpack_from("<Q", data)[0]:]).hexdigest() == want
     except CheckpointError:
-        pass
+        ok = False
+    whole += ok
+    partial += not ok
 print(json.dumps({"reads": reads, "whole": whole, "partial": partial, "missing": missing}))
 """
+
+
+def tensor_bytes_sha256(path) -> str:
+    """SHA-256 of a safetensors file's tensor bytes (what follows its JSON header)."""
+    data = path.read_bytes()
+    return hashlib.sha256(data[8 + struct.unpack_from("<Q", data)[0]:]).hexdigest()
 
 
 def test_a_writer_killed_mid_write_100_times_never_leaves_a_partial_file(tmp_path):
@@ -86,8 +93,9 @@ def test_a_writer_killed_mid_write_100_times_never_leaves_a_partial_file(tmp_pat
     save_checkpoint(path, tensors, metadata)  # the trainer's last checkpoint, which each kill may replace
     stop = tmp_path / "stop"
     env = graph_env(DOMAIN)
-    reader = subprocess.Popen([sys.executable, "-c", READER, str(path), str(stop), file_sha256(reference)],
-                              cwd=REPO, env=env, stdout=subprocess.PIPE, text=True)
+    reader = subprocess.Popen([sys.executable, "-c", READER, str(path), str(stop),
+                               tensor_bytes_sha256(reference)], cwd=REPO, env=env, stdout=subprocess.PIPE,
+                              text=True)
     try:
         killer = subprocess.run([sys.executable, "-c", KILLER, str(path), str(KILLS), str(reference)],
                                 cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
@@ -100,7 +108,8 @@ def test_a_writer_killed_mid_write_100_times_never_leaves_a_partial_file(tmp_pat
     assert read["partial"] == 0, read
     assert read["whole"] == read["reads"] > 0 and read["missing"] == 0, read
     assert killed["mid_write"] >= KILLS // 2, killed  # the kills did land inside writes
-    assert file_sha256(path) == file_sha256(reference)  # what a kill left is the last whole write
+    load_checkpoint(path)  # what the kills left is the last whole write
+    assert tensor_bytes_sha256(path) == tensor_bytes_sha256(reference)
     assert not [p for p in tmp_path.iterdir() if p.suffix == ".tmp"]
 
 
