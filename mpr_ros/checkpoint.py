@@ -87,6 +87,7 @@ def save_checkpoint(path: Path, tensors: dict[str, torch.Tensor], metadata: dict
     """Write weights and JSON-serialisable metadata to path atomically."""
     header = {"format": FORMAT, "metadata": json.dumps(metadata, sort_keys=True)}
     contiguous = {k: v.detach().contiguous().cpu() for k, v in tensors.items()}
+
     def write(tmp):
         try:
             save_file(contiguous, tmp, metadata=header)

@@ -227,7 +227,8 @@ def test_a_full_disk_ends_the_bag_at_a_whole_chunk_stops_the_trainer_s_writes_an
 
     trainer_errors = re.findall(r"\[trainer_node\] \[ERROR\].*", text)
     assert trainer_errors and all("could not write checkpoint" in e and "No space left on device" in e
-                                  and "bytes left on its filesystem" in e for e in trainer_errors), trainer_errors
+                                  and "bytes left on its filesystem" in e
+                                  for e in trainer_errors), trainer_errors
     versions = sorted(trainfs.glob("phi_*.safetensors"))
     assert not [p for p in trainfs.iterdir() if p.name.startswith(".")], list(trainfs.iterdir())  # no partial
     for p in versions:
