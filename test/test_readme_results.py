@@ -566,6 +566,22 @@ def _held_against_plain(name: str) -> dict:
             "train_add": mean(held, "train") - mean(held, "train_frozen_z"), **_freezing_costs(name)}
 
 
+def _push_200k_phi_values() -> dict:
+    """docs/reproduction.md's paragraph on the 200,000-step runs with phi: their rows, their wall times and
+    bench/representation_use.py's returns of them as trained and frozen."""
+    rows = {r["label"]: r for r in read_csv(RESULTS / "reproduction" / "push_200k.csv")}
+    use = {r["method"]: r for r in read_csv(RESULTS / "push_200k_representation_use.csv")}
+    walls = [json.loads(f.read_text())["wall_s"]
+             for f in (RESULTS / "push_200k" / "runs").glob("*/seed_*/result.json")]
+    out = {"dpiqn": float(rows["dpiqn"]["mean"]), "oracle": float(rows["dqn+oracle"]["mean"]),
+           "nors": float(rows["dqn+mpr-nors"]["mean"]), "plain": float(rows["dqn"]["mean"]),
+           "wall_lo": f"{min(walls):,.0f}", "wall_hi": f"{max(walls):,.0f}", "runs": len(walls)}
+    for key, method in (("d", "dpiqn"), ("n", "dqn+mpr-nors")):
+        out.update({f"{key}_{col}": float(value) for col, value in use[method].items()
+                    if col not in ("method", "seed")})
+    return out
+
+
 def _bag_kill_values() -> dict:
     """bench/bag_kill.py's csv: the most messages and seconds a SIGKILL of the writer lost, per rate."""
     rows = read_csv(RESULTS / "bench_bag_kill.csv")
@@ -596,6 +612,15 @@ def _football_keep_schedule_values() -> dict:
             "seeds": int(rows["plain"]["seeds"]), "gain": float(rows["gain"]["mean"]),
             "lo": float(rows["gain"]["ci_low"]), "hi": float(rows["gain"]["ci_high"]),
             "ent_lo": min(ent), "ent_hi": max(ent), "runs": len(ent), "idle": float(rows["fixed"]["mean"])}
+
+
+FLEET = Place("README.md", "A fleet")
+
+
+def _encoder_sources_values() -> dict:
+    """bench/encoder_sources.py's csv: one N-robot encoder's p50 and p99 over N encoders', per N."""
+    rows = {int(r["sources"]): r for r in read_csv(RESULTS / "bench_encoder_sources.csv")}
+    return {f"{q}{n}": float(rows[n][f"ratio_{q}"]) for n in rows for q in ("p50", "p99")}
 
 
 SUMMARY = Place("README.md", "What the studies found")
@@ -685,6 +710,22 @@ CHECKS = [
          "(the true d adds {train_add:.2f} on average)",
          lambda: _held_against_plain("push_200k_oracle_representation_use.csv"),
          "results/push_200k_oracle_representation_use.csv"),
+    Text("reproduction-push-200k-phi", REPRODUCTION["push_200k"],
+         "At 200,000 steps DPIQN (seed 0) ends at {dpiqn:.2f}, above the told DQN's {oracle:.2f} and the "
+         "scripted attacker, and MPR-NoRS (seed 0) at {nors:.2f}, below plain DQN's {plain:.2f}. One seed "
+         "gives no interval, so these rows are open: the other 13 runs with phi take {wall_lo}-{wall_hi} s "
+         "each on a core here (the {runs} that ran)", _push_200k_phi_values,
+         "results/reproduction/push_200k.csv, results/push_200k/runs/*/seed_*/result.json"),
+    Text("reproduction-push-200k-phi-use", REPRODUCTION["push_200k"],
+         "DPIQN's policy lives on its representation ({d_test:.2f} against the test defender, "
+         "{d_test_frozen_z:.2f} frozen; {d_train:.2f} and {d_train_frozen_z:.2f} against the training ones), "
+         "and MPR-NoRS's does not ({n_test:.2f} and {n_test_frozen_z:.2f}; {n_train:.2f} and "
+         "{n_train_frozen_z:.2f}: freezing z even helps a little)", _push_200k_phi_values,
+         "results/push_200k_representation_use.csv"),
+    Text("fleet-encoder-sources", FLEET,
+         "at 1 and 4 robots the shared encoder's p50 is {p501:.2f}x and {p504:.2f}x, its p99 {p991:.2f}x and "
+         "{p994:.2f}x; at 16 its p50 is {p5016:.2f}x and its p99 is far worse", _encoder_sources_values,
+         "results/bench_encoder_sources.csv"),
     Text("reproduction-push-gain", REPRODUCTION["push"],
          "ends where plain DQN ends (gain {push_gain:.2f}, interval [{push_lo:.2f}, {push_hi:.2f}])",
          _oracle_values, "results/reproduction/push.csv"),
