@@ -153,9 +153,8 @@ def config_from_args(args: argparse.Namespace) -> StudyConfig:
     for section in SECTIONS:
         if section in generated and section != description.learner:
             name = "--z-input" if section == "dqn" and args.z_input is not None else f"--{section}.*"
-            envs = ", ".join(n for n in env_names() if env_spec(n).learner == section)
-            raise ValueError(f"{name} is for the {section.upper()} envs ({envs}); {env} trains "
-                             f"{description.learner}, whose settings are --{description.learner}.*")
+            raise ValueError(f"{name} is for the {section.upper()} envs; {env} trains {description.learner}, "
+                             f"whose settings are --{description.learner}.*")
     cfg = apply_settings(apply_settings(cfg, flags), generated, text=True)
     cfg.validate()
     return cfg

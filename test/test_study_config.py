@@ -106,8 +106,8 @@ def test_a_bad_file_is_refused_naming_the_key_and_what_it_takes(tmp_path, text, 
 
 @pytest.mark.parametrize("argv, match", [
     (["--dqn.batch-size", "many"], r"setting dqn.batch_size: expected an integer, got 'many'"),
-    (["--ppo.clip-coef", "0.1"], r"--ppo.\* is for the PPO envs \(keep, football\); push trains dqn"),
-    (["--env", "keep", "--z-input", "layernorm"], r"--z-input is for the DQN envs \(push\)"),
+    (["--ppo.clip-coef", "0.1"], r"--ppo.\* is for the PPO envs; push trains dqn, whose settings are --dqn"),
+    (["--env", "keep", "--z-input", "layernorm"], r"--z-input is for the DQN envs; keep trains ppo"),
     (["--config", "/nonexistent/study.toml"], r"--config /nonexistent/study.toml: cannot read it"),
 ])
 def test_a_bad_flag_is_refused_naming_it(argv, match):
