@@ -108,7 +108,9 @@ def test_two_bridges_in_two_namespaces_feed_one_trainer_and_one_recorder(tmp_pat
     bag = tmp_path / "fleet_bag"
     proc = subprocess.run(
         [sys.executable, "-m", "mpr_ros.nodes.launch", "--fleet", "2", "--ns", "/fleet", "--opponents",
-         "train", "--episodes", str(EPISODES), "--train", "--refit-every", "8", "--epochs", "1",
+         # a refit after 16 of the 2 x 10 episodes holds at least 6 of each robot's, however far apart
+         # the two robots run
+         "train", "--episodes", str(EPISODES), "--train", "--refit-every", "16", "--epochs", "1",
          "--train-output", str(out), "--record", str(bag),
          "--record-topics", "observation,joint_action,episode",
          "--stop-timeout", "60"],  # a refit running when the bridges finish completes its write
