@@ -614,7 +614,7 @@ def _football_keep_schedule_values() -> dict:
             "ent_lo": min(ent), "ent_hi": max(ent), "runs": len(ent), "idle": float(rows["fixed"]["mean"])}
 
 
-FLEET = Place("README.md", "A fleet")
+FLEET = Place("docs/graph.md", "A fleet")
 
 
 def _encoder_sources_values() -> dict:
