@@ -7,6 +7,7 @@ mcap library's reader and rclpy's deserialization, nothing of msg_bridge.bag, an
 trainer's reader.
 """
 import hashlib
+import re
 import subprocess
 import sys
 import time
@@ -331,3 +332,32 @@ def test_a_bridge_killed_mid_episode_and_started_again_costs_only_that_episode(t
     assert diag["episodes_abandoned"] == 1 and diag["source_restarts"] == 1, diag
     assert diag.get("episodes_incomplete", 0) == 0, diag
     assert "the bridge started again" in text
+
+
+def test_episodes_that_end_during_a_refit_get_their_refit_after_the_robot_stops(tmp_path):
+    """refit_every 6 of 12 episodes: the first fit (30 epochs, seconds) is still running when the robot's
+    last 6 episodes end (a fraction of a second), and no episode comes after them; the trainer still fits
+    them once the first fit is done, as the second checkpoint, which holds all 12."""
+    ns = "/fleet_tail/robot1"
+    out = tmp_path / "train" / "phi.safetensors"
+    bridge = ["-p", "min_subscribers:=3"]  # encoder, agent and trainer on observation
+    log_path = tmp_path / "tail.log"
+    with open(log_path, "w") as log:
+        procs = [start_node("trainer_node", ns, ["-p", "refit_every:=6", "-p", "epochs:=30", "-p",
+                                                 f"output:={out}", "-p", f"checkpoint:={SHIPPED_CHECKPOINT}"],
+                            DOMAIN, log)]
+        procs += lockstep(ns, 31, 12, log, bridge=bridge)
+        try:
+            procs[-1].wait(timeout=180)
+            second = out.parent / "phi_2.safetensors"
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline and not second.exists():
+                time.sleep(0.5)
+        finally:
+            stop_all(procs)
+    text = log_path.read_text()
+    assert procs[-1].returncode == 0, text[-3000:]
+    first_log = re.search(r"refit 1: (\d+) episodes", text)
+    assert first_log and int(first_log.group(1)) < 12, text[-3000:]  # the tail really ended during fit 1
+    assert second.exists(), text[-3000:]
+    assert re.search(r"refit 2: 12 episodes", text), text[-3000:]

@@ -206,6 +206,9 @@ class TrainerNode(CountedNode):
                                          partial(self.on_joint_action, ns), qos.STEP_QOS),
                 self.create_subscription(DiagnosticStatus, name(ns, "episode"), partial(self.on_episode, ns),
                                          qos.EVENT_QOS)]
+        # episodes that completed during a fit wait for the next episode to trigger their refit; when the
+        # robots have stopped (a fleet's last episodes) none comes, so the fit's end is polled here
+        self.create_timer(1.0, self._refit_if_due)
         if resumed is not None:
             self.announce(resumed)
         self.get_logger().info(
@@ -313,9 +316,13 @@ class TrainerNode(CountedNode):
 
     # --- fitting --------------------------------------------------------------------------
 
+    def _refit_if_due(self) -> None:
+        if self.since_refit >= self.refit_every:
+            self.maybe_refit()
+
     def maybe_refit(self) -> None:
         if self._worker is not None and self._worker.is_alive():
-            return  # the next episode after this fit finishes triggers the next one
+            return  # the next episode, or _refit_if_due, after this fit finishes triggers the next one
         episodes = list(self.buffer)
         if len({e.label for e in episodes}) < 2:
             self.get_logger().info(f"{len(episodes)} buffered episodes of < 2 opponent labels: waiting for "
