@@ -17,7 +17,14 @@ setup(
         # the small checkpoint the graph ships with (mpr_ros/data/README.md: the command that made it)
         ('share/' + package_name + '/checkpoints', ['mpr_ros/data/push_mpr_nors.safetensors']),
     ],
-    install_requires=['setuptools'],
+    # What mpr_ros and msg_bridge import at run time (gymnasium comes with pettingzoo), as ranges;
+    # requirements*.txt pin the tested sets. numpy from 1.26.4, the release of Ubuntu 24.04's python3-numpy
+    # that a ROS 2 Jazzy install from apt is built against (requirements-numpy126.txt, tested in CI), to 2.x
+    # (requirements.txt); the rest from the tested pin. torch: on a machine without /opt/wheels, install it
+    # from PyTorch's CPU index first (docs/install.md), or pip takes the CUDA build.
+    install_requires=['setuptools', 'numpy>=1.26.4,<3', 'torch>=2.13.0', 'pettingzoo>=1.27.0',
+                      'safetensors>=0.8.0', 'scipy>=1.17.1', 'scikit-learn>=1.9.1', 'matplotlib>=3.11.2',
+                      'tqdm>=4.70.1', 'PyYAML>=6.0.4', 'mcap>=1.6.0', 'zstandard>=0.26.0', 'lz4>=4.4.5'],
     # `python -m mpr_ros.study --ray`: the release requirements-ray.txt pins (with its dependencies)
     extras_require={'ray': ['ray==2.60.0'], 'tensorboard': ['tensorboard==2.22.0']},
     # the shooter pool of 1v1 Football (mpr_ros/data/README.md: the command and seeds that made it)

@@ -11,6 +11,10 @@
 #                                       (MPR_EXTRAS=ray source scripts/venv.sh).
 # A stamp is written only after its install succeeded, so an interrupted install is retried next time.
 #
+# MPR_VENV=NAME picks a second pinned venv, $REPO/.venv-NAME from requirements-NAME.txt (its stamp covers the
+# files that one names with -r too): MPR_VENV=numpy126 is numpy 1.26.4, the set of a ROS 2 Jazzy install from
+# apt (requirements-jazzy-apt.txt), in which CI runs the unit tests (`MPR_VENV=numpy126 scripts/test --fast`).
+#
 # Why an editable install (and not PYTHONPATH=$REPO): the `study` entry point lands on PATH, mpr_ros and
 # msg_bridge import from any cwd, and code edits need no reinstall (setuptools' editable finder maps the two
 # package directories, so new modules and subpackages are picked up); only packaging edits do, which the
@@ -22,9 +26,15 @@
 # config/ live.
 
 _mpr_venv_main() {
-    local repo venv req_sum pkg_sum lock_fd
+    local repo venv req req_name req_sum pkg_sum lock_fd
     repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)" || return 1
-    venv="$repo/.venv"
+    venv="$repo/.venv${MPR_VENV:+-$MPR_VENV}"
+    req_name="requirements${MPR_VENV:+-$MPR_VENV}.txt"
+    req="$repo/$req_name"
+    if [ ! -f "$req" ]; then
+        echo "venv.sh: MPR_VENV=$MPR_VENV names no requirements file: $req does not exist" >&2
+        return 1
+    fi
 
     _mpr_sha() { sha256sum | cut -d' ' -f1; }
     _mpr_pkg_sum() {
@@ -56,7 +66,9 @@ _mpr_venv_main() {
         fi
     fi
 
-    req_sum="$(_mpr_sha < "$repo/requirements.txt")" || return 1
+    # the requirements file and those it names with `-r` (paths relative to the repo, as pip reads them here)
+    req_sum="$(cd "$repo" && cat "$req_name" $(sed -n 's/^-r[[:space:]]*//p' "$req_name") | _mpr_sha)" \
+        || return 1
     pkg_sum="$(_mpr_pkg_sum)" || return 1
     if [ "$(cat "$venv/.mpr_ros-requirements.sha256" 2>/dev/null)" != "$req_sum" ] \
         || [ "$(cat "$venv/.mpr_ros-package.sha256" 2>/dev/null)" != "$pkg_sum" ]; then
@@ -64,10 +76,10 @@ _mpr_venv_main() {
         exec {lock_fd}>"$venv/.mpr_ros.lock"
         command -v flock >/dev/null && flock "$lock_fd"
         if [ "$(cat "$venv/.mpr_ros-requirements.sha256" 2>/dev/null)" != "$req_sum" ]; then
-            echo "venv.sh: requirements.txt changed, installing it into $venv (first time: a few minutes)" >&2
-            if ! "$venv/bin/python" -m pip install -q -r "$repo/requirements.txt"; then
+            echo "venv.sh: $req_name changed, installing it into $venv (first time: a few minutes)" >&2
+            if ! (cd "$repo" && "$venv/bin/python" -m pip install -q -r "$req_name"); then
                 exec {lock_fd}>&-
-                echo "venv.sh: pip install -r requirements.txt failed" >&2
+                echo "venv.sh: pip install -r $req_name failed" >&2
                 return 1
             fi
             echo "$req_sum" > "$venv/.mpr_ros-requirements.sha256"
