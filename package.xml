@@ -43,8 +43,9 @@
     ray (requirements-ray.txt). Candidate keys would be python3-torch,
     python3-pettingzoo-pip, python3-mcap-pip, but we could not verify they exist in rosdistro, and an unknown
     key makes `rosdep install` fail. This package is installed with pip from requirements.txt (see
-    scripts/venv.sh), which pins them exactly (gymnasium comes with pettingzoo); torch must stay at the
-    2.13.0 CPU wheel, which no distro package provides. mpe2, POT, rosbags and mcap-ros2-support are for
+    scripts/venv.sh; on a ROS install from apt, requirements-jazzy-apt.txt: docs/install.md), which pins
+    them exactly (gymnasium comes with pettingzoo); torch must stay at the 2.13.0 CPU wheel, which no distro
+    package provides. mpe2, POT, rosbags and mcap-ros2-support are for
     the tests and benches only.
   -->
 
