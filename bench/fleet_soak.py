@@ -148,7 +148,7 @@ def main(argv=None) -> int:
     p.add_argument("--max-growth", type=float, default=0.10,
                    help="a process whose resident memory grows more after warm-up fails the soak")
     p.add_argument("--seed", type=int, default=0, help="robot i plays seed + i")
-    p.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "97")))
+    p.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "227")))
     p.add_argument("--out", type=Path, required=True, help="folder for the CSVs, the config and the bag")
     p.add_argument("--keep-bag", action="store_true", help="keep OUT/bag (it is deleted after the checks)")
     args = p.parse_args(argv)
@@ -267,9 +267,9 @@ def main(argv=None) -> int:
     if not args.keep_bag:
         import shutil
         shutil.rmtree(bag, ignore_errors=True)
-    lost = sum(r["lost"] for r in rows if isinstance(r["lost"], int))
+    lost = sum(r["lost"] for r in rows if isinstance(r["lost"], int) and r["topic"] in BRIDGE_TOPICS)
     print(f"fleet soak: {args.robots} robots, {wall:.0f} s, "
-          f"{sum(counts.values())} messages bagged, {lost} lost, {len(written)} refits, "
+          f"{sum(counts.values())} messages bagged, {lost} of the bridges' lost, {len(written)} refits, "
           f"last checkpoint's sources {last_sources}")
     for line in problems:
         print("PROBLEM:", line)

@@ -623,6 +623,19 @@ def _encoder_sources_values() -> dict:
     return {f"{q}{n}": float(rows[n][f"ratio_{q}"]) for n in rows for q in ("p50", "p99")}
 
 
+def _fleet_soak_values() -> dict:
+    """bench/fleet_soak.py's summary: the bridges' messages published and lost, memory growth, wall time."""
+    rows = read_csv(RESULTS / "bench_fleet_soak" / "summary.csv")
+    steps = [r for r in rows if r["robot"] and r["published"] and not r["topic"].startswith("episodes")]
+    growth = [float(r["bagged"].split()[1].rstrip("%")) for r in rows if r["topic"].startswith("process ")]
+    run = next(r for r in rows if r["topic"] == "run")
+    published, lost = sum(int(r["published"]) for r in steps), sum(int(r["lost"]) for r in steps)
+    cpu = next(r["lost"].split()[1] for r in rows if r["topic"] == "process recorder")
+    return {"robots": len({r["robot"] for r in steps}), "wall": run["received_here"].split()[1],
+            "published": f"{published:,}", "lost": f"{lost:,}", "pct": 100 * lost / published,
+            "lo": min(growth), "hi": max(growth), "cpu": cpu}
+
+
 SUMMARY = Place("README.md", "What the studies found")
 SUMMARY_HEADER = ("study", "plain RL", "MPR-NoRS", "MPR-RS", "best other baseline", "not learned")
 
@@ -722,6 +735,13 @@ CHECKS = [
          "and MPR-NoRS's does not ({n_test:.2f} and {n_test_frozen_z:.2f}; {n_train:.2f} and "
          "{n_train_frozen_z:.2f}: freezing z even helps a little)", _push_200k_phi_values,
          "results/push_200k_representation_use.csv"),
+    Text("fleet-soak", FLEET,
+         "{robots} robots flat out for {wall} s into one recorder and one online trainer, on this 2-core "
+         "machine while other work ran. The lockstep lost nothing and the trainer's last refit held all four "
+         "robots; every process's resident memory after warm-up stayed within {lo:+.1f}% to {hi:+.1f}%; but "
+         "{lost} of the bridges' {published} messages ({pct:.0f}%) never reached the bag. The recorder, one "
+         "process for four robots' topics, got {cpu} of a core", _fleet_soak_values,
+         "results/bench_fleet_soak/summary.csv"),
     Text("fleet-encoder-sources", FLEET,
          "at 1 and 4 robots the shared encoder's p50 is {p501:.2f}x and {p504:.2f}x, its p99 {p991:.2f}x and "
          "{p994:.2f}x; at 16 its p50 is {p5016:.2f}x and its p99 is far worse", _encoder_sources_values,
