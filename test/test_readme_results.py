@@ -636,6 +636,19 @@ def _fleet_soak_values() -> dict:
             "lo": min(growth), "hi": max(growth), "cpu": cpu}
 
 
+BENCHMARKS = Place("docs/benchmarks.md", "Every benchmark")
+
+
+def _ray_overhead_values() -> dict:
+    """bench/ray_overhead.py's csv: the medians and each pair's figure of both parts."""
+    rows = read_csv(RESULTS / "bench_ray_overhead.csv")
+    run = [float(r["figure"]) for r in rows if r["part"] == "run_overhead"]
+    study = [float(r["figure"]) for r in rows if r["part"] == "study_runs_per_hour_ratio"]
+    return {"run": float(np.median(run)), "runs": ", ".join(f"{x:+.3f}" for x in run),
+            "study": float(np.median(study)), "studies": ", ".join(f"{x:.3f}" for x in study),
+            "load": float(rows[0]["load1_at_start"])}
+
+
 SUMMARY = Place("README.md", "What the studies found")
 SUMMARY_HEADER = ("study", "plain RL", "MPR-NoRS", "MPR-RS", "best other baseline", "not learned")
 
@@ -735,6 +748,11 @@ CHECKS = [
          "and MPR-NoRS's does not ({n_test:.2f} and {n_test_frozen_z:.2f}; {n_train:.2f} and "
          "{n_train_frozen_z:.2f}: freezing z even helps a little)", _push_200k_phi_values,
          "results/push_200k_representation_use.csv"),
+    Text("bench-ray-overhead", BENCHMARKS,
+         "niced 15, load average {load:.1f} at the start | Ray's overhead per run: median {run:+.3f} "
+         "(pairs {runs}: the first in-process run shared the cores with the fleet soak); runs per hour on "
+         "Ray / local pool: median {study:.3f} ({studies})", _ray_overhead_values,
+         "results/bench_ray_overhead.csv"),
     Text("fleet-soak", FLEET,
          "{robots} robots flat out for {wall} s into one recorder and one online trainer, on this 2-core "
          "machine while other work ran. The lockstep lost nothing and the trainer's last refit held all four "
