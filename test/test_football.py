@@ -230,6 +230,15 @@ def test_not_installed_names_the_install_command():
     assert INSTALL_COMMAND in out.stdout and "Traceback" not in out.stderr
 
 
+def test_the_football_demo_without_the_extra_is_one_line_naming_the_install_command():
+    """``scripts/demo --env football`` (mpr_graph) without gfootball: exit code 1 and one line of output."""
+    code = HIDE_GFOOTBALL + "from mpr_ros.nodes.launch import main\nmain(['--env', 'football'])\n"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert out.returncode == 1 and out.stdout == "", (out.stdout, out.stderr)
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "needs the football extra" in lines[0] and INSTALL_COMMAND in lines[0], lines
+
+
 def test_not_installed_bench_prints_message_not_traceback():
     code = HIDE_GFOOTBALL + (
         "import runpy\n"

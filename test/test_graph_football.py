@@ -172,8 +172,10 @@ def test_launcher_refuses_what_football_cannot_do(setup, tmp_path, capsys, monke
     assert "is not a folder" in refused(*fb, "--pool", str(tmp_path / "missing"))
     for name in ("gfootball", "gfootball.env", "gfootball_engine"):
         monkeypatch.setitem(sys.modules, name, None)
-    err = refused(*fb, "--pool", str(pool))
-    assert "needs the football extra" in err and football.INSTALL_COMMAND in err
+    with pytest.raises(SystemExit) as exc:  # one line, not the usage: the code is the message
+        launch.main([*fb, "--pool", str(pool)])
+    message = str(exc.value.code)
+    assert "needs the football extra" in message and football.INSTALL_COMMAND in message
 
 
 def test_mpr_graph_runs_football(setup, tmp_path):

@@ -1,14 +1,19 @@
 """The graph runs Keep: continuous forces through the same topic contract, and the same returns as the
 in-process evaluation of the same PPO checkpoint and seed (lockstep: exact); bad forces are dropped and
 counted while the graph goes on."""
+import re
+import subprocess
+
 import numpy as np
 import torch
 
 from std_msgs.msg import Float64MultiArray
 
+from conftest import REPO, graph_env
 from msg_bridge.contract import pack_step
 from msg_bridge.qos import EVENT_QOS
 from mpr_ros.envs import keep
+from mpr_ros.envs.builtin import SHIPPED_KEEP_CHECKPOINT
 from mpr_ros.learners.ppo import PPOConfig
 from mpr_ros.policy import load_learner
 from mpr_ros.simulation import Simulation, evaluate_in_process
@@ -17,6 +22,7 @@ from mpr_ros.studies.keep import train_run
 from test_graph import run_graph
 
 EPISODES = 3
+DEMO_DOMAIN = 228  # the demo's own (run_graph draws from test_graph's range)
 
 
 def test_graph_runs_keep_and_agrees_with_in_process_evaluation(tmp_path):
@@ -53,3 +59,19 @@ def test_graph_runs_keep_and_agrees_with_in_process_evaluation(tmp_path):
     assert np.isfinite([e["return"] for e in ends]).all()
     bridge = listener.diag["/keep/simulator_bridge"][1]
     assert bridge["rejected"] == 2 and bridge["actions_accepted"] == EPISODES * length
+
+
+def test_the_keep_demo_runs_the_shipped_checkpoint_and_agrees_with_in_process_evaluation():
+    """``scripts/demo --env keep``: no checkpoint given, the one Keep ships with (mpr_ros/data/README.md);
+    the monitor prints the returns of its in-process evaluation on the same seed, exactly."""
+    proc = subprocess.run(["bash", str(REPO / "scripts" / "demo"), "--env", "keep", "--episodes", "2",
+                           "--seed", "4", "--ns", "/keep_demo"], cwd=REPO, env=graph_env(DEMO_DOMAIN),
+                          capture_output=True, text=True, timeout=300)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out[-3000:]
+    assert f"checkpoint {SHIPPED_KEEP_CHECKPOINT}" in out, out[-3000:]
+    printed = re.findall(r"\[monitor\] episode \d+ vs .+?: return (-?[\d.]+)", out)
+    torch.set_num_threads(1)
+    learner, _ = load_learner(SHIPPED_KEEP_CHECKPOINT, "keep")
+    reference = evaluate_in_process(learner, Simulation("keep", "test", 4), 2)
+    assert printed == [f"{r:.3f}" for r in reference], out[-3000:]  # the monitor prints 3 decimals

@@ -17,6 +17,8 @@ from mpr_ros.learners.ppo import PPOConfig
 
 SHIPPED_PUSH_CHECKPOINT = Path(__file__).resolve().parents[1] / "data" / "push_mpr_nors.safetensors"
 """The small Push checkpoint the package ships (mpr_ros/data/README.md says how it was made)."""
+SHIPPED_KEEP_CHECKPOINT = Path(__file__).resolve().parents[1] / "data" / "keep_ppo_mpr_nors.safetensors"
+"""Keep's: run ppo+mpr-nors/seed_0 of the Keep study (mpr_ros/data/README.md)."""
 
 
 # --- opponents ---------------------------------------------------------------------------------
@@ -248,7 +250,8 @@ KEEP = register(EnvDescription(
     simulator="mpr_ros.simulation:KeepSimulator",
     train_run="mpr_ros.studies.keep:train_run", study_defaults=KEEP_DEFAULTS, study_presets=KEEP_PRESETS,
     validate_study=validate_keep_study, study_opponents_from_args=keep_study_opponents,
-    opponent_label=_keep_label, test_label=_keep_test_label, plots=("mds_keep",)))
+    opponent_label=_keep_label, test_label=_keep_test_label, plots=("mds_keep",),
+    shipped_checkpoint=SHIPPED_KEEP_CHECKPOINT))
 
 FOOTBALL = register(EnvDescription(
     name="football", obs_labels=football.OBS_LABELS,

@@ -381,17 +381,17 @@ def main(argv: list[str] | None = None) -> int:
     description = env_spec(args.env_name)
     if args.compose and not runs_encoder(args):
         parser.error("--compose needs an encoder, and --policy without --checkpoint runs none")
+    try:  # Football: gfootball (imported only here), before a checkpoint is asked for
+        description.require_installed()
+    except ImportError as e:  # one line naming the install command, not the usage
+        raise SystemExit(f"mpr_graph: error: {e}")
     if description.shipped_checkpoint is None and not args.checkpoint and not args.policy:
         parser.error(f"--env {args.env} needs --checkpoint: a {description.learner.upper()} checkpoint of "
-                     f"the {args.env} study (the shipped checkpoint is Push's)")
+                     f"the {args.env} study (checkpoints ship for Push and Keep only)")
     if args.pool and not description.takes_pool:
         parser.error(f"--pool is the football shooter pool; env {args.env!r} has no pool")
     if args.pool and not Path(args.pool).is_dir():
         parser.error(f"--pool {args.pool} is not a folder")
-    try:
-        description.require_installed()  # Football: gfootball (imported only here, not at import time)
-    except ImportError as e:  # the env's extra is missing; the error names the install command
-        parser.error(str(e))
     if args.episodes < 0 or args.refit_every < 1 or args.epochs < 1 or not args.ns.startswith("/") \
             or args.fleet < 0 or args.max_respawns < 0 or args.respawn_delay < 0:
         parser.error("--episodes >= 0, --refit-every >= 1, --epochs >= 1, --fleet >= 0, --max-respawns >= 0, "
@@ -407,7 +407,7 @@ def main(argv: list[str] | None = None) -> int:
         checkpoint = str(Path(checkpoint).absolute())
         if not Path(checkpoint).is_file():
             parser.error(f"checkpoint {checkpoint} does not exist")
-    elif args.train and description.shipped_checkpoint is not None:
+    elif description.shipped_checkpoint is not None:  # the env's own; the nodes' default is Push's
         checkpoint = str(description.shipped_checkpoint)
     record = Path(args.record)
     if args.record and record.exists() and (not record.is_dir() or any(record.iterdir())):
