@@ -17,6 +17,7 @@ MPR_FOOTBALL_REQUIRED=1 (CI), where a missing gfootball fails them.
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import re
 from pathlib import Path
@@ -165,3 +166,14 @@ def gone(pid: int) -> bool:
         if int(fields[2]) == pid:  # pgrp: something the node started outlived it
             return False
     return True
+
+
+@pytest.fixture
+def reliability(record_property):
+    """``tally(fault, tried, survived, what)``: one row of the Reliability table (docs/reliability.md), kept
+    in the test's junit properties; tools/reliability_report.py runs the fault tests and sums the rows per
+    fault. A test tallies after its assertions, so a row is only there when what it claims held."""
+    def tally(fault: str, tried: int, survived: int, what: str) -> None:
+        record_property("reliability", json.dumps({"fault": fault, "tried": tried, "survived": survived,
+                                                   "what": what}))
+    return tally

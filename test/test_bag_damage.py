@@ -91,7 +91,7 @@ def positions(chunks, summary_start, size):
 
 
 @pytest.mark.parametrize("bag", ["push_sampling", "ours"])
-def test_a_damaged_chunk_costs_only_its_own_messages(bag, ours, tmp_path):
+def test_a_damaged_chunk_costs_only_its_own_messages(bag, ours, tmp_path, reliability):
     src = SAMPLE if bag == "push_sampling" else ours
     data = src.read_bytes()
     chunks, summary = chunks_of(src)
@@ -99,6 +99,7 @@ def test_a_damaged_chunk_costs_only_its_own_messages(bag, ours, tmp_path):
     footer = Footer.read(ReadDataStream(BytesIO(data[-28:-8])))  # the footer's fields, before the magic
     everything = [m for c in chunks for m in c[2]]
     assert [key(m) for m in BagReader(src).messages()] == everything
+    copies = 0
     for mode in ("flip", "zero", "truncate", "duplicate"):
         for where, at in positions(chunks, footer.summary_start, len(data)).items():
             if mode == "duplicate":
@@ -126,6 +127,11 @@ def test_a_damaged_chunk_costs_only_its_own_messages(bag, ours, tmp_path):
             summary_intact = at + (BLOCK if mode == "zero" else 10) <= footer.summary_start
             if mode == "flip" and summary_intact:  # the chunk index says what was lost
                 assert all(d.lost is not None for d in rec.damage) and lost > 0, what
+            copies += 1
+    reliability("a damaged bag file", copies, copies,
+                "10 flipped bytes, a zeroed 4 KiB block, a truncation, a duplicated 4 KiB block, each in "
+                "the first, a middle and the last chunk and in the summary: every message of the undamaged "
+                "chunks read back, in order, each damaged range named with its bytes and what it cost")
 
 
 def killed_bag(folder: Path, messages, cut: int | None = None):

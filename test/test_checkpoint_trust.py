@@ -37,7 +37,7 @@ def test_a_file_under_the_allowed_directory_is_trusted_at_its_real_path(dirs):
 
 @pytest.mark.parametrize("case", ["outside", "symlink_out", "dotdot", "dotdot_inside", "relative", "dev_zero",
                                   "etc_passwd", "prefix_sibling", "no_dirs"])
-def test_escapes_are_refused_naming_the_path_and_the_allowed_directory(dirs, case):
+def test_escapes_are_refused_naming_the_path_and_the_allowed_directory(dirs, case, reliability):
     allowed, outside = dirs
     roots = [allowed]
     if case == "outside":
@@ -66,9 +66,12 @@ def test_escapes_are_refused_naming_the_path_and_the_allowed_directory(dirs, cas
     assert isinstance(err.value, CheckpointError)
     if roots:
         assert str(allowed) in str(err.value)
+    reliability("a checkpoint path outside checkpoint_dir", 1, 1,
+                "outside, a symlink out, '..', relative, /dev/zero, /etc/passwd, a sibling with the same "
+                "prefix, no checkpoint_dir: refused naming the path and the allowed directory")
 
 
-def test_a_device_or_directory_is_not_a_regular_file_and_a_missing_one_does_not_exist(tmp_path):
+def test_a_device_or_directory_is_not_a_regular_file_and_a_missing_one_does_not_exist(tmp_path, reliability):
     for path in ("/dev/zero", "/dev/urandom", str(tmp_path)):
         with pytest.raises(CheckpointError, match="is not a regular file"):
             load_checkpoint(Path(path))
@@ -78,6 +81,9 @@ def test_a_device_or_directory_is_not_a_regular_file_and_a_missing_one_does_not_
         load_checkpoint(fifo)
     with pytest.raises(CheckpointError, match="does not exist"):
         load_checkpoint(tmp_path / "missing.safetensors")
+    reliability("a checkpoint that is not a regular file", 5, 5,
+                "/dev/zero, /dev/urandom, a directory, a FIFO, a missing file: refused with what it is, "
+                "nothing read")
 
 
 def test_a_restarted_trainer_goes_on_from_the_newest_version_and_clears_unfinished_writes(tmp_path):

@@ -207,7 +207,7 @@ def test_graph_in_a_namespace_with_overrides(tmp_path):
     assert diag["encoder_node"]["observations_processed"] == 52
 
 
-def test_bad_input_is_counted_dropped_and_the_graph_goes_on(tmp_path):
+def test_bad_input_is_counted_dropped_and_the_graph_goes_on(tmp_path, reliability):
     damaged = tmp_path / "damaged.safetensors"
     damaged.write_bytes(SHIPPED_CHECKPOINT.read_bytes()[:5000])
     tensors, metadata = load_checkpoint(SHIPPED_CHECKPOINT)
@@ -258,6 +258,12 @@ def test_bad_input_is_counted_dropped_and_the_graph_goes_on(tmp_path):
     assert diag["encoder_node"]["observations_processed"] == 4 * 26
     bridge_log = (tmp_path / "graph.log").read_text()
     assert "dropped (action_wrong_step)" in bridge_log
+    reliability("malformed or lying messages into a running graph", 5, 5,
+                "an observation with 5 labels, with 7 values, with a NaN; an action for a step not asked; an "
+                "episode_end of an unknown episode: each counted under its reason by encoder_node and "
+                "agent_node, and the returns exactly the in-process evaluation's")
+    reliability("a hostile or broken checkpoint announced to a running graph", 2, 2,
+                "a truncated file and another env's checkpoint: refused by both nodes, which keep theirs")
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])

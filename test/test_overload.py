@@ -74,7 +74,7 @@ class Flooder:
         rclpy.try_shutdown(context=self.ctx)
 
 
-def test_a_flood_of_observations_is_bounded_counted_and_survived(tmp_path):
+def test_a_flood_of_observations_is_bounded_counted_and_survived(tmp_path, reliability):
     flooder = Flooder()
     log_path = tmp_path / "flood.log"
     with open(log_path, "w") as log:
@@ -122,11 +122,15 @@ def test_a_flood_of_observations_is_bounded_counted_and_survived(tmp_path):
     assert processed < sent, (c, sent)
     # bounded: the second burst, into queues the first filled, does not grow the process
     assert peaks[1] <= peaks[0] * 1.10 + 10, (before, peaks)
+    reliability("a flood of observations into encoder_node", received, processed + c["rejected"],
+                f"of {sent} sent as fast as Python publishes, those DDS's bounded queues delivered: each "
+                f"encoded or dropped under a reason; memory flat across two bursts; the next paced episode "
+                f"encoded whole")
     print(f"flood: published {publish_rate:.0f} obs/s; sent {sent}, received {received}, processed "
           f"{processed}, dropped {dropped}; RSS {before:.0f} -> {peaks[0]:.0f} -> {peaks[1]:.0f} MB")
 
 
-def test_the_lockstep_graph_with_every_core_busy_is_slower_never_wrong(tmp_path):
+def test_the_lockstep_graph_with_every_core_busy_is_slower_never_wrong(tmp_path, reliability):
     busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(os.cpu_count() or 2)]
     try:
         listener, diag, _ = run_graph(tmp_path, 0, ns="/busy", episodes=6, timeout=300, domain=DOMAIN_BUSY,
@@ -140,3 +144,5 @@ def test_the_lockstep_graph_with_every_core_busy_is_slower_never_wrong(tmp_path)
     assert [e["return"] for e in ends] == in_process(4, "train", 6)  # exact, as on an idle machine
     assert diag["encoder_node"]["observations_processed"] == 6 * (T + 1)
     assert diag["encoder_node"]["rejected"] == 0
+    reliability("a busy-looping process on every core beside the lockstep graph", 6, 6,
+                "episodes, each complete with the in-process evaluation's return, exactly")

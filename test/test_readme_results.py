@@ -20,6 +20,7 @@ bench/football_baselines.py; the Push and Football ones are re-derived here too)
 from __future__ import annotations
 
 import csv
+import importlib.util
 from collections import Counter
 import json
 import math
@@ -649,6 +650,23 @@ def _ray_overhead_values() -> dict:
             "load": float(rows[0]["load1_at_start"])}
 
 
+RELIABILITY = Place("docs/reliability.md", "Reliability")
+RELIABILITY_HEADER = ("fault or attack", "tried", "survived", "tests", "what surviving means")
+
+
+def _reliability_rows() -> dict:
+    """tools/reliability_report.py's table, recomputed from the committed junit output of the fault tests."""
+    spec = importlib.util.spec_from_file_location("reliability_report",
+                                                  ROOT / "tools" / "reliability_report.py")
+    report = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(report)
+    rows = report.table(RESULTS / "reliability" / "junit.xml")
+    assert rows == [{k: (int(v) if k in ("tried", "survived", "tests") else v) for k, v in r.items()}
+                    for r in read_csv(RESULTS / "reliability" / "table.csv")], "table.csv is not the junit's"
+    assert all(r["outcome"] == "passed" for r in rows), rows
+    return {r["fault"]: [f"{r['tried']:,}", f"{r['survived']:,}", str(r["tests"]), r["what"]] for r in rows}
+
+
 SUMMARY = Place("README.md", "What the studies found")
 SUMMARY_HEADER = ("study", "plain RL", "MPR-NoRS", "MPR-RS", "best other baseline", "not learned")
 
@@ -748,6 +766,8 @@ CHECKS = [
          "and MPR-NoRS's does not ({n_test:.2f} and {n_test_frozen_z:.2f}; {n_train:.2f} and "
          "{n_train_frozen_z:.2f}: freezing z even helps a little)", _push_200k_phi_values,
          "results/push_200k_representation_use.csv"),
+    Table("reliability", RELIABILITY, RELIABILITY_HEADER, _reliability_rows,
+          "results/reliability/junit.xml (tools/reliability_report.py)"),
     Text("bench-ray-overhead", BENCHMARKS,
          "niced 15, load average {load:.1f} at the start | Ray's overhead per run: median {run:+.3f} "
          "(pairs {runs}: the first in-process run shared the cores with the fleet soak); runs per hour on "

@@ -87,7 +87,8 @@ def bridge_counters(text: str) -> dict:
     return ast.literal_eval(re.search(r"\[simulator_bridge\] .*done: \d+ episodes, (\{.*\})", text).group(1))
 
 
-def test_a_killed_recorder_adds_the_next_file_and_the_bag_lacks_only_what_was_in_flight(tmp_path):
+def test_a_killed_recorder_adds_the_next_file_and_the_bag_lacks_only_what_was_in_flight(
+        tmp_path, reliability):
     bag = tmp_path / "bag"
     episodes = 150
     with Graph(["--episodes", str(episodes), "--ns", "/t_respawn", "--record", str(bag), "--train",
@@ -157,10 +158,14 @@ def test_a_killed_recorder_adds_the_next_file_and_the_bag_lacks_only_what_was_in
           f"observations ({len(missing) / published:.1%}) and {lost_events} of {2 * episodes} episode "
           f"events missing, a gap of {gap_s:.2f} s; bag {dict(ours)}")
     assert len(ours) >= 6  # every topic came back in the second file
+    reliability("the recorder SIGKILLed mid-run (mpr_graph --record)", 1, 1,
+                f"the graph played on, the recorder came back with the next bag file; the bag lacks "
+                f"{len(missing)} of {published} observations, one run of steps around the kill, and every "
+                f"reader opens it after mpr_bag reindex")
 
 
 @pytest.mark.parametrize("node", ["encoder_node", "agent_node"])
-def test_a_required_node_killed_stops_the_graph(tmp_path, node):
+def test_a_required_node_killed_stops_the_graph(tmp_path, node, reliability):
     with Graph(["--episodes", "0", "--ns", f"/t_required_{node}"], tmp_path,
                DOMAIN + 1 + (node == "agent_node")) as graph:
         graph.wait_for(r"\[monitor\] episode 1 ", 240)
@@ -170,6 +175,8 @@ def test_a_required_node_killed_stops_the_graph(tmp_path, node):
     assert f"[launch] {node} (required) exited by itself with code -9: stopping 2 running node(s)" in out, out
     assert "respawn" not in out
     assert all(gone(pid) for pid in started_pids(out).values())
+    reliability("encoder_node or agent_node SIGKILLed (required)", 1, 1,
+                "mpr_graph stops the graph naming the node and its exit code, and leaves no process behind")
 
 
 TMPFS_SIZE = "2m"
@@ -197,7 +204,7 @@ def small_disks(tmp_path):
 
 
 def test_a_full_disk_ends_the_bag_at_a_whole_chunk_stops_the_trainer_s_writes_and_the_episodes_go_on(
-        tmp_path, small_disks):
+        tmp_path, small_disks, reliability):
     bagfs, trainfs = small_disks
     (bagfs / "filler").write_bytes(bytes(2 * 1024 * 1024 - 256 * 1024))  # 256 KiB left for the bag
     bag, out = bagfs / "bag", trainfs / "phi.safetensors"
@@ -235,5 +242,9 @@ def test_a_full_disk_ends_the_bag_at_a_whole_chunk_stops_the_trainer_s_writes_an
         load_checkpoint(p)  # each whole
     last = versions[-1] if versions else "none yet"
     assert f"still announcing {last}" in trainer_errors[-1], trainer_errors
+    reliability("a full disk under the recorder and the trainer", 2, 2,
+                f"2 MiB filesystems: the bag kept {kept} messages in whole chunks, {len(trainer_errors)} "
+                f"checkpoint writes refused with one clear error each, the last good checkpoint still "
+                f"announced, and the episodes went on")
     print(f"full disk: the bag kept {kept} messages in whole chunks; {len(trainer_errors)} checkpoint writes "
           f"refused, {last} still announced; {graph.episodes()} episodes")

@@ -85,7 +85,7 @@ def tensor_bytes_sha256(path) -> str:
     return hashlib.sha256(data[8 + struct.unpack_from("<Q", data)[0]:]).hexdigest()
 
 
-def test_a_writer_killed_mid_write_100_times_never_leaves_a_partial_file(tmp_path):
+def test_a_writer_killed_mid_write_100_times_never_leaves_a_partial_file(tmp_path, reliability):
     path = tmp_path / "phi.safetensors"
     tensors, metadata = load_checkpoint(SHIPPED_CHECKPOINT)
     reference = tmp_path / "reference" / "phi.safetensors"
@@ -111,6 +111,9 @@ def test_a_writer_killed_mid_write_100_times_never_leaves_a_partial_file(tmp_pat
     load_checkpoint(path)  # what the kills left is the last whole write
     assert tensor_bytes_sha256(path) == tensor_bytes_sha256(reference)
     assert not [p for p in tmp_path.iterdir() if p.suffix == ".tmp"]
+    reliability("the checkpoint writer SIGKILLed", KILLS, KILLS - read["partial"],
+                f"{killed['mid_write']} of the kills inside a write; a reader loading meanwhile "
+                f"({read['reads']} loads) never got a partial file")
 
 
 class Probe:
