@@ -13,6 +13,10 @@ than the current episode is dropped and counted, except an episode_start that go
 started again (``bridge_restarts``), and what was kept of its old run is dropped. A checkpoint announcement
 is loaded at once, from the file or its bytes as encoder_node does (a damaged file, one for another env or of
 another SHA-256 is rejected and the old one stays), and switched in at the next episode start.
+
+A managed (lifecycle) node (common.EpisodeNode): configure checks the env and the policy, loads the
+checkpoint and creates the action publisher; activate subscribes; with ``autostart`` (default) it does both
+at start-up.
 """
 from __future__ import annotations
 
@@ -25,7 +29,7 @@ from msg_bridge.errors import ContractError
 from msg_bridge.qos import EVENT_QOS, STEP_QOS, describe
 from mpr_ros.checkpoint import CheckpointError, file_sha256
 from mpr_ros.envs.parallel import make_policy, register_parallel, resolve
-from mpr_ros.nodes.common import EpisodeNode, StartupError, declare, declare_parallel_setup, run
+from mpr_ros.nodes.common import ConfigureError, EpisodeNode, declare, declare_parallel_setup, run
 from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
 from mpr_ros.simulation import env_spec, make_actor
 
@@ -51,47 +55,58 @@ class AgentNode(EpisodeNode):
         seed = declare(self, "seed", 0, "Seed of the epsilon-greedy generator (and of the policy factory).")
         if not 0.0 <= self.epsilon <= 1.0:
             raise ValueError(f"epsilon must be in [0, 1], got {self.epsilon}")
+        self.setup, self.policy_path, self.seed = setup, policy, seed
+        self.start_checkpoint = path or str(SHIPPED_CHECKPOINT)
+        self.checkpoint_path = f"policy {self.policy_path}" if self.policy_path else self.start_checkpoint
+        self.policy = self.learner = self.actor = None
+        self.declare_checkpoint_source()
+        self.start_up()
+
+    # --- lifecycle (common.EpisodeNode) -------------------------------------------------------
+    def configure(self) -> None:
         try:
-            if setup is not None:
-                self.env = register_parallel(setup).name
+            if self.setup is not None:
+                self.env = register_parallel(self.setup).name
             self.spec = env_spec(self.env)
-            self.policy = resolve(policy, "policy") if policy else None
-            self.policy_path = policy
+            self.policy = resolve(self.policy_path, "policy") if self.policy_path else None
             # a factory that cannot make a policy fails here, not at the first episode
-            self.play = None if self.policy is None else make_policy(self.policy, seed,
+            self.play = None if self.policy is None else make_policy(self.policy, self.seed,
                                                                      self.spec.action_space)
         except (ValueError, TypeError) as err:
-            self.get_logger().error(f"cannot start with env {self.env} and policy {policy!r}: {err}")
-            raise StartupError(str(err)) from None
-        self.rng = np.random.default_rng(seed)
+            raise ConfigureError(f"cannot start with env {self.env} and policy {self.policy_path!r}: "
+                                 f"{err}") from None
+        self.rng = np.random.default_rng(self.seed)
         if self.policy is not None:
-            self.checkpoint_path, self.learner, self.actor = f"policy {policy}", None, None
             self.z_labels = ()
         else:
-            self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
+            self.checkpoint_path = self.start_checkpoint
             try:
                 self.learner, _ = load_learner(self.checkpoint_path, self.env)
                 self.checkpoint_sha256 = file_sha256(self.checkpoint_path)
             except CheckpointError as err:
-                self.get_logger().error(f"cannot start with env {self.env}: {err}")
-                raise StartupError(str(err)) from None
+                raise ConfigureError(f"cannot start with env {self.env}: {err}") from None
             self.actor = make_actor(self.learner)
-            # fixed for the node's life: a checkpoint of another embedding size is rejected (load_checkpoint)
+            # fixed while configured: a checkpoint of another embedding size is rejected (load_checkpoint)
             self.z_labels = tuple(f"z_{i}" for i in range(self.learner.config.phi.embedding_dim))
 
-        self.action_pub = self.create_publisher(Float64MultiArray, "action", EVENT_QOS)
-        self.create_subscription(Float64MultiArray, "observation", self.on_observation, STEP_QOS)
-        self.create_subscription(Float64MultiArray, "representation", self.on_representation, STEP_QOS)
-        self.create_subscription(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
-        self.subscribe_checkpoints()
-
+        self.action_pub = self.output(Float64MultiArray, "action", EVENT_QOS)
         self.lengths: dict[int, int] = {}
         self.obs: dict[tuple[int, int], np.ndarray] = {}
         self.reps: dict[tuple[int, int], np.ndarray] = {}
         self.last: tuple[tuple[int, int], Float64MultiArray] | None = None
         played = self.checkpoint_path if self.policy else f"checkpoint {self.checkpoint_path}"
-        self.get_logger().info(f"{played}, epsilon {self.epsilon}, seed {seed}; "
+        self.get_logger().info(f"{played}, epsilon {self.epsilon}, seed {self.seed}; "
                                f"action QoS {describe(EVENT_QOS)}")
+
+    def subscribe(self) -> None:
+        self.listen(Float64MultiArray, "observation", self.on_observation, STEP_QOS)
+        self.listen(Float64MultiArray, "representation", self.on_representation, STEP_QOS)
+        self.listen(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
+
+    def release(self) -> None:
+        super().release()
+        self.policy = self.learner = self.actor = self.play = None
+        self.obs, self.reps, self.lengths, self.last = {}, {}, {}, None
 
     @property
     def uses_representation(self) -> bool:

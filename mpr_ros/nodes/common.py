@@ -1,5 +1,5 @@
 """What every node of the graph shares: typed, described parameters, counted rejections, 1 Hz diagnostics,
-and a main loop that shuts down cleanly."""
+the lifecycle of the managed nodes, and a main loop that shuts down cleanly."""
 from __future__ import annotations
 
 import collections
@@ -7,6 +7,7 @@ import faulthandler
 import os
 import signal
 import time
+import traceback
 from pathlib import Path
 
 import rclpy
@@ -15,6 +16,7 @@ from std_msgs.msg import String, UInt8MultiArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
+from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -25,7 +27,7 @@ from msg_bridge.errors import ContractError
 from mpr_ros.checkpoint import (CheckpointError, UntrustedCheckpoint, check_path_form, file_sha256,
                                 trusted_path)
 from mpr_ros.envs.parallel import ParallelSetup
-from mpr_ros.nodes.graph import PETTINGZOO
+from mpr_ros.nodes.graph import CONFIGURE_FAILED, PETTINGZOO
 from msg_bridge.qos import DIAGNOSTICS_QOS, LATCHED_QOS
 
 EXECUTORS = {"events": EventsExecutor, "single": SingleThreadedExecutor}
@@ -34,6 +36,11 @@ EXECUTORS = {"events": EventsExecutor, "single": SingleThreadedExecutor}
 class StartupError(Exception):
     """A node cannot start with its parameters (an unknown opponent, a damaged file, a missing extra). The
     node has logged why, with what was expected; ``run`` exits with code 1 without a traceback."""
+
+
+class ConfigureError(Exception):
+    """What keeps a managed node from configuring (its env, its policy), in words: the configure
+    transition fails with it and the node stays unconfigured."""
 
 
 def declare(node: Node, name: str, default, description: str, dynamic_typing: bool = False):
@@ -136,8 +143,20 @@ BYTES_WAIT_S = 5.0
 refused (the two latched topics arrive in either order)."""
 
 
-class EpisodeNode(CountedNode):
-    """A CountedNode that follows the bridge's episodes and reloads its checkpoint (encoder_node, agent_node).
+class EpisodeNode(LifecycleNodeMixin, CountedNode):
+    """A CountedNode that follows the bridge's episodes and reloads its checkpoint (encoder_node, agent_node);
+    a managed (lifecycle) node.
+
+    Lifecycle (rclpy.lifecycle, the ~/change_state and ~/get_state services; ``ros2 lifecycle set``):
+    unconfigured -> configure: load and validate the checkpoint (``configure``), create the publishers ->
+    inactive -> activate: subscribe (``subscribe``), publish -> active -> deactivate: unsubscribe, publishers
+    off -> inactive -> cleanup: drop the checkpoint, the publishers and the episode -> unconfigured. A failed
+    configure (a missing or damaged checkpoint, one of another spec) logs CONFIGURE_FAILED and the reason,
+    and the node stays unconfigured, alive, ready for another configure. shutdown (from any state): the
+    node is finalized and its process exits. With ``autostart`` (default) the constructor configures and
+    activates (``start_up``), so the node runs as a plain one; a failed configure is then a StartupError.
+    Parameters are declared in the constructor, so they are there to read and set while unconfigured.
+    Diagnostics run in every state (``state``: the lifecycle state).
 
     Keeps the current episode id and length and whether it ended. An announced checkpoint is loaded and
     validated at once (``load_checkpoint``; a bad one is rejected and the old one stays) and switched in
@@ -161,7 +180,17 @@ class EpisodeNode(CountedNode):
     """
 
     def __init__(self, name: str, **kwargs):
-        super().__init__(name, **kwargs)
+        CountedNode.__init__(self, name, **kwargs)
+        LifecycleNodeMixin.__init__(self)
+        self.autostart = declare(self, "autostart", True,
+                                 "Configure and activate at start-up (the name nav2's lifecycle_manager "
+                                 "uses); false: start unconfigured and wait for the transitions on "
+                                 "~/change_state (mpr_graph drives them).")
+        self.inputs: list = []
+        """The subscriptions of the active state."""
+        self.outputs: list = []
+        """The lifecycle publishers of the configured states (on while active)."""
+        self.checkpoint_namespace = ""
         self.episode: int | None = None
         self.episode_length = 0
         self.ended = True
@@ -172,26 +201,110 @@ class EpisodeNode(CountedNode):
         self.received_bytes: tuple[str, bytes] | None = None
         """The latest checkpoint_data: (sha256, bytes)."""
 
-    def subscribe_checkpoints(self, namespace: str = "") -> None:
-        """Declare checkpoint_dir and checkpoint_bytes (after ``checkpoint_path`` is set: the default
-        directory is its) and subscribe to the checkpoint topics under relative names (remappable), or in
-        ``namespace`` when given."""
+    def declare_checkpoint_source(self, namespace: str = "") -> None:
+        """Declare checkpoint_dir and checkpoint_bytes; the checkpoint topics are read under relative names
+        (remappable), or in ``namespace`` when given, once the node is active."""
         dirs = declare(self, "checkpoint_dir", "", "Comma list of directories announced checkpoint files are "
                                                    "loaded from (symlinks resolved; others are refused); "
                                                    "empty = the directory of the starting checkpoint.")
-        self.checkpoint_dirs = [Path(d.strip()) for d in dirs.split(",") if d.strip()] or [
-            Path(self.checkpoint_path).absolute().parent]
+        self.trusted_dirs = [Path(d.strip()) for d in dirs.split(",") if d.strip()]
         self.accept_bytes = declare(self, "checkpoint_bytes", True,
                                     "Load an announced checkpoint from its bytes on checkpoint_data when "
                                     "the file is not here (a robot that does not share the trainer's "
                                     "disk); false: files under checkpoint_dir only.")
-
-        def name(topic: str) -> str:
-            return topic_in(namespace, topic) if namespace else topic
-        self.create_subscription(String, name("checkpoint"), self.on_checkpoint, LATCHED_QOS)
-        self.create_subscription(UInt8MultiArray, name("checkpoint_data"), self.on_checkpoint_data,
-                                 LATCHED_QOS)
+        self.checkpoint_namespace = namespace
         self.create_timer(1.0, self.expire_announcement)
+
+    def subscribe_checkpoints(self) -> None:
+        def name(topic: str) -> str:
+            return topic_in(self.checkpoint_namespace, topic) if self.checkpoint_namespace else topic
+        self.listen(String, name("checkpoint"), self.on_checkpoint, LATCHED_QOS)
+        self.listen(UInt8MultiArray, name("checkpoint_data"), self.on_checkpoint_data, LATCHED_QOS)
+
+    # --- lifecycle ------------------------------------------------------------------------------
+    def start_up(self) -> None:
+        """The end of a subclass's constructor: with autostart, configure and activate (a failed configure
+        raises StartupError, logged); else wait unconfigured."""
+        if not self.autostart:
+            self.get_logger().info("unconfigured (autostart false): waiting for configure on "
+                                   f"{self.get_fully_qualified_name()}/change_state")
+            return
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            raise StartupError(f"{self.get_name()} failed to configure")
+        self.trigger_activate()
+
+    @property
+    def lifecycle_state(self) -> str:
+        """The current state's label (rclpy has no public accessor: its state machine's)."""
+        return self._state_machine.current_state[1]
+
+    def configure(self) -> None:
+        """Load and validate what the node runs and create its publishers (``output``); raise
+        ConfigureError, CheckpointError or ValueError naming what was wrong."""
+        raise NotImplementedError
+
+    def subscribe(self) -> None:
+        """Create the subscriptions (``listen``) of the active state."""
+        raise NotImplementedError
+
+    def output(self, msg_type, topic: str, qos):
+        """A lifecycle publisher: publishes only while the node is active; destroyed at cleanup."""
+        pub = self.create_lifecycle_publisher(msg_type, topic, qos)
+        self.outputs.append(pub)
+        return pub
+
+    def listen(self, msg_type, topic: str, callback, qos) -> None:
+        """A subscription of the active state: destroyed at deactivate."""
+        self.inputs.append(self.create_subscription(msg_type, topic, callback, qos))
+
+    def release(self) -> None:
+        """Back to unconfigured: the publishers, the loaded checkpoint and the episode go. Subclasses drop
+        what ``configure`` loaded and call this."""
+        self.unsubscribe()
+        for pub in self.outputs:
+            self.destroy_lifecycle_publisher(pub)
+        self.outputs = []
+        self.episode, self.episode_length, self.ended = None, 0, True
+        self.pending_checkpoint = self.awaiting_bytes = self.received_bytes = None
+        self.checkpoint_sha256 = ""
+
+    def unsubscribe(self) -> None:
+        for sub in self.inputs:
+            self.destroy_subscription(sub)
+        self.inputs = []
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self.configure()
+        except (ConfigureError, CheckpointError, ValueError) as err:
+            reason = str(err)
+        except Exception as err:  # a bug: rclpy would turn it into ERROR and drop its traceback
+            reason = f"{type(err).__name__}: {err}\n{traceback.format_exc()}"
+        else:
+            self.checkpoint_dirs = self.trusted_dirs or [Path(self.checkpoint_path).absolute().parent]
+            return TransitionCallbackReturn.SUCCESS
+        self.get_logger().error(f"{CONFIGURE_FAILED} {reason}")
+        self.release()
+        return TransitionCallbackReturn.FAILURE
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.subscribe()
+        self.subscribe_checkpoints()
+        return super().on_activate(state)  # turns the lifecycle publishers on
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        # an episode running now is not answered; the next episode_start is followed again
+        self.unsubscribe()
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.release()
+        self.done = True  # finalized: nothing can bring the node back, so its process exits (code 0)
+        return TransitionCallbackReturn.SUCCESS
 
     def load_checkpoint(self, path: str, data: bytes | None = None):
         """What this node runs, loaded from path (or from data, the file's bytes, which path then names);
@@ -299,7 +412,7 @@ class EpisodeNode(CountedNode):
     def checkpoint_extra(self) -> dict:
         """The diagnostics values naming the checkpoint in use."""
         return {"checkpoint": self.checkpoint_path, "checkpoint_sha256": self.checkpoint_sha256,
-                "episode": -1 if self.episode is None else self.episode}
+                "episode": -1 if self.episode is None else self.episode, "state": self.lifecycle_state}
 
     def follow_episode(self, msg, follow=None) -> str | None:
         """Check an episode event against the current episode and move on with it.

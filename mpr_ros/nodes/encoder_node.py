@@ -28,6 +28,9 @@ observations and cache, and its representation and nearest_opponent go to that n
 robot's agent_node runs unchanged. A new checkpoint is read from the first namespace's checkpoint topics
 (the trainer announces it in each) and each source switches to it at its own next episode start. Without
 ``namespaces``, the node's own namespace under relative names (remappable).
+
+A managed (lifecycle) node (common.EpisodeNode): configure loads and validates the checkpoint and creates
+the publishers, activate subscribes; with ``autostart`` (default) it does both at start-up.
 """
 from __future__ import annotations
 
@@ -61,21 +64,35 @@ class EncoderNode(EpisodeNode):
                                          "Distance to the nearest reference beyond which the opponent is "
                                          "'unknown'; 0 = the checkpoint's largest d2 between training "
                                          "opponents.")
-        self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
+        self.start_checkpoint = self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
+        self.encoder: EpisodeEncoder | None = None
+        self.sources: list[Source] = []
+        self.namespaces = declare_namespaces(self, "are encoded (one source each)")
+        self.declare_checkpoint_source(self.namespaces[0] if self.namespaces else "")
+        self.start_up()
+
+    # --- lifecycle (common.EpisodeNode) -------------------------------------------------------
+    def configure(self) -> None:
+        self.checkpoint_path = self.start_checkpoint
         self.encoder, self.spec = self.load(self.checkpoint_path)
         self.checkpoint_sha256 = file_sha256(self.checkpoint_path)
         self.obs_labels = tuple(self.spec["obs_labels"])
         self.z_labels = tuple(f"z_{i}" for i in range(self.encoder.embedding_dim))
-
-        namespaces = declare_namespaces(self, "are encoded (one source each)")
-        self.sources = [Source(self, ns) for ns in namespaces] if namespaces else [Source(self, "")]
-        self.subscribe_checkpoints(namespaces[0] if namespaces else "")
+        self.sources = [Source(self, ns) for ns in self.namespaces or [""]]
         self.get_logger().info(
             f"checkpoint {self.checkpoint_path} ({self.encoder.metadata['method']}"
             f"{', representation only' if self.encoder.metadata.get('representation_only') else ''}), env "
             f"spec {describe_spec(self.spec)}, novelty threshold "
             f"{self.encoder.novelty_threshold:.4g}; observation/representation QoS {describe(STEP_QOS)}, "
             f"checkpoint {describe(LATCHED_QOS)}")
+
+    def subscribe(self) -> None:
+        for source in self.sources:
+            source.subscribe()
+
+    def release(self) -> None:
+        super().release()
+        self.encoder, self.sources = None, []
 
     def load(self, path: str, data: bytes | None = None) -> tuple[EpisodeEncoder, dict]:
         encoder, spec = load_encoder(path, self.env or None, self.novelty_threshold, data)
@@ -110,6 +127,8 @@ class EncoderNode(EpisodeNode):
         else:  # the node follows no episode of its own: each source's, by its namespace
             del extra["episode"]
             extra.update({f"episode{name}": e for name, e in episodes.items()})
+        if self.encoder is None:  # unconfigured
+            return extra
         return {**extra, "novelty_threshold": f"{self.encoder.novelty_threshold:g}"}
 
 
@@ -117,18 +136,16 @@ class Source:
     """One robot's stream through the encoder: its topics, episode, recurrent state and waiting steps.
 
     ``ns`` "" is the node's own namespace under relative names. Its episode runs on the phi that was
-    current at its episode_start (``encoder``), whatever another source switched to since.
+    current at its episode_start (``encoder``), whatever another source switched to since. Made at
+    configure (the publishers); subscribed at activate.
     """
 
     def __init__(self, node: EncoderNode, ns: str):
         self.node, self.name = node, ns or node.get_namespace()
 
-        def name(topic: str) -> str:
-            return topic_in(ns, topic) if ns else topic
-        self.rep_pub = node.create_publisher(Float64MultiArray, name("representation"), STEP_QOS)
-        self.near_pub = node.create_publisher(DiagnosticStatus, name("nearest_opponent"), STEP_QOS)
-        node.create_subscription(Float64MultiArray, name("observation"), self.on_observation, STEP_QOS)
-        node.create_subscription(DiagnosticStatus, name("episode"), self.on_episode, EVENT_QOS)
+        self.ns = ns
+        self.rep_pub = node.output(Float64MultiArray, self.topic("representation"), STEP_QOS)
+        self.near_pub = node.output(DiagnosticStatus, self.topic("nearest_opponent"), STEP_QOS)
         self.episode: int | None = None
         self.episode_length = 0
         self.ended = True
@@ -137,6 +154,13 @@ class Source:
         self.next_step = 0
         self.last: tuple[tuple[int, int], list] | None = None
         self.pending: dict[tuple[int, int], StepData] = {}
+
+    def topic(self, name: str) -> str:
+        return topic_in(self.ns, name) if self.ns else name
+
+    def subscribe(self) -> None:
+        self.node.listen(Float64MultiArray, self.topic("observation"), self.on_observation, STEP_QOS)
+        self.node.listen(DiagnosticStatus, self.topic("episode"), self.on_episode, EVENT_QOS)
 
     # --- episodes ----------------------------------------------------------------------------
     def on_episode(self, msg: DiagnosticStatus) -> None:

@@ -1,5 +1,6 @@
 """The graph's shape, which the launcher and the nodes both need: which nodes it has, what each publishes,
-the line the recorder logs when it is ready, and --env's value for a PettingZoo env.
+the line the recorder logs when it is ready, the managed nodes and the line of their failed configure,
+and --env's value for a PettingZoo env.
 
 Imports nothing, so a node takes these names without importing the launcher (which imports the nodes).
 """
@@ -13,5 +14,11 @@ PUBLISHES = {"encoder_node": ("representation", "nearest_opponent"), "agent_node
 """Topics of the nodes started before the bridge, which the recorder must have matched before it starts."""
 RECORDER_READY = "recorder ready: publishers matched on"
 """The line the recorder logs once it has matched those publishers (the bridge starts after it)."""
+CONFIGURE_FAILED = "configure failed:"
+"""What a managed node (encoder_node, agent_node) logs, with the reason, when its configure transition fails:
+the launcher names that reason when it stops the graph."""
+MANAGED = {"encoder_node": ("encoder_node",), "agent_node": ("agent_node",),
+           COMPOSED: ("encoder_node", "agent_node")}
+"""The managed (lifecycle) nodes of each process the launcher starts: it drives their transitions."""
 PETTINGZOO = "pettingzoo"
 """The env (--env, the env parameter) of a PettingZoo ParallelEnv named by the factory parameters."""

@@ -17,6 +17,13 @@ simulator_bridge, each as its own process in its own process group:
 
 (with --compose, encoder_node and agent_node share one process: ``mpr_ros.nodes.encoder_agent``),
 
+encoder_node and agent_node are managed (lifecycle) nodes: they start with ``autostart:=false``, and before
+the next node starts the launcher drives each through configure (which loads and checks the checkpoint)
+and then activate with lifecycle_msgs/srv/ChangeState, checking each state with GetState, as nav2's
+lifecycle_manager does (mpr_ros.nodes.lifecycle). A failed transition stops the graph, naming the node and
+the reason it logged (exit code 1). The bridge still waits until it counts its subscribers (a node is
+subscribed once active, but discovery still takes its time).
+
 With ``--fleet N``, N robots: encoder_node, agent_node and simulator_bridge in each of ``<ns>/robot1`` ..
 ``<ns>/robotN`` (robot i's bridge and agent seeded ``--seed`` + i - 1, so the robots play different
 episodes), their processes named ``<node>_robot<i>``; the trainer and the recorder run once in ``<ns>`` with
@@ -67,8 +74,10 @@ from rclpy.signals import SignalHandlerOptions
 
 from mpr_ros.envs import env_names, env_spec
 from mpr_ros.envs.parallel import ParallelSetup, register_parallel
-from mpr_ros.nodes.graph import COMPOSED, NODES, PETTINGZOO, PUBLISHES, RECORDER_READY
+from mpr_ros.nodes.graph import (COMPOSED, CONFIGURE_FAILED, MANAGED, NODES, PETTINGZOO, PUBLISHES,
+                                 RECORDER_READY)
 from mpr_ros.nodes.graph_monitor import GraphMonitor
+from mpr_ros.nodes.lifecycle import GOAL, LifecycleClient, LifecycleTimeout
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
 """mpr_ros/, whose parent goes first on the children's PYTHONPATH (they import the same mpr_ros)."""
@@ -118,6 +127,8 @@ class Child:
     respawns: int = 0
     ready_marker: str = ""
     ready: threading.Event = field(default_factory=threading.Event)
+    configure_failed: str = ""
+    """The reason of the last failed configure the child logged (CONFIGURE_FAILED)."""
 
     @property
     def pid(self) -> int:
@@ -170,6 +181,8 @@ class Launcher:
             self.say(f"[{child.name}] {line.rstrip()}")
             if child.ready_marker and child.ready_marker in line:
                 child.ready.set()
+            if CONFIGURE_FAILED in line:
+                child.configure_failed = line.split(CONFIGURE_FAILED, 1)[1].strip()
 
     def wait_ready(self, child: Child, timeout: float, stop: threading.Event) -> bool:
         """Until the child logs its ready_marker; False when it dies, time runs out or stop is set."""
@@ -267,9 +280,10 @@ def node_params(args, name: str, checkpoint: str, robot: int = 0, robots: tuple[
         p.update(checkpoint=checkpoint)
     elif name in ("agent_node", COMPOSED):  # composed, each of the two nodes takes the ones it declares
         p.update(checkpoint=checkpoint, seed=seed, epsilon=args.epsilon, policy=args.policy)
-    if name in ("encoder_node", "agent_node", COMPOSED):
-        # every node shares this machine's disk: checkpoints come as files, from the trainer's directory
-        p.update(checkpoint_bytes=False)
+    if name in MANAGED:
+        # every node shares this machine's disk: checkpoints come as files, from the trainer's directory;
+        # the launcher drives the lifecycle transitions (bring_up)
+        p.update(checkpoint_bytes=False, autostart=False)
         if args.train:
             p.update(checkpoint_dir=str(Path(args.train_output).absolute().parent))
     elif name == "trainer_node":
@@ -353,6 +367,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--min-subscribers", type=int, default=0,
                    help="observation subscribers the bridge waits for (default: 2, +1 with --train, +1 "
                         "with --record; add your own listeners)")
+    p.add_argument("--transition-timeout", type=float, default=120.0,
+                   help="seconds each of encoder_node and agent_node gets to offer its lifecycle services, "
+                        "then to answer configure (which loads its checkpoint) and activate (default 120)")
     p.add_argument("--stop-timeout", type=float, default=10.0,
                    help="seconds a node gets to stop on SIGINT before SIGTERM/SIGKILL (default 10)")
     p.add_argument("--no-monitor", action="store_true", help="do not print per-episode readouts")
@@ -393,9 +410,10 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError as e:  # the env's extra is missing; the error names the install command
         parser.error(str(e))
     if args.episodes < 0 or args.refit_every < 1 or args.epochs < 1 or not args.ns.startswith("/") \
-            or args.fleet < 0 or args.max_respawns < 0 or args.respawn_delay < 0:
+            or args.fleet < 0 or args.max_respawns < 0 or args.respawn_delay < 0 \
+            or args.transition_timeout <= 0:
         parser.error("--episodes >= 0, --refit-every >= 1, --epochs >= 1, --fleet >= 0, --max-respawns >= 0, "
-                     "--respawn-delay >= 0 and an absolute --ns are required")
+                     "--respawn-delay >= 0, --transition-timeout > 0 and an absolute --ns are required")
     try:
         params_file = args.params_file or default_params_file()
     except FileNotFoundError as e:
@@ -449,8 +467,17 @@ def main(argv: list[str] | None = None) -> int:
                 + [(f"simulator_bridge_robot{i}", "simulator_bridge", ns, i)
                    for i, ns in enumerate(robots, 1)])
     code = 0
+    lifecycle = _Lifecycle(args.ns)
+    starting = []  # (child, fully qualified node name) of the managed nodes started and not yet active
     try:
         for label, name, ns, robot in plan:
+            if starting and name not in MANAGED:
+                why = lifecycle.bring_up(starting, args.transition_timeout, stop)
+                starting = []
+                if why:
+                    reason["why"] = reason["why"] or why
+                    code = 1
+                    break
             if name == "simulator_bridge" and robot <= 1 and runs_encoder(args):
                 for monitor in monitors:
                     if not monitor.wait_matched(args.record_timeout, stop):
@@ -461,6 +488,7 @@ def main(argv: list[str] | None = None) -> int:
                    "--params-file", str(params_file), "-r", f"__ns:={ns}",
                    *node_params(args, name, checkpoint, robot, robots)]
             child = launcher.start(label, cmd, env, node=name)
+            starting += [(child, f"{ns.rstrip('/')}/{node}") for node in MANAGED.get(name, ())]
             if name == "recorder":
                 # discovery between the recorder and each node takes its own time (under load, seconds):
                 # the bridge, which starts the episodes, waits until the recorder sees every publisher
@@ -511,6 +539,7 @@ def main(argv: list[str] | None = None) -> int:
         running = sum(c.alive() for c in launcher.children)
         launcher.say(f"[launch] {reason['why'] or 'stopping'}: stopping {running} running node(s)")
         launcher.stop_all(last=("recorder",))
+        lifecycle.close()
         for monitor in monitors:
             monitor.close()
     for c in launcher.children:
@@ -525,6 +554,59 @@ def main(argv: list[str] | None = None) -> int:
         mean = sum(x.ret for x in s) / len(s)
         launcher.say(f"[launch] {len(s)} episodes, mean return {mean:.3f}")
     return code
+
+
+class _Lifecycle:
+    """The launcher's lifecycle manager: a client node on its own context (no signal handlers), spun in this
+    thread only while it waits for an answer."""
+
+    def __init__(self, ns: str):
+        self.context = rclpy.Context()
+        rclpy.init(args=["--ros-args", "-r", f"__ns:={ns}"], context=self.context,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("mpr_graph_lifecycle", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def bring_up(self, targets: list[tuple[Child, str]], timeout: float, stop: threading.Event) -> str | None:
+        """Configure every target, then activate every one, each state checked with GetState; None when all
+        are active, else why not (the node, the transition and the reason the node logged)."""
+        clients = [(child, LifecycleClient(self.node, self.executor, fqn)) for child, fqn in targets]
+        for child, client in clients:
+            deadline = time.monotonic() + timeout
+            while not client.wait_for_services(0.2):
+                if not child.alive() or stop.is_set():
+                    return None  # the supervision loop says why
+                if time.monotonic() > deadline:
+                    return f"{client.target} offered no lifecycle services within {timeout:g} s"
+        for transition in ("configure", "activate"):
+            for child, client in clients:
+                if stop.is_set():
+                    return None
+                try:
+                    if not client.change(transition, timeout):
+                        return f"{client.target} ({child.name}): {transition} failed: " + (
+                            self.logged_reason(child) if transition == "configure" else "see its log")
+                    state = client.state(timeout)
+                except LifecycleTimeout as err:
+                    return f"{err} ({transition})"
+                if state != GOAL[transition]:
+                    return (f"{client.target} ({child.name}) is {state} after {transition}, expected "
+                            f"{GOAL[transition]}")
+        return None
+
+    @staticmethod
+    def logged_reason(child: Child) -> str:
+        """What the node logged with its failed configure (the line reaches this process just after the
+        answer: waited for up to 2 s)."""
+        deadline = time.monotonic() + 2.0
+        while not child.configure_failed and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return child.configure_failed or "no reason logged"
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
 
 
 class _Monitor:
