@@ -16,6 +16,7 @@ from std_msgs.msg import String, UInt8MultiArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -182,6 +183,7 @@ class EpisodeNode(LifecycleNodeMixin, CountedNode):
     def __init__(self, name: str, **kwargs):
         CountedNode.__init__(self, name, **kwargs)
         LifecycleNodeMixin.__init__(self)
+        self._service_change_state.callback = self._checked_change_state(self._service_change_state.callback)
         self.autostart = declare(self, "autostart", True,
                                  "Configure and activate at start-up (the name nav2's lifecycle_manager "
                                  "uses); false: start unconfigured and wait for the transitions on "
@@ -232,6 +234,19 @@ class EpisodeNode(LifecycleNodeMixin, CountedNode):
         if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
             raise StartupError(f"{self.get_name()} failed to configure")
         self.trigger_activate()
+
+    def _checked_change_state(self, change_state):
+        """rclpy's ~/change_state handler raises for a transition the current state has not (activate while
+        unconfigured), and the exception ends the node: this one answers success false, as rclcpp does."""
+        def checked(request, response):
+            try:
+                return change_state(request, response)
+            except _rclpy.RCLError as err:
+                self.get_logger().warning(f"transition {request.transition.id} {request.transition.label!r} "
+                                          f"refused in state {self.lifecycle_state}: {err}")
+                response.success = False
+                return response
+        return checked
 
     @property
     def lifecycle_state(self) -> str:
