@@ -22,12 +22,16 @@
 /**/encoder_node:
   ros__parameters:
     executor: events         # 'events' (rclpy's EventsExecutor) or 'single' (SingleThreadedExecutor)
+    autostart: true          # configure and activate at start-up; false: wait for the lifecycle
+                             # transitions (mpr_graph sets false and drives them)
     env: ""                  # optional check against the checkpoint's spec; empty = the spec alone decides
     checkpoint: ""           # empty = the shipped mpr_ros/data/push_mpr_nors.safetensors
     novelty_threshold: 0.0   # 0 = the checkpoint's largest d2 between training opponents
 /**/agent_node:
   ros__parameters:
     executor: events         # 'events' (rclpy's EventsExecutor) or 'single' (SingleThreadedExecutor)
+    autostart: true          # configure and activate at start-up; false: wait for the lifecycle
+                             # transitions (mpr_graph sets false and drives them)
     env: push                # push, keep or football: as the bridge's
     checkpoint: ""
     epsilon: 0.0
