@@ -8,6 +8,8 @@ import time
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
@@ -73,6 +75,15 @@ class Driver:
             self.obs_pub.publish(pack_step(episode, t, EGO_OBS_LABELS, self.rng.normal(size=6)))
             self.executor.spin_once(timeout_sec=0.01)
 
+    def change_by_id(self, name, transition_id):
+        """A ChangeState request by transition id (as nav2's lifecycle_manager sends), not by label."""
+        client = self.node.create_client(ChangeState, f"{self.ns}/{name}/change_state")
+        assert client.wait_for_service(timeout_sec=30)
+        future = client.call_async(ChangeState.Request(transition=Transition(id=transition_id)))
+        self.executor.spin_until_future_complete(future, timeout_sec=30)
+        self.node.destroy_client(client)
+        return future.result().success
+
     def fresh_diag(self, name, timeout=10):
         since = time.monotonic()
         full = f"{self.ns}/{name}"
@@ -93,7 +104,8 @@ def count(driver, topic, kind):
 def test_the_transitions_decide_what_encoder_and_agent_do(tmp_path):
     """unconfigured: nothing published or subscribed; configure -> inactive: publishers, still nothing
     published; activate -> active: a representation and an action for each observation; deactivate ->
-    inactive: nothing; cleanup -> unconfigured, publishers gone; configure and activate again: it plays."""
+    inactive: nothing; cleanup -> unconfigured, publishers gone; configure and activate again: it plays;
+    shutdown: the processes exit."""
     ns = "/lc"
     log_path = tmp_path / "nodes.log"
     with open(log_path, "w") as log:
@@ -152,6 +164,9 @@ def test_the_transitions_decide_what_encoder_and_agent_do(tmp_path):
             driver.spin_until(lambda: len(driver.actions) == 13, 30, "3 more actions")
             assert driver.reps[10:] == [(0, 0), (0, 1), (0, 2)]
             assert all(p.poll() is None for p in procs)
+
+            assert driver.change("shutdown") == {"encoder_node": True, "agent_node": True}
+            assert [p.wait(timeout=10) for p in procs] == [0, 0]  # finalized: the processes end
         finally:
             driver.close()
             stop_all(procs)
@@ -183,6 +198,8 @@ def test_a_failed_configure_leaves_the_node_unconfigured_and_alive(tmp_path):
             assert driver.change("configure") == {"encoder_node": False, "agent_node": False}
             assert driver.states() == {"encoder_node": "unconfigured", "agent_node": "unconfigured"}
             assert driver.change("activate") == {"encoder_node": False, "agent_node": False}  # not configured
+            # by id, a transition the state has not: rclpy's own handler would raise and end the node
+            assert not driver.change_by_id("encoder_node", Transition.TRANSITION_ACTIVATE)
             assert driver.states() == {"encoder_node": "unconfigured", "agent_node": "unconfigured"}
             assert all(p.poll() is None for p in procs)
             assert count(driver, "representation", "publishers") == 0

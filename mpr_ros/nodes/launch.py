@@ -474,6 +474,8 @@ def main(argv: list[str] | None = None) -> int:
             if starting and name not in MANAGED:
                 why = lifecycle.bring_up(starting, args.transition_timeout, stop)
                 starting = []
+                if stop.is_set():
+                    break
                 if why:
                     reason["why"] = reason["why"] or why
                     code = 1
@@ -570,13 +572,18 @@ class _Lifecycle:
 
     def bring_up(self, targets: list[tuple[Child, str]], timeout: float, stop: threading.Event) -> str | None:
         """Configure every target, then activate every one, each state checked with GetState; None when all
-        are active, else why not (the node, the transition and the reason the node logged)."""
-        clients = [(child, LifecycleClient(self.node, self.executor, fqn)) for child, fqn in targets]
+        are active (or ``stop`` is set), else why not (the node, the transition and the reason the node
+        logged)."""
+        clients = [(child, LifecycleClient(self.node, self.executor, fqn, child.alive))
+                   for child, fqn in targets]
         for child, client in clients:
             deadline = time.monotonic() + timeout
             while not client.wait_for_services(0.2):
-                if not child.alive() or stop.is_set():
-                    return None  # the supervision loop says why
+                if stop.is_set():
+                    return None
+                if not child.alive():
+                    return (f"{child.name} exited with code {child.proc.returncode} before {client.target} "
+                            f"offered its lifecycle services")
                 if time.monotonic() > deadline:
                     return f"{client.target} offered no lifecycle services within {timeout:g} s"
         for transition in ("configure", "activate"):

@@ -9,27 +9,29 @@ and agent_node up with it (configure, then activate), the tests drive every tran
 """
 from __future__ import annotations
 
+import time
+
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.node import Node
 
-TRANSITIONS = {"configure": Transition.TRANSITION_CONFIGURE, "activate": Transition.TRANSITION_ACTIVATE,
-               "deactivate": Transition.TRANSITION_DEACTIVATE, "cleanup": Transition.TRANSITION_CLEANUP}
-"""The transitions between the primary states, by the labels ``ros2 lifecycle set`` takes."""
-GOAL = {"configure": "inactive", "activate": "active", "deactivate": "inactive", "cleanup": "unconfigured"}
-"""The state each transition ends in when it succeeds."""
+GOAL = {"configure": "inactive", "activate": "active", "deactivate": "inactive", "cleanup": "unconfigured",
+        "shutdown": "finalized"}
+"""The transitions, by the labels ``ros2 lifecycle set`` takes, and the state each ends in when it succeeds
+(shutdown: from any primary state)."""
 
 
 class LifecycleTimeout(Exception):
-    """A lifecycle service gave no answer in time."""
+    """A lifecycle service gave no answer in time, or its node exited first."""
 
 
 class LifecycleClient:
     """ChangeState and GetState of the managed node ``target`` (its fully qualified name), called through
-    ``node`` (spun by ``executor`` while a call waits)."""
+    ``node`` (spun by ``executor`` while a call waits). ``alive``: whether the target's process still runs
+    (a call stops waiting when it does not)."""
 
-    def __init__(self, node: Node, executor, target: str):
-        self.node, self.executor, self.target = node, executor, target
+    def __init__(self, node: Node, executor, target: str, alive=lambda: True):
+        self.node, self.executor, self.target, self.alive = node, executor, target, alive
         self.change_client = node.create_client(ChangeState, f"{target}/change_state")
         self.state_client = node.create_client(GetState, f"{target}/get_state")
 
@@ -39,10 +41,13 @@ class LifecycleClient:
 
     def _call(self, client, request, timeout: float):
         future = client.call_async(request)
-        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
+        deadline = time.monotonic() + timeout
+        while not future.done() and self.alive() and time.monotonic() < deadline:
+            self.executor.spin_until_future_complete(future, timeout_sec=0.1)
         if not future.done():
             client.remove_pending_request(future)
-            raise LifecycleTimeout(f"{self.target}: {client.srv_name} gave no answer within {timeout:g} s")
+            why = f"within {timeout:g} s" if self.alive() else "before the node exited"
+            raise LifecycleTimeout(f"{self.target}: {client.srv_name} gave no answer {why}")
         return future.result()
 
     def state(self, timeout: float) -> str:
@@ -50,8 +55,11 @@ class LifecycleClient:
         return self._call(self.state_client, GetState.Request(), timeout).current_state.label
 
     def change(self, transition: str, timeout: float) -> bool:
-        """Ask for ``transition`` (a TRANSITIONS label); whether the node reports success."""
-        if transition not in TRANSITIONS:
-            raise ValueError(f"transition must be one of {sorted(TRANSITIONS)}, got {transition!r}")
-        request = ChangeState.Request(transition=Transition(id=TRANSITIONS[transition]))
+        """Ask for ``transition`` (a GOAL label); whether the node reports success (false also for a
+        transition its current state has not)."""
+        if transition not in GOAL:
+            raise ValueError(f"transition must be one of {sorted(GOAL)}, got {transition!r}")
+        # by label: the node finds the transition of that label from its current state (the id of shutdown
+        # depends on the state)
+        request = ChangeState.Request(transition=Transition(label=transition))
         return self._call(self.change_client, request, timeout).success
