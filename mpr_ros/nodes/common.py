@@ -162,7 +162,8 @@ class EpisodeNode(LifecycleNodeMixin, CountedNode):
     Keeps the current episode id and length and whether it ended. An announced checkpoint is loaded and
     validated at once (``load_checkpoint``; a bad one is rejected and the old one stays) and switched in
     (``use_checkpoint``) at the next episode boundary, so one episode runs on one checkpoint. Subclasses set
-    ``env`` and ``checkpoint_path`` and call ``subscribe_checkpoints``.
+    ``env`` and ``checkpoint_path``, call ``declare_checkpoint_source`` and, last, ``start_up``, and define
+    ``configure``, ``subscribe`` and ``release``.
 
     Where it is loaded from: the announced path when that file is here and has the announced SHA-256 (the
     trainer's disk), else the bytes on ``checkpoint_data`` with that SHA-256 (a robot elsewhere). A file here
@@ -192,7 +193,6 @@ class EpisodeNode(LifecycleNodeMixin, CountedNode):
         """The subscriptions of the active state."""
         self.outputs: list = []
         """The lifecycle publishers of the configured states (on while active)."""
-        self.checkpoint_namespace = ""
         self.episode: int | None = None
         self.episode_length = 0
         self.ended = True
