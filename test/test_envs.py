@@ -35,7 +35,7 @@ def test_builtin_descriptions():
     assert k.joint_action_labels == ("ego_force_x", "ego_force_y", "opponent_force_x", "opponent_force_y")
     assert (f.learner, f.d2, f.num_actions, f.opponent_num_actions) == ("ppo", kl_d2_matrix, 12, 11)
     assert f.action_space.names == football.GOALKEEPER_ACTION_LABELS and f.takes_pool
-    assert p.shipped_checkpoint is not None and k.shipped_checkpoint is None
+    assert p.shipped_checkpoint.is_file() and k.shipped_checkpoint.is_file() and f.shipped_checkpoint is None
 
 
 def test_unknown_env_is_refused_naming_the_registered_ones():
