@@ -305,7 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mpr_graph", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", default="push", choices=env_names() + (PETTINGZOO,),
-                   help="push (DQN, discrete actions), keep (PPO, continuous forces; needs --checkpoint), "
+                   help="push (DQN, discrete actions), keep (PPO, continuous forces; shipped checkpoint), "
                         "football (PPO goalkeeper against pool shooters; needs --checkpoint and the football "
                         "extra) or pettingzoo (a PettingZoo ParallelEnv: --factory, --ego, --opponent; needs "
                         "--checkpoint or --policy)")
