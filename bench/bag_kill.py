@@ -36,11 +36,10 @@ SOURCE = REPO / "bags" / "push_test"
 def source_messages():
     """(topic, type, QoS, serialized bytes) of bags/push_test in file order, and its messages per step."""
     from msg_bridge.bag import BagReader
-    from msg_bridge.qos import TOPIC_QOS
+    from msg_bridge.qos import topic_qos
 
     reader = BagReader(SOURCE)
-    msgs = [(m.topic, m.type, TOPIC_QOS["/clock" if m.topic == "/clock" else m.topic.rsplit("/", 1)[-1]],
-             m.data) for m in reader.messages()]
+    msgs = [(m.topic, m.type, topic_qos(m.topic), m.data) for m in reader.messages()]
     steps = reader.topics["/mpr/joint_action"].message_count
     return msgs, len(msgs) / steps
 

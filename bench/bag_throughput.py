@@ -67,8 +67,8 @@ def load(n):
 
 
 def qos_of(topic):
-    from msg_bridge.qos import TOPIC_QOS
-    return TOPIC_QOS["/clock" if topic == "/clock" else topic.rsplit("/", 1)[-1]]
+    from msg_bridge.qos import topic_qos
+    return topic_qos(topic)
 
 
 def write_ours(msgs, path, mode, compression="zstd"):

@@ -55,10 +55,12 @@ TOPIC_TYPES = {
     "reward": "std_msgs/msg/Float64MultiArray", "episode": "diagnostic_msgs/msg/DiagnosticStatus",
     "nearest_opponent": "diagnostic_msgs/msg/DiagnosticStatus", "checkpoint": "std_msgs/msg/String",
     "checkpoint_data": "std_msgs/msg/UInt8MultiArray",
-    "diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/clock": "rosgraph_msgs/msg/Clock",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/clock": "rosgraph_msgs/msg/Clock",
     "env_spec": "std_msgs/msg/String",
 }
-"""Every topic of the graph (relative name, as the nodes create it) -> its message type (README table)."""
+"""Every topic of the graph (relative name, as the nodes create it; absolute where every namespace shares it:
+/diagnostics, where diagnostic_aggregator and rqt_robot_monitor listen, and /clock) -> its message type
+(README table)."""
 
 
 # --- per-step arrays ------------------------------------------------------------------------
@@ -452,11 +454,33 @@ def parse_env_spec(text: str) -> dict:
 
 
 def counters_status(name: str, counters: dict, message: str = "", level: bytes = DiagnosticStatus.OK,
-                    extra: dict | None = None) -> DiagnosticStatus:
+                    extra: dict | None = None, hardware_id: str = "") -> DiagnosticStatus:
     """One node's counters (received/published/rejected/<reason>...) as a DiagnosticStatus."""
     values = {k: str(int(v)) for k, v in sorted(counters.items())}
     values.update({k: str(v) for k, v in (extra or {}).items()})
-    return DiagnosticStatus(level=level, name=name, message=message, values=_kv(values))
+    return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
+                            values=_kv(values))
+
+
+WARN_COUNTERS = ("rejected", "action_timeouts", "episodes_aborted", "write_failures", "write_failed",
+                 "fit_failed", "bridge_restarts")
+"""Counters whose rise makes a node's status WARN (with every ``dropped*`` counter): the node drops messages,
+waits in vain or starts over, and goes on."""
+
+
+def counters_level(counters: dict, before: dict, fault: str | None = None) -> tuple[bytes, str]:
+    """(level, message) of a node's status from its counters now and ``before`` (a window earlier).
+
+    ERROR with ``fault`` when the node cannot do its job (no checkpoint loaded, its bag no longer written);
+    WARN when a drop or timeout counter (WARN_COUNTERS, ``dropped*``) rose within the window, naming by how
+    much; else OK (message "")."""
+    if fault:
+        return DiagnosticStatus.ERROR, fault
+    rose = {k: int(v) - int(before.get(k, 0)) for k, v in sorted(counters.items())
+            if (k in WARN_COUNTERS or k.startswith("dropped")) and int(v) > int(before.get(k, 0))}
+    if rose:
+        return DiagnosticStatus.WARN, ", ".join(f"{k} +{n}" for k, n in rose.items())
+    return DiagnosticStatus.OK, ""
 
 
 def diagnostics_array(statuses: list[DiagnosticStatus], stamp=None) -> DiagnosticArray:

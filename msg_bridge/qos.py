@@ -29,9 +29,18 @@ TOPIC_QOS = {
     "observation": STEP_QOS, "representation": STEP_QOS, "joint_action": STEP_QOS, "reward": STEP_QOS,
     "nearest_opponent": STEP_QOS, "action": EVENT_QOS, "episode": EVENT_QOS,
     "checkpoint": LATCHED_QOS, "checkpoint_data": LATCHED_QOS, "env_spec": LATCHED_QOS,
-    "diagnostics": DIAGNOSTICS_QOS, "/clock": CLOCK_QOS,
+    "/diagnostics": DIAGNOSTICS_QOS, "/clock": CLOCK_QOS,
 }
-"""Topic name (relative, as nodes create them) -> profile."""
+"""Topic name (as nodes create them: msg_bridge.contract.TOPIC_TYPES) -> profile."""
+
+
+def topic_qos(topic: str) -> QoSProfile:
+    """The profile of a topic as a bag names it (resolved: /mpr/observation, /diagnostics); a bag recorded
+    before diagnostics moved to /diagnostics has it in the node's namespace (/mpr/diagnostics)."""
+    if topic in TOPIC_QOS:
+        return TOPIC_QOS[topic]
+    base = topic.rsplit("/", 1)[-1]
+    return TOPIC_QOS[base] if base in TOPIC_QOS else TOPIC_QOS["/" + base]
 
 
 def describe(qos: QoSProfile) -> str:

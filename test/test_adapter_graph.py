@@ -55,7 +55,7 @@ def test_typed_topics_through_adapter_node(tmp_path):
     def on_diag(msg):
         for s in msg.status:
             got["diag"][s.name] = parse_counters(s)
-    node.create_subscription(DiagnosticArray, "diagnostics", on_diag, DIAGNOSTICS_QOS)
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, DIAGNOSTICS_QOS)
     log = open(tmp_path / "adapter.log", "w")
     adapter = subprocess.Popen([sys.executable, "-m", "mpr_ros.nodes.adapter_node", "--ros-args", "-r",
                                 "__ns:=/mpr", "-p", f"config:={tmp_path / 'map.yaml'}"], cwd=REPO,

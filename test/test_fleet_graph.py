@@ -46,7 +46,7 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.diag, self.obs, self.reps = {}, {}, {}
-        self.node.create_subscription(DiagnosticArray, "diagnostics", self._on_diag, DIAGNOSTICS_QOS)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, DIAGNOSTICS_QOS)
         self.node.create_subscription(Float64MultiArray, "observation", self._on_step(self.obs), STEP_QOS)
         self.node.create_subscription(Float64MultiArray, "representation", self._on_step(self.reps), STEP_QOS)
 

@@ -51,7 +51,7 @@ class Listener:
         self.diag = {}
         self.node.create_subscription(DiagnosticStatus, "episode", self._on_episode, EVENT_QOS)
         self.node.create_subscription(Float64MultiArray, "observation", self._on_obs, STEP_QOS)
-        self.node.create_subscription(DiagnosticArray, "diagnostics", self._on_diag, DIAGNOSTICS_QOS)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, DIAGNOSTICS_QOS)
 
     def _on_episode(self, msg):
         event = parse_episode_event(msg)

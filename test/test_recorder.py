@@ -142,7 +142,7 @@ def test_recorded_bag_has_every_topic_and_rosbags_reads_the_right_values(recorde
             elif conn.topic == "/mpr/episode" and msg.name == "episode_end":
                 values = {kv.key: kv.value for kv in msg.values}
                 returns[int(values["episode"])] = float(values["return"])
-    expected = {("/clock" if t == "/clock" else f"/mpr/{t}"): ty for t, ty in TOPIC_TYPES.items()}
+    expected = {(t if t.startswith("/") else f"/mpr/{t}"): ty for t, ty in TOPIC_TYPES.items()}
     # no trainer in this graph: nothing was published there
     del expected["/mpr/checkpoint"], expected["/mpr/checkpoint_data"]
     assert types == expected
@@ -151,7 +151,7 @@ def test_recorded_bag_has_every_topic_and_rosbags_reads_the_right_values(recorde
     assert counts["/mpr/nearest_opponent"] == EPISODES * 26
     assert counts["/mpr/action"] == counts["/mpr/joint_action"] == counts["/mpr/reward"] == steps
     assert counts["/mpr/episode"] == 2 * EPISODES
-    assert counts["/clock"] >= steps and counts["/mpr/diagnostics"] >= 3
+    assert counts["/clock"] >= steps and counts["/diagnostics"] >= 3
     assert counts == {t: i.message_count for t, i in ours.topics.items()}
     # the values: the bag's returns are exactly what the same checkpoint and seed give in process
     learner, _ = load_learner(SHIPPED_CHECKPOINT)

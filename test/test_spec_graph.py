@@ -77,7 +77,7 @@ def test_encoder_node_runs_a_spec_it_knows_only_from_its_checkpoint(tmp_path):
             if status.name.endswith("trainer_node"):
                 trainer_counters.update(parse_counters(status))
 
-    node.create_subscription(DiagnosticArray, "diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
     spec_pub = node.create_publisher(String, "env_spec", LATCHED_QOS)
     episode_pub = node.create_publisher(DiagnosticStatus, "episode", EVENT_QOS)
     obs_pub = node.create_publisher(Float64MultiArray, "observation", STEP_QOS)

@@ -126,7 +126,7 @@ class Probe:
         self.node.create_subscription(String, "checkpoint",
                                       lambda m: self.announced.append(parse_checkpoint_announcement(m)),
                                       LATCHED_QOS)
-        self.node.create_subscription(DiagnosticArray, "diagnostics", self.on_diag, DIAGNOSTICS_QOS)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diag, DIAGNOSTICS_QOS)
 
     def on_diag(self, msg):
         for status in msg.status:

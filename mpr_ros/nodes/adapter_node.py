@@ -36,6 +36,7 @@ from msg_bridge.bag.schema import full_type, message_class
 from msg_bridge.errors import BagError
 from mpr_ros.envs import env_spec
 from mpr_ros.nodes.common import CountedNode, StartupError, declare, run
+from mpr_ros.nodes.parameters import INT_MAX
 
 NODE_NAME = "adapter_node"
 INPUT_DEPTH = 100
@@ -62,7 +63,8 @@ class AdapterNode(CountedNode):
     def __init__(self):
         super().__init__(NODE_NAME)
         path = declare(self, "config", "", "The adapter's YAML config (docs/adapter.md).")
-        first = declare(self, "first_episode", 0, "Id of the first episode published.")
+        first = declare(self, "first_episode", 0, "Id of the first episode published.",
+                        value_range=(0, INT_MAX))
         source = declare(self, "source", "", "The name the episode events carry as their source (as "
                                              "simulator_bridge's); empty = the node's namespace.")
         best_effort = declare(self, "best_effort", False,
@@ -95,8 +97,8 @@ class AdapterNode(CountedNode):
         for topic, kind in self.config.topics.items():
             raw = topic in self.config.inputs
             callback = partial(self.on_raw if raw else self.on_message, topic)
-            self.subs.append(self.create_subscription(message_class(kind), topic, callback, input_qos,
-                                                      raw=raw))
+            self.subs.append(self.subscribe_robot_input(message_class(kind), topic, callback, input_qos,
+                                                        raw=raw))
         self.reported_types: set[str] = set()
         self.type_timer = self.create_timer(1.0, self.check_types)
         self.tick_timer = None

@@ -26,6 +26,7 @@ from msg_bridge.qos import EVENT_QOS, STEP_QOS, describe
 from mpr_ros.checkpoint import CheckpointError, file_sha256
 from mpr_ros.envs.parallel import make_policy, register_parallel, resolve
 from mpr_ros.nodes.common import EpisodeNode, StartupError, declare, declare_parallel_setup, run
+from mpr_ros.nodes.parameters import SEED_RANGE
 from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
 from mpr_ros.simulation import env_spec, make_actor
 
@@ -47,8 +48,10 @@ class AgentNode(EpisodeNode):
                                              "are not used), or of its factory (a class, or a function of "
                                              "seed and/or action_space), made anew each episode; empty = the "
                                              "checkpoint's policy.")
-        self.epsilon = declare(self, "epsilon", 0.0, "Probability of a uniformly random action (0 = greedy).")
-        seed = declare(self, "seed", 0, "Seed of the epsilon-greedy generator (and of the policy factory).")
+        self.epsilon = declare(self, "epsilon", 0.0, "Probability of a uniformly random action (0 = greedy); "
+                                                     "live: from the next action.", value_range=(0.0, 1.0))
+        seed = declare(self, "seed", 0, "Seed of the epsilon-greedy generator (and of the policy factory).",
+                       value_range=SEED_RANGE)
         if not 0.0 <= self.epsilon <= 1.0:
             raise ValueError(f"epsilon must be in [0, 1], got {self.epsilon}")
         try:
@@ -207,6 +210,11 @@ class AgentNode(EpisodeNode):
         self.action_pub.publish(msg)
         self.last = (key, msg)
         self.counters["actions_published"] += 1
+
+    def check_parameter(self, name: str, value) -> str | None:
+        if name == "epsilon" and self.policy is not None:
+            return f"epsilon does nothing here: agent_node plays the policy {self.policy_path}"
+        return None
 
     def diagnostics_extra(self) -> dict:
         return self.checkpoint_extra()

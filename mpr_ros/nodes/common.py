@@ -1,31 +1,36 @@
-"""What every node of the graph shares: typed, described parameters, counted rejections, 1 Hz diagnostics,
-and a main loop that shuts down cleanly."""
+"""What every node of the graph shares: typed, described parameters with ranges (read-only but for the few
+each node applies live: mpr_ros.nodes.parameters), counted rejections, 1 Hz diagnostics on /diagnostics with
+levels, QoS overrides on the inputs a robot feeds, and a main loop that shuts down cleanly."""
 from __future__ import annotations
 
 import collections
+import copy
 import faulthandler
 import os
 import signal
+import socket
 import time
 from pathlib import Path
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import String, UInt8MultiArray
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.signals import SignalHandlerOptions
 
 from msg_bridge.contract import (EPISODE_END, EPISODE_START, CheckpointAnnouncement, counters_status,
-                                 diagnostics_array, parse_checkpoint_announcement, parse_checkpoint_data,
-                                 parse_episode_event)
+                                 counters_level, diagnostics_array, parse_checkpoint_announcement,
+                                 parse_checkpoint_data, parse_episode_event)
 from msg_bridge.errors import ContractError
 from mpr_ros.checkpoint import (CheckpointError, UntrustedCheckpoint, check_path_form, file_sha256,
                                 trusted_path)
 from mpr_ros.envs.parallel import ParallelSetup
 from mpr_ros.nodes.graph import PETTINGZOO
+from mpr_ros.nodes.parameters import INT_MAX, descriptor, is_live, review
 from msg_bridge.qos import DIAGNOSTICS_QOS, LATCHED_QOS
 
 EXECUTORS = {"events": EventsExecutor, "single": SingleThreadedExecutor}
@@ -36,13 +41,25 @@ class StartupError(Exception):
     node has logged why, with what was expected; ``run`` exits with code 1 without a traceback."""
 
 
-def declare(node: Node, name: str, default, description: str, dynamic_typing: bool = False):
-    """Declare a parameter with a typed default and a description; return its value.
+def declare(node: Node, name: str, default, description: str, dynamic_typing: bool = False,
+            value_range: tuple | None = None):
+    """Declare a parameter with a typed default, a description and, for a number, its range (lo, hi);
+    read-only unless mpr_ros.nodes.parameters.LIVE lists it for the node. Return its value.
 
     ``dynamic_typing`` lets a string parameter also take a number from ``-p name:=0.5``.
     """
-    descriptor = ParameterDescriptor(description=description, dynamic_typing=dynamic_typing)
-    return node.declare_parameter(name, default, descriptor).value
+    kind = getattr(node, "kind", node.get_name())
+    value = node.declare_parameter(name, default, descriptor(name, default, description, is_live(kind, name),
+                                                             value_range, dynamic_typing)).value
+    if hasattr(node, "declared"):
+        node.declared.add(name)
+    return value
+
+
+ROBOT_INPUT_QOS = QoSOverridingOptions.with_default_policies()
+"""On a subscription a robot feeds: its reliability, history and depth can be overridden at start,
+``-p qos_overrides./mpr/observation.subscription.reliability:=best_effort`` (a robot's best-effort sensor
+stream); the contract's profile (msg_bridge.qos) stays the default."""
 
 
 def declare_parallel_setup(node: Node, env: str) -> ParallelSetup | None:
@@ -60,7 +77,8 @@ def declare_parallel_setup(node: Node, env: str) -> ParallelSetup | None:
     name = declare(node, "name", "", "env pettingzoo: the name it is registered under; empty = the "
                                      "factory's module (simple_tag_v3).")
     length = declare(node, "episode_length", 0, "env pettingzoo: steps per episode; 0 = the env's own "
-                                                "(max_cycles, max_steps or max_episode_steps).")
+                                                "(max_cycles, max_steps or max_episode_steps).",
+                     value_range=(0, INT_MAX))
     if env != PETTINGZOO:
         return None
     return ParallelSetup(factory=factory, ego=ego, opponent=opponent, env_kwargs=kwargs,
@@ -93,15 +111,32 @@ def topic_in(namespace: str, name: str) -> str:
     return "/" + "/".join(p for p in (namespace.strip("/"), name.strip("/")) if p)
 
 
+WARN_WINDOW = 10
+"""Diagnostics statuses (1 Hz) over which a rising drop or timeout counter keeps the level at WARN."""
+
+
 class CountedNode(Node):
-    """A Node with named counters, published on ``diagnostics`` once per second.
+    """A Node with named counters, published on ``/diagnostics`` once per second, and live parameters.
 
     ``reject(reason, text)`` logs what was expected, counts ``rejected_<reason>`` and ``rejected``; the
     caller drops the message and goes on.
+
+    Diagnostics: one status named by the node's fully qualified name (so every robot's nodes share
+    /diagnostics, where diagnostic_aggregator and rqt_robot_monitor listen, and a listener tells them apart
+    by name), ``hardware_id`` the parameter's, its level from msg_bridge.contract.counters_level: ERROR with
+    ``fault()``, WARN while a drop or timeout counter rose within the last WARN_WINDOW statuses.
+
+    Parameters: a ``ros2 param set`` of a live one (parameters.LIVE) is reviewed (``check_parameter``) and
+    then applied (``apply_parameter``, between two callbacks); any other is refused with a reason.
     """
 
     def __init__(self, name: str, executor: str = "events", **kwargs):
         super().__init__(name, **kwargs)
+        self.kind = name
+        """The node's name as the code names it (remapping aside): parameters.LIVE's key."""
+        self.declared: set[str] = set()
+        self.add_on_set_parameters_callback(self._review_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
         self.counters: collections.Counter = collections.Counter(rejected=0)
         self.done = False
         self.exit_code = 0
@@ -112,8 +147,40 @@ class CountedNode(Node):
             "(SingleThreadedExecutor).")
         if self.executor_kind not in EXECUTORS:
             raise ValueError(f"executor must be one of {sorted(EXECUTORS)}, got {self.executor_kind!r}")
-        self._diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
+        self.hardware_id = declare(self, "hardware_id", "", "hardware_id of this node's diagnostics status; "
+                                                            "empty = <host name>:<node namespace>.") or (
+            f"{socket.gethostname()}:{self.get_namespace()}")
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self._diag_before: collections.deque = collections.deque(maxlen=WARN_WINDOW)
         self._diag_timer = self.create_timer(1.0, self.publish_diagnostics)
+
+    # --- live parameters ---------------------------------------------------------------------
+    def check_parameter(self, name: str, value) -> str | None:
+        """Why a live parameter may not take ``value`` now (already in its range), or None."""
+        return None
+
+    def apply_parameter(self, name: str, value) -> None:
+        """Start using a live parameter's new value: by default the attribute of its name."""
+        setattr(self, name, value)
+
+    def _review_parameters(self, params) -> SetParametersResult:
+        reason = review(self.kind, {p.name: p.value for p in params}, self.declared, self.check_parameter)
+        if reason:
+            self.get_logger().warning(f"parameter change refused: {reason}")
+            return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, params) -> None:
+        for p in params:
+            if p.name in self.declared:  # not the declaration itself
+                self.apply_parameter(p.name, p.value)
+                self.get_logger().info(f"parameter {p.name} set to {p.value!r}")
+
+    def subscribe_robot_input(self, msg_type, topic: str, callback, qos, **kwargs):
+        """A subscription a robot feeds, with its QoS overridable at start (ROBOT_INPUT_QOS)."""
+        # a copy: rclpy writes the overrides into the profile it is given, the contract's shared constant
+        return self.create_subscription(msg_type, topic, callback, copy.copy(qos),
+                                        qos_overriding_options=ROBOT_INPUT_QOS, **kwargs)
 
     def reject(self, reason: str, text: str) -> None:
         self.counters["rejected"] += 1
@@ -124,10 +191,21 @@ class CountedNode(Node):
         """Non-counter values for the diagnostics status (checkpoint path, current episode...)."""
         return {}
 
+    def fault(self) -> str | None:
+        """Why the node cannot do its job now (its diagnostics then say ERROR), or None."""
+        return None
+
     def publish_diagnostics(self) -> None:
-        status = counters_status(self.get_fully_qualified_name(), self.counters,
-                                 message=f"{self.counters['rejected']} "
-                                         f"rejected", extra=self.diagnostics_extra())
+        self.send_diagnostics(self.counters, f"{self.counters['rejected']} rejected")
+
+    def send_diagnostics(self, counters: dict, message: str) -> None:
+        """Publish the status of ``counters`` with its level; ``message`` follows the level's reason."""
+        before = self._diag_before[0] if self._diag_before else {}
+        level, why = counters_level(counters, before, self.fault())
+        status = counters_status(self.get_fully_qualified_name(), counters,
+                                 message=f"{why}; {message}" if why else message,
+                                 level=level, extra=self.diagnostics_extra(), hardware_id=self.hardware_id)
+        self._diag_before.append(dict(counters))
         self._diag_pub.publish(diagnostics_array([status], self.get_clock().now().to_msg()))
 
 
@@ -295,6 +373,9 @@ class EpisodeNode(CountedNode):
         self.pending_checkpoint = None
         self.use_checkpoint(loaded)
         self.counters["checkpoint_loads"] += 1
+
+    def fault(self) -> str | None:
+        return None if getattr(self, "checkpoint_path", None) else "no checkpoint loaded"
 
     def checkpoint_extra(self) -> dict:
         """The diagnostics values naming the checkpoint in use."""

@@ -41,7 +41,7 @@ from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
 from mpr_ros.checkpoint import CheckpointError, file_sha256
 from mpr_ros.nodes.common import EpisodeNode, declare, declare_namespaces, run, topic_in
 from mpr_ros.envs import describe_spec, spec_identity
-from mpr_ros.policy import SHIPPED_CHECKPOINT, EpisodeEncoder, load_encoder
+from mpr_ros.policy import SHIPPED_CHECKPOINT, EpisodeEncoder, default_novelty_threshold, load_encoder
 
 MAX_PENDING = 1000
 
@@ -60,7 +60,8 @@ class EncoderNode(EpisodeNode):
         self.novelty_threshold = declare(self, "novelty_threshold", 0.0,
                                          "Distance to the nearest reference beyond which the opponent is "
                                          "'unknown'; 0 = the checkpoint's largest d2 between training "
-                                         "opponents.")
+                                         "opponents. Live: from the next reading.",
+                                         value_range=(0.0, 1e9))
         self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
         self.encoder, self.spec = self.load(self.checkpoint_path)
         self.checkpoint_sha256 = file_sha256(self.checkpoint_path)
@@ -102,6 +103,13 @@ class EncoderNode(EpisodeNode):
     def between_episodes(self) -> bool:
         return all(source.ended for source in self.sources)
 
+    def apply_parameter(self, name: str, value) -> None:
+        super().apply_parameter(name, value)
+        if name == "novelty_threshold":  # the encoders in use, each source's too; load() gives the next ones
+            for encoder in {id(e): e for e in [self.encoder] + [s.encoder for s in self.sources]}.values():
+                encoder.novelty_threshold = (default_novelty_threshold(encoder.metadata) if value <= 0
+                                             else float(value))
+
     def diagnostics_extra(self) -> dict:
         extra = self.checkpoint_extra()
         episodes = {source.name: -1 if source.episode is None else source.episode for source in self.sources}
@@ -127,8 +135,8 @@ class Source:
             return topic_in(ns, topic) if ns else topic
         self.rep_pub = node.create_publisher(Float64MultiArray, name("representation"), STEP_QOS)
         self.near_pub = node.create_publisher(DiagnosticStatus, name("nearest_opponent"), STEP_QOS)
-        node.create_subscription(Float64MultiArray, name("observation"), self.on_observation, STEP_QOS)
-        node.create_subscription(DiagnosticStatus, name("episode"), self.on_episode, EVENT_QOS)
+        node.subscribe_robot_input(Float64MultiArray, name("observation"), self.on_observation, STEP_QOS)
+        node.subscribe_robot_input(DiagnosticStatus, name("episode"), self.on_episode, EVENT_QOS)
         self.episode: int | None = None
         self.episode_length = 0
         self.ended = True

@@ -47,6 +47,7 @@ from msg_bridge.contract import TOPIC_TYPES
 from msg_bridge.errors import BagError
 from msg_bridge.qos import TOPIC_QOS, describe
 from mpr_ros.nodes.common import CountedNode, declare, declare_namespaces, run, topic_in
+from mpr_ros.nodes.parameters import INT_MAX
 from mpr_ros.nodes.graph import RECORDER_READY
 
 NODE_NAME = "recorder"
@@ -82,10 +83,11 @@ class Recorder(CountedNode):
         topics = declare(self, "topics", "", "Comma list of the graph's topics to record; empty = all of "
                                              f"them ({', '.join(TOPIC_TYPES)}).")
         chunk_size = declare(self, "chunk_size", DEFAULT_CHUNK_SIZE,
-                             "Bytes of messages per MCAP chunk; a full chunk is written out at once.")
+                             "Bytes of messages per MCAP chunk; a full chunk is written out at once.",
+                             value_range=(1, INT_MAX))
         flush_interval = declare(self, "flush_interval", DEFAULT_FLUSH_INTERVAL,
                                  "Seconds a chunk may stay open before it is written out (what a crash can "
-                                 "lose at most).")
+                                 "lose at most).", value_range=(0.001, 3600.0))
         compression = declare(self, "compression", "zstd", f"Chunk compression: {', '.join(COMPRESSIONS)}.")
         wait_for = declare(self, "wait_for", "", "Comma list of recorded topics whose publishers must be "
                                                  "matched before the recorder logs that it is ready (the "
@@ -161,6 +163,9 @@ class Recorder(CountedNode):
             self.writer.maybe_flush()
         except BagError as err:
             self.write_failed(err)
+
+    def fault(self) -> str | None:
+        return f"recording stopped: {self.writer.failed}" if self.writer.failed else None
 
     def write_failed(self, err: BagError) -> None:
         self.counters["write_failures"] += 1

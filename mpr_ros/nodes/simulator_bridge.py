@@ -53,6 +53,7 @@ from mpr_ros.envs import spec_dict
 from mpr_ros.envs.football import FootballNotInstalledError
 from mpr_ros.envs.parallel import register_parallel
 from mpr_ros.nodes.common import CountedNode, StartupError, declare, declare_parallel_setup, run
+from mpr_ros.nodes.parameters import INT_MAX, SEED_RANGE
 from mpr_ros.simulation import Simulation, env_spec
 from std_msgs.msg import Float64MultiArray, String
 
@@ -82,25 +83,26 @@ class SimulatorBridge(CountedNode):
         pool = declare(self, "pool", "", "Football: folder of the shooter pool; empty = the pool shipped in "
                                          "the package (mpr_ros/data/football_pool).")
         seed = declare(self, "seed", 0, "Seed of the env and of the opponent draw (same seed, same "
-                                        "episodes).")
-        self.episodes = declare(self, "episodes", 0, "Episodes to play before exiting; 0 = run forever.")
+                                        "episodes).", value_range=SEED_RANGE)
+        self.episodes = declare(self, "episodes", 0, "Episodes to play before exiting; 0 = run forever.",
+                                value_range=(0, INT_MAX))
         self.action_timeout = declare(self, "action_timeout", 5.0,
                                       "Seconds to wait for the action of the current step before "
-                                      "re-publishing "
-                                      "its observation.")
+                                      "re-publishing its observation; live: the running wait too.",
+                                      value_range=(0.001, 3600.0))
         self.max_retries = declare(self, "max_retries", 3,
                                    "Re-publications of one step's observation before the episode ends as "
-                                   "aborted.")
+                                   "aborted; live: from the next timeout.", value_range=(0, 1000))
         self.min_subscribers = declare(self, "min_subscribers", 2,
                                        "Subscriptions to observation and episode to wait for before the "
-                                       "first "
-                                       "episode (encoder_node + agent_node).")
+                                       "first episode (encoder_node + agent_node).", value_range=(0, 1000))
         self.min_episode_subscribers = declare(
             self, "min_episode_subscribers", 0,
             "Subscriptions to episode to wait for, when more listen to episode than to observation (the "
-            "launcher's monitor); 0: min_subscribers.") or self.min_subscribers
+            "launcher's monitor); 0: min_subscribers.", value_range=(0, 1000)) or self.min_subscribers
         self.startup_timeout = declare(self, "startup_timeout", 120.0,
-                                       "Seconds to wait for subscribers before giving up (exit code 1).")
+                                       "Seconds to wait for subscribers before giving up (exit code 1).",
+                                       value_range=(0.0, 86400.0))
         self.source = declare(self, "source", "", "The name this bridge's episode events carry as their "
                                                   "source (a fleet's trainer tells robots apart by it); "
                                                   "empty = the node's namespace.") or self.get_namespace()

@@ -86,6 +86,7 @@ import sys
 import threading
 import time
 from collections import Counter, deque
+from dataclasses import replace
 from functools import partial
 from pathlib import Path
 
@@ -102,6 +103,7 @@ from mpr_ros.fit import FitConfig, action_sizes, fit, write_checkpoint
 from mpr_ros.nodes.bag_training import fit_from_bags
 from mpr_ros.representation import PhiConfig
 from mpr_ros.nodes.common import CountedNode, declare, declare_namespaces, run, topic_in
+from mpr_ros.nodes.parameters import INT_MAX, SEED_RANGE
 from mpr_ros.envs import (SpecError, check_spec, checkpoint_spec, describe_spec, env_spec, resolve_spec,
                           spec_dict, spec_identity)
 
@@ -115,8 +117,8 @@ class TrainerNode(CountedNode):
         super().__init__(NODE_NAME)
         d = FitConfig()
 
-        def param(name, default, description):
-            return declare(self, name, default, description)
+        def param(name, default, description, value_range=None):
+            return declare(self, name, default, description, value_range=value_range)
 
         self.env = param("env", "", "Environment of the graph; empty: the starting checkpoint's spec, or the "
                                     "bridge's env_spec topic. A checkpoint or an env_spec of another env "
@@ -134,20 +136,26 @@ class TrainerNode(CountedNode):
         self.opponents = param("opponents", "train", "Offline: labels to fit on: 'train' (the env's training "
                                                      "opponents), 'all', or a comma list; others are held "
                                                      "out and reported.")
-        self.refit_every = param("refit_every", 20, "Complete episodes between refits of phi.")
-        self.max_episodes = param("max_episodes", 500, "Most recent complete episodes kept in the buffer.")
+        self.refit_every = param("refit_every", 20, "Complete episodes between refits of phi; live: from the "
+                                                    "next complete episode.", (1, INT_MAX))
+        self.max_episodes = param("max_episodes", 500, "Most recent complete episodes kept in the buffer.",
+                                  (2, INT_MAX))
         resume = param("resume", False, "Go on from the newest <stem>_<n>.safetensors beside output (a "
                                         "restarted trainer): start from it and announce it.")
         self.namespaces = declare_namespaces(self, "are read (a fleet: one namespace per bridge) and the "
                                                    "checkpoint topics published")
         self.config = FitConfig(
-            epochs=param("epochs", d.epochs, "FitConfig.epochs: passes over the buffered episodes per refit"),
-            batch_size=param("batch_size", d.batch_size, "FitConfig.batch_size: episodes per Adam step."),
-            seed=param("seed", d.seed, "FitConfig.seed: batch sampling and correlation pairs."),
+            epochs=param("epochs", d.epochs, "FitConfig.epochs: passes over the buffered episodes per refit; "
+                                             "live: from the next refit.", (1, INT_MAX)),
+            batch_size=param("batch_size", d.batch_size, "FitConfig.batch_size: episodes per Adam step.",
+                             (1, INT_MAX)),
+            seed=param("seed", d.seed, "FitConfig.seed: batch sampling and correlation pairs.", SEED_RANGE),
             loss_steps=param("loss_steps", d.loss_steps,
-                             "FitConfig.loss_steps: final steps the metric loss applies to (0: all)."),
+                             "FitConfig.loss_steps: final steps the metric loss applies to (0: all).",
+                             (0, INT_MAX)),
             phi=PhiConfig(learning_rate=param("learning_rate", d.phi.learning_rate,
-                                              "FitConfig.phi.learning_rate: Adam step size of phi.")),
+                                              "FitConfig.phi.learning_rate: Adam step size of phi.",
+                                              (1e-9, 10.0))),
         )
         if self.refit_every < 1 or self.max_episodes < 2:
             raise ValueError(f"refit_every must be >= 1 and max_episodes >= 2, got {self.refit_every}, "
@@ -399,12 +407,14 @@ class TrainerNode(CountedNode):
         # the assembler's counters (episodes_complete/incomplete, its rejections) join the node's
         counters = self.counters + (self.assembler.counters if self.assembler is not None else Counter())
         counters["buffered_episodes"] = len(self.buffer)
-        status = contract.counters_status(self.get_fully_qualified_name(), counters,
-                                          message=f"{len(self.buffer)} episodes buffered, "
-                                                  f"{counters['refits']} refits, "
-                                                  f"{counters['rejected']} rejected",
-                                          extra=self.diagnostics_extra())
-        self._diag_pub.publish(contract.diagnostics_array([status], self.get_clock().now().to_msg()))
+        self.send_diagnostics(counters, f"{len(self.buffer)} episodes buffered, {counters['refits']} refits, "
+                                        f"{counters['rejected']} rejected")
+
+    def apply_parameter(self, name: str, value) -> None:
+        if name == "epochs":  # read by the next refit's fit
+            self.config = replace(self.config, epochs=value)
+        else:
+            super().apply_parameter(name, value)
 
     def diagnostics_extra(self) -> dict:
         with self._lock:
