@@ -23,6 +23,9 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <!-- launch/graph.launch.py (`ros2 launch mpr_ros graph.launch.py`); not on PyPI, so not in requirements.txt -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <!-- msg_bridge/bag/schema.py reads the installed .msg files of the recorded types and their dependencies
        (std_msgs/Header and rosgraph_msgs/Clock hold builtin_interfaces/Time) and parses them with rosidl_adapter -->
   <exec_depend>builtin_interfaces</exec_depend>

@@ -14,6 +14,8 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
+        # `ros2 launch mpr_ros graph.launch.py`
+        ('share/' + package_name + '/launch', sorted(glob('launch/*.launch.py'))),
         # the small checkpoint the graph ships with (mpr_ros/data/README.md: the command that made it)
         ('share/' + package_name + '/checkpoints', ['mpr_ros/data/push_mpr_nors.safetensors']),
     ],

@@ -18,8 +18,8 @@
 # install/.../site-packages on PYTHONPATH, which is searched before the editable finder, so the built copy wins.
 # setuptools' editable mode does not install data_files, so the ament index entries that colcon would install
 # are made here as symlinks into the repo (as `colcon build --symlink-install` would): with
-# AMENT_PREFIX_PATH=.venv, get_package_share_directory('mpr_ros') resolves and share/mpr_ros/config follows
-# config/ live.
+# AMENT_PREFIX_PATH=.venv, get_package_share_directory('mpr_ros') resolves and share/mpr_ros/config and
+# share/mpr_ros/launch follow config/ and launch/ live.
 
 _mpr_venv_main() {
     local repo venv req_sum pkg_sum lock_fd
@@ -110,6 +110,7 @@ _mpr_venv_main() {
         || : > "$venv/share/ament_index/resource_index/packages/mpr_ros"
     ln -sfn "$repo/package.xml" "$venv/share/mpr_ros/package.xml"
     [ -d "$repo/config" ] && ln -sfn "$repo/config" "$venv/share/mpr_ros/config"
+    [ -d "$repo/launch" ] && ln -sfn "$repo/launch" "$venv/share/mpr_ros/launch"
     [ -e "$venv/bin/study" ] && ln -sfn ../../bin/study "$venv/lib/mpr_ros/study"
 
     export VIRTUAL_ENV="$venv"

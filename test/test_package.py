@@ -42,19 +42,20 @@ def code_imports(repo=REPO):
     """{top-level module: files importing it} over every import (module level, in functions, in try) of
     the installed packages, without the standard library and the packages themselves."""
     out = {}
-    for top in CODE:
-        for path in sorted((repo / top).rglob('*.py')):
-            for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'), str(path))):
-                if isinstance(node, ast.Import):
-                    names = [a.name for a in node.names]
-                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                    names = [node.module]
-                else:
-                    continue
-                for name in names:
-                    module = name.split('.')[0]
-                    if module not in sys.stdlib_module_names and module not in CODE:
-                        out.setdefault(module, set()).add(str(path.relative_to(repo)))
+    # and the launch files setup.py installs to share/mpr_ros/launch
+    files = [p for top in CODE for p in sorted((repo / top).rglob('*.py'))] + sorted(repo.glob('launch/*.py'))
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'), str(path))):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            else:
+                continue
+            for name in names:
+                module = name.split('.')[0]
+                if module not in sys.stdlib_module_names and module not in CODE:
+                    out.setdefault(module, set()).add(str(path.relative_to(repo)))
     return out
 
 
@@ -154,6 +155,7 @@ def test_install_layout(install):
         assert os.access(exe, os.X_OK), f'`ros2 run mpr_ros {node}` would not find {exe}'
     assert (install / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'mpr_ros').is_file()
     assert (install / 'share' / 'mpr_ros' / 'package.xml').is_file()
+    assert (install / 'share' / 'mpr_ros' / 'launch' / 'graph.launch.py').is_file()
 
 
 def test_ament_index_finds_installed_package(install):

@@ -26,8 +26,8 @@ forwards their output line by line with a ``[<node>]`` prefix, and runs a listen
 process that prints each episode's return and the nearest-known-opponent readout (the majority over the
 encoder's last 10 readings of the episode).
 
-Supervision (SUPERVISION, by node): a ``required`` node's exit stops the graph; a ``respawn`` node that
-exits by itself is started again after a backoff (``--respawn-delay`` s, doubled at each restart up to
+Supervision (graph_table.NODE_TABLE, by node): a ``required`` node's exit stops the graph; a ``respawn`` node
+that exits by itself is started again after a backoff (``--respawn-delay`` s, doubled at each restart up to
 RESPAWN_DELAY_MAX), at most ``--max-respawns`` times (then it counts as a crash), each restart printed as
 ``[launch] respawn <n> of <node>``. A respawned recorder adds the next file to the same bag
 (``append:=true``; metadata.yaml lists every file), so the graph keeps playing and only the messages in
@@ -46,7 +46,8 @@ used up its respawns or had to be killed; 2 for bad arguments.
 
 (``python -m mpr_ros.nodes.launch`` is the same command.) The launcher sits above the nodes: it imports
 graph_monitor, and nothing but its entry point imports it; the names it shares with the nodes are in
-mpr_ros.nodes.graph.
+mpr_ros.nodes.graph, its options and the nodes' parameters in mpr_ros.nodes.graph_table (which
+``ros2 launch mpr_ros graph.launch.py`` reads too).
 """
 from __future__ import annotations
 
@@ -59,43 +60,17 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
-from mpr_ros.envs import env_names, env_spec
-from mpr_ros.envs.parallel import ParallelSetup, register_parallel
-from mpr_ros.nodes.graph import COMPOSED, NODES, PETTINGZOO, PUBLISHES, RECORDER_READY
+from mpr_ros.nodes.graph import RECORDER_READY
 from mpr_ros.nodes.graph_monitor import GraphMonitor
+from mpr_ros.nodes.graph_table import (NODE_TABLE, PACKAGE_DIR, RESPAWN, RESPAWN_DELAY_MAX, add_arguments,
+                                       node_params, plan, prepare, recorder_waits_for, robots, runs_encoder)
 
-PACKAGE_DIR = Path(__file__).resolve().parents[1]
-"""mpr_ros/, whose parent goes first on the children's PYTHONPATH (they import the same mpr_ros)."""
 CLEAN_EXIT = (0, -signal.SIGINT, 128 + signal.SIGINT)
-REQUIRED, RESPAWN = "required", "respawn"
-SUPERVISION = {"simulator_bridge": REQUIRED, "encoder_node": REQUIRED, "agent_node": REQUIRED,
-               COMPOSED: REQUIRED, "recorder": RESPAWN, "trainer_node": RESPAWN}
-"""What the launcher does when each node exits by itself (the module docstring says why)."""
-RESPAWN_PARAMS = {"recorder": ["-p", "append:=true"], "trainer_node": ["-p", "resume:=true"]}
-"""What a respawned node is told: go on with the bag / the checkpoints its first run began."""
-RESPAWN_DELAY_MAX = 30.0
-
-
-def default_params_file() -> Path:
-    """config/graph.yaml of the source tree, else the installed share/mpr_ros/config/graph.yaml."""
-    source = PACKAGE_DIR.parent / "config" / "graph.yaml"
-    if source.is_file():
-        return source
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        installed = Path(get_package_share_directory("mpr_ros")) / "config" / "graph.yaml"
-        if installed.is_file():
-            return installed
-    except Exception:  # not installed with an ament index, or AMENT_PREFIX_PATH unset
-        pass
-    raise FileNotFoundError(f"no graph.yaml found at {source} or in the mpr_ros share directory; "
-                            f"pass --params-file")
 
 
 def _set_pdeathsig() -> None:
@@ -157,11 +132,11 @@ class Launcher:
         child.thread.start()
 
     def respawn(self, child: Child, env: dict) -> None:
-        """Start a respawn node again in its place, told to go on (RESPAWN_PARAMS)."""
+        """Start a respawn node again in its place, told to go on (its NODE_TABLE respawn_params)."""
         child.thread.join(timeout=2.0)
         child.respawns += 1
         if child.respawns == 1:
-            child.cmd = child.cmd + RESPAWN_PARAMS.get(child.node, [])
+            child.cmd = child.cmd + list(NODE_TABLE[child.node].respawn_params)
         self._spawn(child, env)
         self.say(f"[launch] respawn {child.respawns} of {child.name} (pid {child.pid})")
 
@@ -217,202 +192,20 @@ class Launcher:
                     self._signal(c, sig)
 
 
-def recorder_counts(args) -> bool:
-    """Whether the recorder subscribes to observation and episode (then the bridge waits for it too)."""
-    topics = {t.strip() for t in args.record_topics.split(",") if t.strip()}
-    return bool(args.record) and (not topics or {"observation", "episode"} <= topics)
-
-
-def runs_encoder(args) -> bool:
-    """Whether the graph has an encoder: not for an agent_node --policy on an env without a checkpoint."""
-    env = getattr(args, "env_name", args.env)
-    return not (args.policy and not args.checkpoint and env_spec(env).shipped_checkpoint is None)
-
-
-def recorder_waits_for(args) -> list[str]:
-    """The recorded topics that nodes started before the bridge publish."""
-    topics = {t.strip() for t in args.record_topics.split(",") if t.strip()}
-    nodes = (["encoder_node"] if runs_encoder(args) else []) + ["agent_node"] + (
-        ["trainer_node"] if args.train else [])
-    return [t for n in nodes for t in PUBLISHES[n] if not topics or t in topics]
-
-
-def node_params(args, name: str, checkpoint: str, robot: int = 0, robots: tuple[str, ...] = ()) -> list[str]:
-    """The -p arguments of node ``name``; robot i (1..N) of a --fleet of the namespaces ``robots``."""
-    # encoder_node reads the env from its checkpoint's spec; its env is the check, by the registered name
-    # (a PettingZoo env's, not 'pettingzoo')
-    p = {"env": getattr(args, "env_name", args.env) if name == "encoder_node" else args.env}
-    if name == "trainer_node" and args.env == PETTINGZOO:
-        # not registered in the trainer's process: the spec comes from its checkpoint or env_spec
-        p["env"] = ""
-    if args.env == PETTINGZOO and name in ("simulator_bridge", "agent_node", COMPOSED):
-        # quoted: rcl reads a -p value as YAML, and a JSON object would be a mapping, not a string
-        kwargs = "'" + args.env_kwargs.replace("'", "''") + "'" if args.env_kwargs else ""
-        p.update(factory=args.factory, env_kwargs=kwargs, ego=args.ego, opponent=args.opponent,
-                 obs_labels=args.obs_labels, name=args.name, episode_length=args.episode_length)
-    if name != "recorder":  # the recorder always spins on the SingleThreadedExecutor (recorder.py)
-        p["executor"] = args.executor
-    seed = args.seed + max(robot - 1, 0)
-    if robots and name in ("trainer_node", "recorder"):
-        p["namespaces"] = "[" + ",".join(robots) + "]"
-    if name == "simulator_bridge":
-        observers = args.min_subscribers or (1 + runs_encoder(args) + args.train + recorder_counts(args))
-        p.update(opponents=args.opponents, seed=seed, episodes=args.episodes, min_subscribers=observers,
-                 min_episode_subscribers=observers + (not args.no_monitor))
-        if args.env == PETTINGZOO:
-            p.update(others=args.others)
-        if args.pool:
-            p.update(pool=str(Path(args.pool).absolute()))
-    elif name == "encoder_node":
-        p.update(checkpoint=checkpoint)
-    elif name in ("agent_node", COMPOSED):  # composed, each of the two nodes takes the ones it declares
-        p.update(checkpoint=checkpoint, seed=seed, epsilon=args.epsilon, policy=args.policy)
-    if name in ("encoder_node", "agent_node", COMPOSED):
-        # every node shares this machine's disk: checkpoints come as files, from the trainer's directory
-        p.update(checkpoint_bytes=False)
-        if args.train:
-            p.update(checkpoint_dir=str(Path(args.train_output).absolute().parent))
-    elif name == "trainer_node":
-        p.update(checkpoint=checkpoint, output=str(Path(args.train_output).absolute()),
-                 refit_every=args.refit_every, epochs=args.epochs, seed=args.seed)
-    elif name == "recorder":
-        p.update(output=str(Path(args.record).absolute()), topics=args.record_topics,
-                 wait_for=",".join(recorder_waits_for(args)))
-    out = []
-    for k, v in p.items():
-        if v == "":
-            continue  # rcl refuses "-p name:="; the params file's default (empty) stands
-        text = str(v).lower() if isinstance(v, bool) else str(v)
-        out += ["-p", f"{k}:={text}"]
-    return out
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mpr_graph", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--env", default="push", choices=env_names() + (PETTINGZOO,),
-                   help="push (DQN, discrete actions), keep (PPO, continuous forces; needs --checkpoint), "
-                        "football (PPO goalkeeper against pool shooters; needs --checkpoint and the football "
-                        "extra) or pettingzoo (a PettingZoo ParallelEnv: --factory, --ego, --opponent; needs "
-                        "--checkpoint or --policy)")
-    pz = p.add_argument_group("--env pettingzoo (docs/pettingzoo.md)")
-    pz.add_argument("--factory", default="", help="import path of the ParallelEnv's factory, such as "
-                                                  "mpe2.simple_tag_v3:parallel_env")
-    pz.add_argument("--env-kwargs", default="", help="the factory's keyword arguments: a JSON object or "
-                                                     "pairs such as continuous_actions=true,max_cycles=50")
-    pz.add_argument("--ego", default="", help="the agent agent_node plays")
-    pz.add_argument("--opponent", default="", help="the agent the --opponents play (import paths)")
-    pz.add_argument("--others", default="", help="policies of every other agent: agent=pkg.mod:name,... or "
-                                                 "one pkg.mod:name for all")
-    pz.add_argument("--obs-labels", default="", help="comma list of the ego's observation labels "
-                                                     "(default obs_0 ..)")
-    pz.add_argument("--name", default="", help="the name the env is registered under (default: the "
-                                               "factory's module)")
-    pz.add_argument("--episode-length", type=int, default=0,
-                    help="steps per episode (default: the env's max_cycles)")
-    p.add_argument("--policy", default="",
-                   help="agent_node plays this policy (import path of (obs, z) -> action or its factory) "
-                        "instead of the checkpoint's; without a checkpoint for the env no encoder_node runs")
-    p.add_argument("--opponents", default="test",
-                   help="'train', 'test' (Push: d = 0.5; Football: shooters 3..9) or a list: Push d such as "
-                        "0.1,0.3, Football shooter ids such as 3,4 (default test)")
-    p.add_argument("--pool", default="", metavar="DIR",
-                   help="football: folder of the shooter pool (default: the shipped "
-                        "mpr_ros/data/football_pool)")
-    p.add_argument("--checkpoint", default="",
-                   help="checkpoint for encoder_node, agent_node and the trainer's start (default: shipped)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the env, opponent draw and agent (default 0)")
-    p.add_argument("--episodes", type=int, default=10, help="episodes before the bridge is done; 0 = forever")
-    p.add_argument("--epsilon", type=float, default=0.0, help="agent's epsilon (default 0: greedy)")
-    p.add_argument("--executor", choices=("events", "single"), default="events",
-                   help="rclpy executor of every node: events (EventsExecutor, default) or single "
-                        "(SingleThreadedExecutor)")
-    p.add_argument("--compose", action="store_true",
-                   help="run encoder_node and agent_node composed in one process (encoder_agent): the "
-                        "representation hop stays in the process, so a step wakes two processes, not three")
-    p.add_argument("--ns", default="/mpr", help="namespace of every node (default /mpr)")
-    p.add_argument("--fleet", type=int, default=0, metavar="N",
-                   help="N robots (lockstep encoder, agent and bridge each) in <ns>/robot1..N, one trainer "
-                        "and recorder in <ns> reading them all (default 0: one graph in <ns>)")
-    p.add_argument("--params-file", type=Path, help="ROS parameter file (default: the package's graph.yaml)")
-    p.add_argument("--train", action="store_true", help="also run trainer_node (online training)")
-    p.add_argument("--train-output", default="mpr_train/phi.safetensors",
-                   help="trainer output; versions are <stem>_<n>.safetensors "
-                        "(default mpr_train/phi.safetensors)")
-    p.add_argument("--refit-every", type=int, default=20,
-                   help="trainer: episodes between refits (default 20)")
-    p.add_argument("--epochs", type=int, default=20, help="trainer: epochs per refit (default 20)")
-    p.add_argument("--record", default="", metavar="BAG",
-                   help="also run the recorder, writing the graph's topics to the bag directory BAG (which "
-                        "must not exist yet)")
-    p.add_argument("--record-topics", default="",
-                   help="recorder: comma list of topics (default: all of them)")
-    p.add_argument("--record-timeout", type=float, default=120.0,
-                   help="seconds the recorder (and the monitor) get to match the other nodes' publishers "
-                        "(default 120)")
-    p.add_argument("--min-subscribers", type=int, default=0,
-                   help="observation subscribers the bridge waits for (default: 2, +1 with --train, +1 "
-                        "with --record; add your own listeners)")
-    p.add_argument("--stop-timeout", type=float, default=10.0,
-                   help="seconds a node gets to stop on SIGINT before SIGTERM/SIGKILL (default 10)")
-    p.add_argument("--no-monitor", action="store_true", help="do not print per-episode readouts")
-    p.add_argument("--max-respawns", type=int, default=5,
-                   help="restarts of a respawn node (recorder, trainer) before its exit stops the graph "
-                        "(default 5)")
-    p.add_argument("--respawn-delay", type=float, default=1.0,
-                   help="seconds before the first restart of a respawn node, doubled at each next one "
-                        f"(at most {RESPAWN_DELAY_MAX:.0f}; default 1)")
+    add_arguments(p)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    args.env_name = args.env
-    if args.env == PETTINGZOO:
-        try:
-            args.env_name = register_parallel(ParallelSetup(
-                factory=args.factory, ego=args.ego, opponent=args.opponent,
-                env_kwargs=args.env_kwargs or "{}",
-                obs_labels=tuple(x.strip() for x in args.obs_labels.split(",") if x.strip()), name=args.name,
-                episode_length=args.episode_length)).name
-        except ValueError as e:
-            parser.error(f"--env pettingzoo: {e}")
-    description = env_spec(args.env_name)
-    if args.compose and not runs_encoder(args):
-        parser.error("--compose needs an encoder, and --policy without --checkpoint runs none")
-    if description.shipped_checkpoint is None and not args.checkpoint and not args.policy:
-        parser.error(f"--env {args.env} needs --checkpoint: a {description.learner.upper()} checkpoint of "
-                     f"the {args.env} study (the shipped checkpoint is Push's)")
-    if args.pool and not description.takes_pool:
-        parser.error(f"--pool is the football shooter pool; env {args.env!r} has no pool")
-    if args.pool and not Path(args.pool).is_dir():
-        parser.error(f"--pool {args.pool} is not a folder")
     try:
-        description.require_installed()  # Football: gfootball (imported only here, not at import time)
-    except ImportError as e:  # the env's extra is missing; the error names the install command
+        params_file, checkpoint = prepare(args)
+    except (ValueError, ImportError, FileNotFoundError) as e:  # ImportError: an env's extra, named
         parser.error(str(e))
-    if args.episodes < 0 or args.refit_every < 1 or args.epochs < 1 or not args.ns.startswith("/") \
-            or args.fleet < 0 or args.max_respawns < 0 or args.respawn_delay < 0:
-        parser.error("--episodes >= 0, --refit-every >= 1, --epochs >= 1, --fleet >= 0, --max-respawns >= 0, "
-                     "--respawn-delay >= 0 and an absolute --ns are required")
-    try:
-        params_file = args.params_file or default_params_file()
-    except FileNotFoundError as e:
-        parser.error(str(e))
-    if not params_file.is_file():
-        parser.error(f"parameter file {params_file} does not exist")
-    checkpoint = args.checkpoint
-    if checkpoint:
-        checkpoint = str(Path(checkpoint).absolute())
-        if not Path(checkpoint).is_file():
-            parser.error(f"checkpoint {checkpoint} does not exist")
-    elif args.train and description.shipped_checkpoint is not None:
-        checkpoint = str(description.shipped_checkpoint)
-    record = Path(args.record)
-    if args.record and record.exists() and (not record.is_dir() or any(record.iterdir())):
-        parser.error(f"--record {args.record} already exists and is not empty; a bag is never written over")
-
     env = dict(os.environ)
     env["PYTHONUNBUFFERED"] = "1"
     env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "1"
@@ -431,26 +224,12 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
 
-    robots = tuple(f"{args.ns.rstrip('/')}/robot{i}" for i in range(1, args.fleet + 1))
-    monitors = [] if args.no_monitor else [_Monitor(ns, launcher, f"monitor {ns}" if robots else "monitor")
-                                           for ns in robots or (args.ns,)]
-    names = [n for n in NODES if (n != "trainer_node" or args.train) and (n != "recorder" or args.record)]
-    if args.compose:
-        names = [COMPOSED] + [n for n in names if n not in ("encoder_node", "agent_node")]
-    if not runs_encoder(args):
-        names.remove("encoder_node")
-    # (process name, node, namespace, robot): a fleet's robots' nodes, then the shared ones, the bridges last
-    shared = ("trainer_node", "recorder")
-    plan = [(name, name, args.ns, 0) for name in names]
-    if robots:
-        lockstep = [n for n in names if n not in shared and n != "simulator_bridge"]
-        plan = ([(f"{n}_robot{i}", n, ns, i) for i, ns in enumerate(robots, 1) for n in lockstep]
-                + [(n, n, args.ns, 0) for n in names if n in shared]
-                + [(f"simulator_bridge_robot{i}", "simulator_bridge", ns, i)
-                   for i, ns in enumerate(robots, 1)])
+    fleet = robots(args)
+    monitors = [] if args.no_monitor else [_Monitor(ns, launcher, f"monitor {ns}" if fleet else "monitor")
+                                           for ns in fleet or (args.ns,)]
     code = 0
     try:
-        for label, name, ns, robot in plan:
+        for label, name, ns, robot in plan(args):
             if name == "simulator_bridge" and robot <= 1 and runs_encoder(args):
                 for monitor in monitors:
                     if not monitor.wait_matched(args.record_timeout, stop):
@@ -459,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
                                      f"within {args.record_timeout:.0f} s; readouts may be missing")
             cmd = [sys.executable, "-m", f"mpr_ros.nodes.{name}", "--ros-args",
                    "--params-file", str(params_file), "-r", f"__ns:={ns}",
-                   *node_params(args, name, checkpoint, robot, robots)]
+                   *node_params(args, name, checkpoint, robot, fleet)]
             child = launcher.start(label, cmd, env, node=name)
             if name == "recorder":
                 # discovery between the recorder and each node takes its own time (under load, seconds):
@@ -490,11 +269,11 @@ def main(argv: list[str] | None = None) -> int:
             crashed = [c for c in launcher.children
                        if c not in bridges and c.name not in due and not c.alive()]
             given_up = [c for c in crashed
-                        if SUPERVISION[c.node] != RESPAWN or c.respawns >= args.max_respawns]
+                        if NODE_TABLE[c.node].supervision != RESPAWN or c.respawns >= args.max_respawns]
             if given_up:
                 c = given_up[0]
-                spent = f" after {c.respawns} respawns" if SUPERVISION[c.node] == RESPAWN else ""
-                reason["why"] = (f"{c.name} ({SUPERVISION[c.node]}) exited by itself with code "
+                spent = f" after {c.respawns} respawns" if NODE_TABLE[c.node].supervision == RESPAWN else ""
+                reason["why"] = (f"{c.name} ({NODE_TABLE[c.node].supervision}) exited by itself with code "
                                  f"{c.proc.returncode}{spent}")
                 code = 1
                 break
