@@ -228,3 +228,13 @@ def test_diagnostics_on_the_absolute_topic_with_hardware_id_and_warn_on_drops(gr
     status = graph.diag["/p_qos_off/encoder_node"]
     assert status.message.startswith("rejected +1"), status.message
     assert graph.diag["/p_enc/encoder_node"].level == DiagnosticStatus.OK  # the other encoder
+
+
+def test_a_value_out_of_range_at_start_is_refused_naming_the_range(tmp_path):
+    log_path = tmp_path / "agent.log"
+    with open(log_path, "w") as log:
+        proc = start_node("agent_node", "/p_bad", ["-p", "epsilon:=1.5"], DOMAIN + 1, log)
+        assert proc.wait(timeout=60) == 1
+    text = log_path.read_text()
+    assert "cannot start: " in text and "epsilon out of range Min: 0.0, Max: 1.0" in text, text
+    assert "Traceback" not in text

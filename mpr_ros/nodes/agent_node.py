@@ -52,8 +52,6 @@ class AgentNode(EpisodeNode):
                                                      "live: from the next action.", value_range=(0.0, 1.0))
         seed = declare(self, "seed", 0, "Seed of the epsilon-greedy generator (and of the policy factory).",
                        value_range=SEED_RANGE)
-        if not 0.0 <= self.epsilon <= 1.0:
-            raise ValueError(f"epsilon must be in [0, 1], got {self.epsilon}")
         try:
             if setup is not None:
                 self.env = register_parallel(setup).name

@@ -16,6 +16,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import String, UInt8MultiArray
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -446,7 +447,8 @@ def run_nodes(node_classes, args=None) -> int:
     ignore SIGTERM). A stop signal here only sets a flag; the loop, which returns from
     ``spin_once`` at least every 0.1 s, sees it between callbacks, and the nodes are destroyed and the context
     shut down from the main thread, in order. Returns the largest exit code of the nodes; 1 when a
-    constructor raised StartupError (already logged)."""
+    constructor raised StartupError (already logged) or a parameter's value was refused (out of its range,
+    logged)."""
     stopping = []
 
     def request_stop(signum, frame):
@@ -468,6 +470,9 @@ def run_nodes(node_classes, args=None) -> int:
             executor.spin_once(timeout_sec=0.1)
         code = max(node.exit_code for node in nodes)
     except StartupError:
+        code = 1
+    except InvalidParameterValueException as err:  # a -p value out of its range or refused: no traceback
+        rclpy.logging.get_logger("mpr_ros").error(f"cannot start: {err}")
         code = 1
     except ExternalShutdownException:
         pass

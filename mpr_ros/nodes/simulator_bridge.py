@@ -108,8 +108,6 @@ class SimulatorBridge(CountedNode):
                                                   "empty = the node's namespace.") or self.get_namespace()
         self.publish_clock = declare(self, "publish_clock", True, "Publish /clock (sim time = global step * "
                                                                   "dt).")
-        if self.episodes < 0 or self.action_timeout <= 0 or self.max_retries < 0:
-            raise ValueError("episodes >= 0, action_timeout > 0 and max_retries >= 0 are required")
         try:
             if setup is not None:
                 env = register_parallel(setup).name

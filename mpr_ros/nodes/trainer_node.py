@@ -157,9 +157,6 @@ class TrainerNode(CountedNode):
                                               "FitConfig.phi.learning_rate: Adam step size of phi.",
                                               (1e-9, 10.0))),
         )
-        if self.refit_every < 1 or self.max_episodes < 2:
-            raise ValueError(f"refit_every must be >= 1 and max_episodes >= 2, got {self.refit_every}, "
-                             f"{self.max_episodes}")
         if not output:
             raise ValueError("parameter 'output' (where checkpoints are written) is required")
         self.output = Path(output).absolute()
