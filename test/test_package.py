@@ -230,7 +230,17 @@ def _ros_exec_depends():
     return sorted(k for k in keys if not k.startswith('python3-'))
 
 
-@pytest.mark.parametrize('pkg', _ros_exec_depends())
+LAUNCH_ONLY = {'launch', 'launch_ros'}
+"""exec_depends only launch/graph.launch.py imports: not on PyPI, so not in this venv (`ros2 launch` is a full
+ROS install's)."""
+
+
+def test_launch_only_depends_are_the_launch_files_alone():
+    imports = code_imports()
+    assert {m for m, files in imports.items() if all(f.startswith('launch/') for f in files)} == LAUNCH_ONLY
+
+
+@pytest.mark.parametrize('pkg', sorted(set(_ros_exec_depends()) - LAUNCH_ONLY))
 def test_ros_exec_depend_importable(pkg):
     """Each ROS package named in exec_depend imports in this venv (message packages via their .msg)."""
     importlib.import_module(pkg + '.msg' if pkg.endswith(('_msgs', '_interfaces')) else pkg)
