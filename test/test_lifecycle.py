@@ -44,7 +44,7 @@ class Driver:
                                       lambda m: self.reps.append(unpack_step(m).key), STEP_QOS)
         self.node.create_subscription(Float64MultiArray, "action",
                                       lambda m: self.actions.append(unpack_step(m).key), EVENT_QOS)
-        self.node.create_subscription(DiagnosticArray, "diagnostics", self._on_diag, DIAGNOSTICS_QOS)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, DIAGNOSTICS_QOS)
         self.obs_pub = self.node.create_publisher(Float64MultiArray, "observation", STEP_QOS)
         self.ep_pub = self.node.create_publisher(DiagnosticStatus, "episode", EVENT_QOS)
         self.rng = np.random.default_rng(0)

@@ -49,7 +49,7 @@ class Flooder:
         self.reps, self.counters = set(), {}
         self.node.create_subscription(Float64MultiArray, "representation",
                                       lambda m: self.reps.add(unpack_step(m).key), STEP_QOS)
-        self.node.create_subscription(DiagnosticArray, "diagnostics", self._on_diag, DIAGNOSTICS_QOS)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, DIAGNOSTICS_QOS)
 
     def _on_diag(self, msg):
         for status in msg.status:

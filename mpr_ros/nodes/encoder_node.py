@@ -44,7 +44,7 @@ from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
 from mpr_ros.checkpoint import CheckpointError, file_sha256
 from mpr_ros.nodes.common import EpisodeNode, declare, declare_namespaces, run, topic_in
 from mpr_ros.envs import describe_spec, spec_identity
-from mpr_ros.policy import SHIPPED_CHECKPOINT, EpisodeEncoder, load_encoder
+from mpr_ros.policy import SHIPPED_CHECKPOINT, EpisodeEncoder, default_novelty_threshold, load_encoder
 
 MAX_PENDING = 1000
 
@@ -63,7 +63,8 @@ class EncoderNode(EpisodeNode):
         self.novelty_threshold = declare(self, "novelty_threshold", 0.0,
                                          "Distance to the nearest reference beyond which the opponent is "
                                          "'unknown'; 0 = the checkpoint's largest d2 between training "
-                                         "opponents.")
+                                         "opponents. Live: from the next reading.",
+                                         value_range=(0.0, 1e9))
         self.start_checkpoint = self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
         self.encoder: EpisodeEncoder | None = None
         self.sources: list[Source] = []
@@ -119,6 +120,13 @@ class EncoderNode(EpisodeNode):
     def between_episodes(self) -> bool:
         return all(source.ended for source in self.sources)
 
+    def apply_parameter(self, name: str, value) -> None:
+        super().apply_parameter(name, value)
+        if name == "novelty_threshold":  # the encoders in use, each source's too; load() gives the next ones
+            for encoder in {id(e): e for e in [self.encoder] + [s.encoder for s in self.sources]}.values():
+                encoder.novelty_threshold = (default_novelty_threshold(encoder.metadata) if value <= 0
+                                             else float(value))
+
     def diagnostics_extra(self) -> dict:
         extra = self.checkpoint_extra()
         episodes = {source.name: -1 if source.episode is None else source.episode for source in self.sources}
@@ -159,8 +167,10 @@ class Source:
         return topic_in(self.ns, name) if self.ns else name
 
     def subscribe(self) -> None:
-        self.node.listen(Float64MultiArray, self.topic("observation"), self.on_observation, STEP_QOS)
-        self.node.listen(DiagnosticStatus, self.topic("episode"), self.on_episode, EVENT_QOS)
+        self.node.listen(Float64MultiArray, self.topic("observation"), self.on_observation, STEP_QOS,
+                         robot_input=True)
+        self.node.listen(DiagnosticStatus, self.topic("episode"), self.on_episode, EVENT_QOS,
+                         robot_input=True)
 
     # --- episodes ----------------------------------------------------------------------------
     def on_episode(self, msg: DiagnosticStatus) -> None:
