@@ -624,17 +624,34 @@ def _encoder_sources_values() -> dict:
     return {f"{q}{n}": float(rows[n][f"ratio_{q}"]) for n in rows for q in ("p50", "p99")}
 
 
-def _fleet_soak_values() -> dict:
-    """bench/fleet_soak.py's summary: the bridges' messages published and lost, memory growth, wall time."""
-    rows = read_csv(RESULTS / "bench_fleet_soak" / "summary.csv")
-    steps = [r for r in rows if r["robot"] and r["published"] and not r["topic"].startswith("episodes")]
-    growth = [float(r["bagged"].split()[1].rstrip("%")) for r in rows if r["topic"].startswith("process ")]
-    run = next(r for r in rows if r["topic"] == "run")
-    published, lost = sum(int(r["published"]) for r in steps), sum(int(r["lost"]) for r in steps)
-    cpu = next(r["lost"].split()[1] for r in rows if r["topic"] == "process recorder")
-    return {"robots": len({r["robot"] for r in steps}), "wall": run["received_here"].split()[1],
-            "published": f"{published:,}", "lost": f"{lost:,}", "pct": 100 * lost / published,
-            "lo": min(growth), "hi": max(growth), "cpu": cpu}
+FLEET_SOAK_HEADER = ("run", "command", "wall s", "bridges' messages lost", "episodes assembled from the bag",
+                     "refits", "memory after warm-up", "recorder's CPU")
+FLEET_SOAKS = {"alone, 1,500 episodes each": "bench_fleet_soak_short",
+               "alone, 2,200 episodes each": "bench_fleet_soak_long",
+               "beside other work, 700 episodes each": "bench_fleet_soak"}
+
+
+def _fleet_soak_rows() -> dict:
+    """bench/fleet_soak.py's summaries: per run its command (from config.json), the bridges' messages lost
+    of those published, the episodes assembled of those complete, refits, memory growth, the recorder's
+    CPU."""
+    out = {}
+    for name, folder in FLEET_SOAKS.items():
+        rows = read_csv(RESULTS / folder / "summary.csv")
+        config = json.loads((RESULTS / folder / "config.json").read_text())
+        steps = [r for r in rows if r["robot"] and r["published"] and not r["topic"].startswith("episodes")]
+        episodes = [r for r in rows if r["topic"].startswith("episodes")]
+        growth = [float(r["bagged"].split()[1].rstrip("%"))
+                  for r in rows if r["topic"].startswith("process ")]
+        run = next(r for r in rows if r["topic"] == "run")
+        lost, published = sum(int(r["lost"]) for r in steps), sum(int(r["published"]) for r in steps)
+        assembled, complete = (sum(int(r[k]) for r in episodes) for k in ("bagged", "published"))
+        cpu = next(r["lost"].split()[1] for r in rows if r["topic"] == "process recorder")
+        out[name] = [f"python bench/fleet_soak.py --episodes {config['episodes']} --out results/{folder}",
+                     run["received_here"].split()[1], f"{lost:,} of {published:,}",
+                     f"{assembled:,} of {complete:,}", run["bagged"].split()[1],
+                     f"{min(growth):+.1f}% to {max(growth):+.1f}%", cpu]
+    return out
 
 
 BENCHMARKS = Place("docs/benchmarks.md", "Every benchmark")
@@ -773,13 +790,8 @@ CHECKS = [
          "(pairs {runs}: the first in-process run shared the cores with the fleet soak); runs per hour on "
          "Ray / local pool: median {study:.3f} ({studies})", _ray_overhead_values,
          "results/bench_ray_overhead.csv"),
-    Text("fleet-soak", FLEET,
-         "{robots} robots flat out for {wall} s into one recorder and one online trainer, on this 2-core "
-         "machine while other work ran. The lockstep lost nothing and the trainer's last refit held all four "
-         "robots; every process's resident memory after warm-up stayed within {lo:+.1f}% to {hi:+.1f}%; but "
-         "{lost} of the bridges' {published} messages ({pct:.0f}%) never reached the bag. The recorder, one "
-         "process for four robots' topics, got {cpu} of a core", _fleet_soak_values,
-         "results/bench_fleet_soak/summary.csv"),
+    Table("fleet-soak", FLEET, FLEET_SOAK_HEADER, _fleet_soak_rows,
+          "results/bench_fleet_soak*/summary.csv (bench/fleet_soak.py)"),
     Text("fleet-encoder-sources", FLEET,
          "at 1 and 4 robots the shared encoder's p50 is {p501:.2f}x and {p504:.2f}x, its p99 {p991:.2f}x and "
          "{p994:.2f}x; at 16 its p50 is {p5016:.2f}x and its p99 is far worse", _encoder_sources_values,
