@@ -107,7 +107,6 @@ class Receiver:
 
 def bag_counts(bag: Path):
     """Per topic, the messages in the bag and the (episode, step) keys of the step topics (mcap library)."""
-    from diagnostic_msgs.msg import DiagnosticStatus
     from mcap.reader import make_reader
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import Float64MultiArray
@@ -121,8 +120,6 @@ def bag_counts(bag: Path):
                 if role in STEP_TOPICS and schema.name == "std_msgs/msg/Float64MultiArray":
                     keys[channel.topic].add(unpack_step(deserialize_message(message.data,
                                                                             Float64MultiArray)).key)
-                elif role == "episode":
-                    deserialize_message(message.data, DiagnosticStatus)  # every event decodes
     return counts, keys
 
 

@@ -134,6 +134,13 @@ def spin_until(executor, cond, timeout: float, what: str) -> None:
         executor.spin_once(timeout_sec=0.05)
 
 
+def spin_for(executor, seconds: float) -> None:
+    """Spin ``executor`` for ``seconds``, whatever arrives."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+
+
 def stop_all(procs) -> None:
     """SIGINT to every process still running, then SIGKILL to those not gone within 10 s."""
     for p in procs:

@@ -23,7 +23,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
-from conftest import gone, graph_env, spin_until, start_node, started_pids, stop_all
+from conftest import gone, graph_env, spin_for, spin_until, start_node, started_pids, stop_all
 from msg_bridge.bag import read_bag
 from msg_bridge.contract import (checkpoint_announcement, checkpoint_data, parse_counters,
                                  parse_episode_event, unpack_step)
@@ -74,8 +74,7 @@ class Probe:
         spin_until(self.executor, cond, timeout, what)
 
     def spin_for(self, seconds):
-        until = time.monotonic() + seconds
-        self.spin_until(lambda: time.monotonic() > until, seconds + 5, f"{seconds} s")
+        spin_for(self.executor, seconds)
 
     def close(self):
         self.node.destroy_node()

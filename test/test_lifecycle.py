@@ -20,7 +20,7 @@ from mpr_ros.checkpoint import load_checkpoint, save_checkpoint
 from mpr_ros.envs.push import EGO_OBS_LABELS
 from mpr_ros.nodes.lifecycle import LifecycleClient
 from mpr_ros.policy import SHIPPED_CHECKPOINT
-from conftest import graph_env, spin_until, start_node, stop_all
+from conftest import graph_env, spin_for, spin_until, start_node, stop_all
 
 DOMAIN = 140  # 140..142: this module's own (the other graph tests use 1..135 and 155..230)
 MANUAL = ["-p", "autostart:=false"]
@@ -57,9 +57,7 @@ class Driver:
         spin_until(self.executor, cond, timeout, what)
 
     def spin_for(self, seconds):
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.05)
+        spin_for(self.executor, seconds)
 
     def states(self):
         return {n: c.state(10.0) for n, c in self.clients.items()}

@@ -4,7 +4,6 @@ and a robot's best-effort sensor stream do.
 The test node feeds encoder_node and agent_node their inputs itself (episode_start, observations,
 representations), so what a parameter changes is seen in what the node publishes next.
 """
-import time
 
 import numpy as np
 import pytest
@@ -22,7 +21,7 @@ from msg_bridge.contract import (episode_event, pack_step, parse_counters, parse
                                  unpack_step)
 from msg_bridge.qos import DIAGNOSTICS_QOS, EVENT_QOS, STEP_QOS
 from mpr_ros.envs.push import EGO_OBS_LABELS
-from conftest import spin_until, start_node, stop_all
+from conftest import spin_for, spin_until, start_node, stop_all
 
 DOMAIN = 131  # this module's own (the other graph tests use 1..125, 155..230)
 LENGTH = 60
@@ -50,9 +49,7 @@ class Driver:
         spin_until(self.executor, cond, timeout, what)
 
     def spin_for(self, seconds):
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.05)
+        spin_for(self.executor, seconds)
 
     def call(self, future, what):
         self.spin_until(future.done, 10, what)
