@@ -8,7 +8,8 @@ core (mpr_ros minus mpr_ros.nodes) never imports it.
 from msg_bridge.contract import (EPISODE_END, EPISODE_START, NEAREST_OPPONENT, UNKNOWN,
                                  CheckpointAnnouncement, NearestOpponent, StepData, checkpoint_announcement,
                                  checkpoint_data, counters_status, diagnostics_array, episode_event,
-                                 nearest_opponent_status, pack_step, parse_checkpoint_announcement,
+                                 nearest_opponent_status, pack_step, pack_step_cdr,
+                                 parse_checkpoint_announcement,
                                  parse_checkpoint_data, parse_counters, parse_episode_event,
                                  parse_nearest_opponent, step_labels, unpack_step, unpack_step_cdr)
 from msg_bridge.errors import BagError, BridgeError, ContractError
@@ -16,7 +17,7 @@ from msg_bridge.errors import BagError, BridgeError, ContractError
 __all__ = [
     "EPISODE_END", "EPISODE_START", "NEAREST_OPPONENT", "UNKNOWN", "CheckpointAnnouncement",
     "NearestOpponent", "StepData", "checkpoint_announcement", "checkpoint_data", "counters_status",
-    "diagnostics_array", "episode_event", "nearest_opponent_status", "pack_step",
+    "diagnostics_array", "episode_event", "nearest_opponent_status", "pack_step", "pack_step_cdr",
     "parse_checkpoint_announcement", "parse_checkpoint_data", "parse_counters", "parse_episode_event",
     "parse_nearest_opponent", "step_labels", "unpack_step", "unpack_step_cdr",
     "BagError", "BridgeError", "ContractError",

@@ -65,6 +65,12 @@ TOPIC_TYPES = {
 
 # --- per-step arrays ------------------------------------------------------------------------
 
+_CDR_LE = b"\x00\x01\x00\x00"
+_U32 = struct.Struct("<I")
+_DIM_TAIL = struct.Struct("<II")
+_IDS = struct.Struct("<2d")
+
+
 @dataclass(frozen=True)
 class StepData:
     """One per-step message, unpacked."""
@@ -124,6 +130,35 @@ def pack_step(episode: int, step: int, labels: Sequence[str], values) -> Float64
 
 
 @functools.lru_cache(maxsize=64)
+def _cdr_prefix(labels: tuple[str, ...]) -> bytes:
+    """The bytes of a serialized per-step message of checked ``labels`` before its first value (episode):
+    little-endian CDR header, the one layout dimension, data_offset 0, the length of data and its padding."""
+    label = _layout_label(labels).encode()
+    n = len(labels) + 2
+    out = bytearray(_CDR_LE)
+    out += _U32.pack(1) + _U32.pack(len(label) + 1) + label + b"\x00"
+    out += b"\x00" * (-(len(out) - 4) % 4)  # CDR aligns from the end of the 4-byte header
+    out += _DIM_TAIL.pack(n, n) + _DIM_TAIL.pack(0, n)
+    out += b"\x00" * (-(len(out) - 4) % 8)
+    return bytes(out)
+
+
+def pack_step_cdr(episode: int, step: int, labels: Sequence[str], values) -> bytes:
+    """pack_step's message, serialized (what rclpy's serialize_message gives for it; test/test_contract.py
+    holds the two equal), built from a header cached per label set: what the lockstep's nodes publish, as
+    ``publisher.publish(bytes)``, so a step pays no message object and no serialization."""
+    episode, step = _check_id("episode", episode), _check_id("step", step)
+    labels = tuple(labels)
+    prefix = _cdr_prefix(labels)
+    vals = np.asarray(values, dtype=np.float64).reshape(-1)
+    if vals.shape[0] != len(labels):
+        raise ContractError("wrong_length", f"{len(labels)} labels {labels} but {vals.shape[0]} values")
+    if not np.isfinite(vals).all():
+        raise ContractError("non_finite", f"values must be finite, got {vals.tolist()}")
+    return b"".join((prefix, _IDS.pack(episode, step), vals.tobytes()))
+
+
+@functools.lru_cache(maxsize=64)
 def _split_label(label: str) -> tuple[str, ...] | None:
     """The value labels of a layout label, or None when it does not start with 'episode,step'."""
     parts = tuple(label.split(","))
@@ -156,15 +191,11 @@ def unpack_step(msg: Float64MultiArray, expected_labels: Sequence[str] | None = 
     return _checked_step(dims, layout.data_offset, msg.data, expected_labels)
 
 
-_CDR_LE = b"\x00\x01\x00\x00"
-_U32 = struct.Struct("<I")
-_DIM_TAIL = struct.Struct("<II")
-
-
 def unpack_step_cdr(raw: bytes, expected_labels: Sequence[str] | None = None) -> StepData:
     """unpack_step of the std_msgs/Float64MultiArray serialized in ``raw`` (little-endian CDR, as rclpy and
     rosbag2 write it), parsed straight from the bytes, without an rclpy message: what a bag's per-step topics
-    are read with (test/test_contract.py holds it to rclpy's deserialization + unpack_step). Raises
+    are read with, and the lockstep's raw subscriptions (test/test_contract.py holds it to rclpy's
+    deserialization + unpack_step). Raises
     ContractError("bad_cdr") for bytes that are not such a message, otherwise exactly what unpack_step
     raises."""
     view = memoryview(raw)

@@ -8,6 +8,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 
 from msg_bridge import (BridgeError, CheckpointAnnouncement, ContractError, checkpoint_announcement,
                         checkpoint_data, counters_status, episode_event, nearest_opponent_status, pack_step,
+                        pack_step_cdr,
                         parse_checkpoint_announcement, parse_checkpoint_data, parse_counters,
                         parse_episode_event, parse_nearest_opponent, unpack_step, unpack_step_cdr)
 from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, TOPIC_QOS
@@ -134,8 +135,30 @@ def test_unpack_step_cdr_rejects_big_endian_and_garbage():
     (True, 0, ("a",), [1.0]),
 ])
 def test_pack_rejects(args):
-    with pytest.raises(ContractError):
+    with pytest.raises(ContractError) as typed:
         pack_step(*args)
+    with pytest.raises(ContractError) as raw:
+        pack_step_cdr(*args)
+    assert raw.value.reason == typed.value.reason
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_pack_step_cdr_is_rclpy_serialization_of_pack_step(seed):
+    """Every label length (the layout label's padding), every value count, ids up to 2**53 - 1: the bytes
+    deserialize to pack_step's message and are as long as rclpy's (which leaves its padding bytes
+    unset, so the two are compared as messages, not byte for byte)."""
+    rng = np.random.default_rng(seed)
+    for _ in range(60):
+        n = int(rng.integers(1, 40))
+        labels = tuple(f"{'x' * int(rng.integers(1, 9))}{i}" for i in range(n))
+        values = rng.normal(size=n) * 10.0 ** rng.integers(-300, 300)
+        episode, step = int(rng.integers(0, 2 ** 53)), int(rng.integers(0, 10 ** 6))
+        typed = pack_step(episode, step, labels, values)
+        raw = pack_step_cdr(episode, step, labels, values)
+        assert len(raw) == len(serialize_message(typed))
+        assert deserialize_message(raw, Float64MultiArray) == typed
+        back = unpack_step_cdr(raw, labels)
+        assert back.key == (episode, step) and np.array_equal(back.values, values)
 
 
 def test_episode_events_round_trip():

@@ -6,13 +6,15 @@ import subprocess
 import sys
 import time
 
+import pytest
 from conftest import gone, graph_env, started_pids
+from mpr_ros.nodes.trace import CRITICAL_PATH, ENV, HOPS, hop_gaps, hop_table, read_notes
 
 
 def test_launcher_runs_episodes_to_completion_and_leaves_no_child(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "mpr_ros.nodes.launch", "--episodes", "3", "--ns",
-                           "/t_launch"], cwd=tmp_path, env=graph_env(71), capture_output=True, text=True,
-                          timeout=240)
+                           "/t_launch"], cwd=tmp_path, env={**graph_env(71), ENV: str(tmp_path / "trace")},
+                          capture_output=True, text=True, timeout=240)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out
     pids = started_pids(out)
@@ -23,6 +25,17 @@ def test_launcher_runs_episodes_to_completion_and_leaves_no_child(tmp_path):
     assert [e for e, _, _ in episodes] == ["0", "1", "2"], out
     assert "[launch] bridge done" in out and "[launch] 3 episodes, mean return" in out
     assert "[simulator_bridge]" in out and "[encoder_node]" in out  # logs forwarded with a prefix
+    # MPR_TRACE: each node noted every step's hand-offs, and they follow the lockstep's causal order
+    notes = read_notes(tmp_path / "trace")
+    steps = {(e, t) for e in range(3) for t in range(25)}
+    hops = {name: hop_gaps(notes, hop) for hop in HOPS for name in [hop[0]]}
+    finals = {(e, 25) for e in range(3)}  # encoded, never answered
+    for name in CRITICAL_PATH:
+        assert steps <= set(hops[name]) <= steps | finals, name
+        assert min(hops[name].values()) >= 0, (name, min(hops[name].values()))
+    for e, t in steps:
+        assert sum(hops[name][(e, t)] for name in CRITICAL_PATH) == pytest.approx(hops["whole step"][(e, t)])
+    assert [row["steps"] for row in hop_table(notes)] == [75] * len(HOPS)
 
 
 def test_sigint_mid_run_stops_every_node_cleanly(tmp_path):
@@ -50,7 +63,6 @@ def test_sigint_mid_run_stops_every_node_cleanly(tmp_path):
 def test_composed_encoder_and_agent_play_as_the_separate_nodes_do(tmp_path):
     """--compose: encoder_node and agent_node in one process give the in-process evaluation's returns, and
     the readout, with the same node names."""
-    import pytest
     import torch
 
     from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner

@@ -88,6 +88,31 @@ def test_every_method_runs_and_repeats_exactly(tmp_path, method):
         assert ("z_train" in analysis.files) == (method != "dqn")
 
 
+def test_a_run_reports_every_step_to_the_progress_bar_in_few_reports(tmp_path, monkeypatch):
+    """All its steps reach the study's progress bar, at most one report per PROGRESS_EVERY_S and the last
+    (on Ray each report is an actor call), and how often it reports changes nothing the run computes."""
+    import mpr_ros.studies.run as study_run
+
+    class Progress:
+        def __init__(self):
+            self.reports = []
+
+        def put(self, n):
+            self.reports.append(n)
+
+    cfg = StudyConfig(methods=("dqn",), seeds=(0,), **TINY)
+    every = Progress()
+    monkeypatch.setattr(study_run, "PROGRESS_EVERY_S", 0.0)
+    train_run(cfg, "dqn", 0, tmp_path / "every", every)
+    assert sum(every.reports) == cfg.total_steps and len(every.reports) > 2  # one an iteration
+    batched = Progress()
+    monkeypatch.setattr(study_run, "PROGRESS_EVERY_S", 3600.0)
+    train_run(cfg, "dqn", 0, tmp_path / "batched", batched)
+    assert batched.reports == [cfg.total_steps]
+    assert metrics(tmp_path / "every" / "runs" / "dqn" / "seed_0") == \
+        metrics(tmp_path / "batched" / "runs" / "dqn" / "seed_0")
+
+
 def test_normalized_d2_has_largest_entry_one(tmp_path):
     cfg = StudyConfig(methods=("dqn+mpr-nors",), seeds=(0,), normalize_d2=True, **TINY)
     train_run(cfg, "dqn+mpr-nors", 0, tmp_path)

@@ -24,7 +24,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from std_msgs.msg import Float64MultiArray
 
-from msg_bridge.contract import EPISODE_START, pack_step, unpack_step
+from msg_bridge.contract import EPISODE_START, pack_step_cdr, unpack_step_cdr
 from msg_bridge.errors import ContractError
 from msg_bridge.qos import EVENT_QOS, STEP_QOS, describe
 from mpr_ros.checkpoint import CheckpointError, file_sha256
@@ -94,14 +94,15 @@ class AgentNode(EpisodeNode):
         self.lengths: dict[int, int] = {}
         self.obs: dict[tuple[int, int], np.ndarray] = {}
         self.reps: dict[tuple[int, int], np.ndarray] = {}
-        self.last: tuple[tuple[int, int], Float64MultiArray] | None = None
+        self.last: tuple[tuple[int, int], bytes] | None = None
         played = self.checkpoint_path if self.policy else f"checkpoint {self.checkpoint_path}"
         self.get_logger().info(f"{played}, epsilon {self.epsilon}, seed {self.seed}; "
                                f"action QoS {describe(EVENT_QOS)}")
 
     def subscribe(self) -> None:
-        self.listen(Float64MultiArray, "observation", self.on_observation, STEP_QOS)
-        self.listen(Float64MultiArray, "representation", self.on_representation, STEP_QOS)
+        # raw: the step's critical path reads the bytes itself (contract.unpack_step_cdr), no message object
+        self.listen(Float64MultiArray, "observation", self.on_observation, STEP_QOS, raw=True)
+        self.listen(Float64MultiArray, "representation", self.on_representation, STEP_QOS, raw=True)
         self.listen(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
 
     def release(self) -> None:
@@ -146,13 +147,15 @@ class AgentNode(EpisodeNode):
         for key in sorted(self.obs):
             self.try_act(key)
 
-    def accept(self, msg: Float64MultiArray, labels: tuple[str, ...], store: dict, kind: str):
+    def accept(self, msg: bytes, labels: tuple[str, ...], store: dict, kind: str):
+        arrived = self.trace.stamp()
         self.counters[f"{kind}s_received"] += 1
         try:
-            step = unpack_step(msg, labels)
+            step = unpack_step_cdr(msg, labels)
         except ContractError as err:
             self.reject(err.reason, f"{kind}: {err}")
             return None
+        self.trace.mark("obs_in" if kind == "observation" else "rep_in", step.key, arrived)
         length = self.lengths.get(step.episode)
         if length is not None and step.step == length:
             # the final observation (the trainer's T+1-th) and its representation: no action, even when the
@@ -181,12 +184,12 @@ class AgentNode(EpisodeNode):
         store[step.key] = step.values
         return step.key
 
-    def on_observation(self, msg: Float64MultiArray) -> None:
+    def on_observation(self, msg: bytes) -> None:
         key = self.accept(msg, self.spec.obs_labels, self.obs, "observation")
         if key is not None:
             self.try_act(key)
 
-    def on_representation(self, msg: Float64MultiArray) -> None:
+    def on_representation(self, msg: bytes) -> None:
         if not self.uses_representation:
             self.counters["representations_ignored"] += 1
             return
@@ -215,11 +218,13 @@ class AgentNode(EpisodeNode):
                 self.reject("policy_failed", f"the policy on observation {key}: {err}")
                 return
         try:
-            msg = pack_step(e, t, self.spec.action_labels, np.asarray(action, dtype=np.float64).reshape(-1))
+            msg = pack_step_cdr(e, t, self.spec.action_labels,
+                                np.asarray(action, dtype=np.float64).reshape(-1))
         except (ContractError, ValueError, TypeError) as err:
             self.reject("policy_action", f"action {action!r} for {key}: expected "
                                          f"{len(self.spec.action_labels)} finite values: {err}")
             return
+        self.trace.mark("action_out", key)
         self.action_pub.publish(msg)
         self.last = (key, msg)
         self.counters["actions_published"] += 1

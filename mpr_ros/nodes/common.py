@@ -36,6 +36,7 @@ from mpr_ros.checkpoint import (CheckpointError, UntrustedCheckpoint, check_path
 from mpr_ros.envs.parallel import ParallelSetup
 from mpr_ros.nodes.graph import CONFIGURE_FAILED, PETTINGZOO
 from mpr_ros.nodes.parameters import INT_MAX, descriptor, is_live, review
+from mpr_ros.nodes.trace import Trace
 from msg_bridge.qos import DIAGNOSTICS_QOS, LATCHED_QOS
 
 EXECUTORS = {"events": EventsExecutor, "single": SingleThreadedExecutor}
@@ -163,6 +164,12 @@ class CountedNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self._diag_before: collections.deque = collections.deque(maxlen=WARN_WINDOW)
         self._diag_timer = self.create_timer(1.0, self.publish_diagnostics)
+        self.trace = Trace(name)
+        """The lockstep's hand-off times (mpr_ros.nodes.trace; off unless MPR_TRACE is set)."""
+
+    def destroy_node(self) -> None:
+        self.trace.write()
+        super().destroy_node()
 
     # --- live parameters ---------------------------------------------------------------------
     def check_parameter(self, name: str, value) -> str | None:
@@ -348,11 +355,12 @@ class EpisodeNode(LifecycleNodeMixin, CountedNode):
         self.outputs.append(pub)
         return pub
 
-    def listen(self, msg_type, topic: str, callback, qos, robot_input: bool = False) -> None:
+    def listen(self, msg_type, topic: str, callback, qos, robot_input: bool = False,
+               raw: bool = False) -> None:
         """A subscription of the active state: destroyed at deactivate. ``robot_input``: one a robot feeds,
-        its QoS overridable (subscribe_robot_input)."""
+        its QoS overridable (subscribe_robot_input). ``raw``: the callback gets the serialized bytes."""
         subscribe = self.subscribe_robot_input if robot_input else self.create_subscription
-        self.inputs.append(subscribe(msg_type, topic, callback, qos))
+        self.inputs.append(subscribe(msg_type, topic, callback, qos, raw=raw))
 
     def release(self) -> None:
         """Back to unconfigured: the publishers, the loaded checkpoint and the episode go. Subclasses drop

@@ -37,8 +37,8 @@ from __future__ import annotations
 from diagnostic_msgs.msg import DiagnosticStatus
 from std_msgs.msg import Float64MultiArray
 
-from msg_bridge.contract import (EPISODE_START, StepData, nearest_opponent_status, pack_step,
-                                 unpack_step)
+from msg_bridge.contract import (EPISODE_START, StepData, nearest_opponent_status, pack_step_cdr,
+                                 unpack_step_cdr)
 from msg_bridge.errors import ContractError
 from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
 from mpr_ros.checkpoint import CheckpointError, file_sha256
@@ -167,8 +167,9 @@ class Source:
         return topic_in(self.ns, name) if self.ns else name
 
     def subscribe(self) -> None:
+        # raw: the step's critical path reads the bytes itself (contract.unpack_step_cdr), no message object
         self.node.listen(Float64MultiArray, self.topic("observation"), self.on_observation, STEP_QOS,
-                         robot_input=True)
+                         robot_input=True, raw=True)
         self.node.listen(DiagnosticStatus, self.topic("episode"), self.on_episode, EVENT_QOS,
                          robot_input=True)
 
@@ -190,14 +191,16 @@ class Source:
                 self.node.reject("stale_episode", f"observation {key} of an episode that never started")
 
     # --- observations ------------------------------------------------------------------------
-    def on_observation(self, msg: Float64MultiArray) -> None:
+    def on_observation(self, msg: bytes) -> None:
         node = self.node
+        arrived = node.trace.stamp()
         node.counters["observations_received"] += 1
         try:
-            step = unpack_step(msg, node.obs_labels)
+            step = unpack_step_cdr(msg, node.obs_labels)
         except ContractError as err:
             node.reject(err.reason, f"observation: {err}")
             return
+        node.trace.mark("obs_in", step.key, arrived)
         e, t = step.key
         if self.episode is not None and e == self.episode:
             self.process(step)
@@ -232,8 +235,9 @@ class Source:
         self.next_step += 1
         node.counters["observations_processed"] += 1
         node.counters["processed_since_checkpoint"] += 1
-        outs = [pack_step(e, t, node.z_labels, z)]
+        outs = [pack_step_cdr(e, t, node.z_labels, z)]
         self.last = (step.key, outs)
+        node.trace.mark("rep_out", step.key)
         self.publish(outs[0])  # first: the agent waits for the representation, no one for the readout
         reading = self.encoder.nearest(z)
         if reading is not None:
@@ -241,7 +245,7 @@ class Source:
             self.publish(outs[1])
 
     def publish(self, msg) -> None:
-        if isinstance(msg, Float64MultiArray):
+        if isinstance(msg, bytes):  # the representation, serialized
             self.rep_pub.publish(msg)
             self.node.counters["representations_published"] += 1
         else:

@@ -45,8 +45,8 @@ from rclpy.duration import Duration
 from rclpy.time import Time
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from msg_bridge.contract import (EPISODE_END, EPISODE_START, env_spec_message, episode_event, pack_step,
-                                 unpack_step)
+from msg_bridge.contract import (EPISODE_END, EPISODE_START, env_spec_message, episode_event, pack_step_cdr,
+                                 unpack_step_cdr)
 from msg_bridge.errors import ContractError
 from msg_bridge.qos import CLOCK_QOS, EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
 from mpr_ros.envs import spec_dict
@@ -128,7 +128,10 @@ class SimulatorBridge(CountedNode):
         self.reward_pub = self.create_publisher(Float64MultiArray, "reward", STEP_QOS)
         self.episode_pub = self.create_publisher(DiagnosticStatus, "episode", EVENT_QOS)
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS) if self.publish_clock else None
-        self.action_sub = self.create_subscription(Float64MultiArray, "action", self.on_action, EVENT_QOS)
+        # raw, and the per-step messages published as bytes (contract.pack_step_cdr): the step's critical
+        # path makes no message object and serializes nothing
+        self.action_sub = self.create_subscription(Float64MultiArray, "action", self.on_action, EVENT_QOS,
+                                                   raw=True)
         # latched, so that a recorder writes it into the bag and a listener joining late still learns it
         self.spec_pub = self.create_publisher(String, "env_spec", LATCHED_QOS)
         spec = spec_dict(self.sim.spec, [o.label for o in self.sim.opponents])
@@ -189,17 +192,19 @@ class SimulatorBridge(CountedNode):
         self.send_observation(e, 0, obs)
 
     def send_observation(self, e: int, t: int, obs) -> None:
-        self.obs_msg = pack_step(e, t, self.sim.obs_labels, obs)
+        self.obs_msg = pack_step_cdr(e, t, self.sim.obs_labels, obs)
+        self.trace.mark("obs_out", (e, t))
         self.obs_pub.publish(self.obs_msg)
         self.counters["observations_published"] += 1
         self.current = (e, t)
         self.awaiting = t < self.sim.episode_length
         self.last_sent = time.monotonic()
 
-    def on_action(self, msg: Float64MultiArray) -> None:
+    def on_action(self, msg: bytes) -> None:
+        arrived = self.trace.stamp()
         self.counters["actions_received"] += 1
         try:
-            step = unpack_step(msg, self.sim.action_labels)
+            step = unpack_step_cdr(msg, self.sim.action_labels)
         except ContractError as err:
             self.reject(err.reason, f"action: {err}")
             return
@@ -218,14 +223,16 @@ class SimulatorBridge(CountedNode):
             return
         self.counters["actions_accepted"] += 1
         e, t = self.current
+        self.trace.mark("action_in", (e, t), arrived)
         obs, joint, reward, done = self.sim.step(action)
+        self.trace.mark("stepped", (e, t))
         self.ret += reward
         self.global_step += 1
         self.retries = 0
         # the next observation first: it is what the encoder and agent wait for
         self.send_observation(e, t + 1, obs)
-        self.joint_pub.publish(pack_step(e, t, self.sim.joint_action_labels, joint))
-        self.reward_pub.publish(pack_step(e, t, ("reward",), [reward]))
+        self.joint_pub.publish(pack_step_cdr(e, t, self.sim.joint_action_labels, joint))
+        self.reward_pub.publish(pack_step_cdr(e, t, ("reward",), [reward]))
         self.publish_time()
         if done:
             self.end_episode("complete")

@@ -178,6 +178,11 @@ def tensorboard_writer(root: Path, method_name: str, seed: int):
     return SummaryWriter(str(folder))
 
 
+PROGRESS_EVERY_S = 1.0
+"""Seconds between a run's reports of its env steps to the study's progress bar: a report is an actor call on
+Ray and a round trip to the Manager's queue on the local pool, and an iteration can take milliseconds."""
+
+
 def train_run(make: type[EnvRun], cfg: StudyConfig, method_name: str, seed: int, out: Path, progress=None,
               tensorboard: Path | None = None) -> dict:
     """Algorithm 1 for one method and seed of ``make``'s env; writes the run's folder, returns its result.
@@ -196,6 +201,7 @@ def train_run(make: type[EnvRun], cfg: StudyConfig, method_name: str, seed: int,
     step = 0
     next_test, next_resample = cfg.test_every, cfg.resample_every
     start = time.time()
+    unreported, reported_at = 0, time.monotonic()
     while step < cfg.total_steps:
         new_logs = env.iterate(step, d2)
         logs = logs if new_logs is None else new_logs
@@ -216,8 +222,12 @@ def train_run(make: type[EnvRun], cfg: StudyConfig, method_name: str, seed: int,
                         board.add_scalar(key, value, rows[-1]["step"])
                 board.flush()
             next_test += cfg.test_every
-        if progress is not None:
-            progress.put(env.steps_per_iteration)
+        unreported += env.steps_per_iteration
+        if progress is not None and time.monotonic() - reported_at >= PROGRESS_EVERY_S:
+            progress.put(unreported)
+            unreported, reported_at = 0, time.monotonic()
+    if progress is not None and unreported:
+        progress.put(unreported)
 
     analysis = {"d2_steps": np.array([s for s, _ in d2_history]), "d2": np.stack([m for _, m in d2_history])}
     if env.initial_tables is not None:
