@@ -4,6 +4,7 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -60,20 +61,69 @@ def test_sigint_mid_run_stops_every_node_cleanly(tmp_path):
         assert f"[launch] {name}: exit code 0" in out, out
 
 
+class DiagnosticsProbe:
+    """This test's own node: the latest counters of one node's status on /diagnostics."""
+
+    def __init__(self, domain: int, name: str):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+
+        from msg_bridge.contract import parse_counters
+        from msg_bridge.qos import DIAGNOSTICS_QOS
+
+        self.rclpy, self.ctx = rclpy, rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node("diagnostics_probe", context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.last = None
+
+        def on_diagnostics(msg):
+            for status in msg.status:
+                if status.name == name:
+                    self.last = parse_counters(status)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
+
+    def spin(self, seconds: float) -> None:
+        self.executor.spin_once(timeout_sec=seconds)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.ctx)
+
+
 def test_composed_encoder_and_agent_play_as_the_separate_nodes_do(tmp_path):
     """--compose: encoder_node and agent_node in one process give the in-process evaluation's returns, and
-    the readout, with the same node names."""
+    the readout, with the same node names; the representation goes from one to the other in-process."""
     import torch
 
     from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
     from mpr_ros.simulation import Simulation, evaluate_in_process
 
     episodes = 4
-    proc = subprocess.run([sys.executable, "-m", "mpr_ros.nodes.launch", "--compose", "--episodes",
-                           str(episodes), "--ns", "/t_compose", "--seed", "0"], cwd=tmp_path,
-                          env=graph_env(73), capture_output=True, text=True, timeout=240)
-    out = proc.stdout + proc.stderr
+    agent_counters = []
+    with DiagnosticsProbe(73, "/t_compose/agent_node") as probe:
+        proc = subprocess.Popen([sys.executable, "-m", "mpr_ros.nodes.launch", "--compose", "--episodes",
+                                 str(episodes), "--ns", "/t_compose", "--seed", "0"], cwd=tmp_path,
+                                env=graph_env(73), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True)
+        reader = threading.Thread(target=lambda: agent_counters.append(proc.communicate(timeout=240)[0]))
+        reader.start()
+        while reader.is_alive():
+            probe.spin(0.1)
+        reader.join()
+        counters = probe.last
+    out = agent_counters[0]
     assert proc.returncode == 0, out
+    # the encoder hands each representation to agent_node in-process; the DDS copies are not read again
+    assert counters and counters["representations_in_process"] > 0, counters
+    assert counters["representations_received"] == counters["representations_in_process"], counters
+    assert counters.get("duplicate_representations", 0) == 0, counters
     pids = started_pids(out)
     assert set(pids) == {"encoder_agent", "simulator_bridge"}, out
     assert all(gone(pid) for pid in pids.values()), out

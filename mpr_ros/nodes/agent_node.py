@@ -20,6 +20,8 @@ at start-up.
 """
 from __future__ import annotations
 
+import collections
+
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from std_msgs.msg import Float64MultiArray
@@ -35,6 +37,7 @@ from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
 from mpr_ros.simulation import env_spec, make_actor
 
 MAX_WAITING = 2000
+HANDED_KEYS = 8
 
 
 class AgentNode(EpisodeNode):
@@ -60,6 +63,9 @@ class AgentNode(EpisodeNode):
         self.start_checkpoint = path or str(SHIPPED_CHECKPOINT)
         self.checkpoint_path = f"policy {self.policy_path}" if self.policy_path else self.start_checkpoint
         self.policy = self.learner = self.actor = None
+        self.handed: collections.deque = collections.deque(maxlen=HANDED_KEYS)
+        """Keys of the representations handed over in-process, whose DDS copies are not read again."""
+        self.representation_topic = ""
         self.declare_checkpoint_source()
         self.start_up()
 
@@ -103,12 +109,14 @@ class AgentNode(EpisodeNode):
         # raw: the step's critical path reads the bytes itself (contract.unpack_step_cdr), no message object
         self.listen(Float64MultiArray, "observation", self.on_observation, STEP_QOS, raw=True)
         self.listen(Float64MultiArray, "representation", self.on_representation, STEP_QOS, raw=True)
+        self.representation_topic = self.inputs[-1].topic_name
         self.listen(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
 
     def release(self) -> None:
         super().release()
         self.policy = self.learner = self.actor = self.play = None
         self.obs, self.reps, self.lengths, self.last = {}, {}, {}, None
+        self.handed.clear()
 
     @property
     def uses_representation(self) -> bool:
@@ -193,8 +201,28 @@ class AgentNode(EpisodeNode):
         if not self.uses_representation:
             self.counters["representations_ignored"] += 1
             return
+        if self.handed and self.was_handed(msg):
+            return
         key = self.accept(msg, self.z_labels, self.reps, "representation")
         if key is not None:
+            self.try_act(key)
+
+    def was_handed(self, msg: bytes) -> bool:
+        try:
+            return unpack_step_cdr(msg).key in self.handed
+        except ContractError:
+            return False  # accept() rejects it, naming why
+
+    def hand_over(self, topic: str, msg: bytes) -> None:
+        """A representation the encoder of this process published on ``topic`` (encoder_agent), handed over
+        at once instead of through the executor: read as the DDS copy would be, which is then skipped."""
+        if (self.lifecycle_state != "active" or topic != self.representation_topic
+                or not self.uses_representation):
+            return  # not ours, or not now: the DDS copy stays the one read
+        key = self.accept(msg, self.z_labels, self.reps, "representation")
+        self.counters["representations_in_process"] += 1
+        if key is not None:
+            self.handed.append(key)
             self.try_act(key)
 
     def try_act(self, key: tuple[int, int]) -> None:

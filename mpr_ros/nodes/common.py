@@ -573,13 +573,14 @@ def run(node_cls, args=None) -> int:
     return run_nodes((node_cls,), args)
 
 
-def run_nodes(node_classes, args=None) -> int:
+def run_nodes(node_classes, args=None, link=None) -> int:
     """rclpy.init, spin the nodes on one executor until SIGINT / SIGTERM, an external shutdown or until one
     of them is ``done``; shut down.
 
     Several nodes in one process is ROS 2's composition: they keep their names, parameters and topics, and
     messages between them stay inside the process's DDS participant. The executor is the first node's
-    (parameter ``executor``).
+    (parameter ``executor``). ``link(*nodes)``, when given, runs once they are all made, before the first
+    message.
 
     rclpy's own signal handlers are not installed: they shut the context down from another thread while the
     executor runs, which with the EventsExecutor races the main loop (a node can hang on SIGINT and then
@@ -602,6 +603,8 @@ def run_nodes(node_classes, args=None) -> int:
     try:
         for node_cls in node_classes:
             nodes.append(node_cls())
+        if link is not None:
+            link(*nodes)
         executor = EXECUTORS[nodes[0].executor_kind]()
         for node in nodes:
             executor.add_node(node)

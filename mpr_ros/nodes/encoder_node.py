@@ -66,6 +66,9 @@ class EncoderNode(EpisodeNode):
                                          "opponents. Live: from the next reading.",
                                          value_range=(0.0, 1e9))
         self.start_checkpoint = self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
+        self.hand_over = None
+        """topic, bytes -> None: who in this process takes each representation as it is published
+        (encoder_agent: agent_node.hand_over)."""
         self.encoder: EpisodeEncoder | None = None
         self.sources: list[Source] = []
         self.namespaces = declare_namespaces(self, "are encoded (one source each)")
@@ -247,6 +250,8 @@ class Source:
     def publish(self, msg) -> None:
         if isinstance(msg, bytes):  # the representation, serialized
             self.rep_pub.publish(msg)
+            if self.node.hand_over is not None:
+                self.node.hand_over(self.rep_pub.topic_name, msg)
             self.node.counters["representations_published"] += 1
         else:
             self.near_pub.publish(msg)
