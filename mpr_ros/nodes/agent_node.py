@@ -155,7 +155,7 @@ class AgentNode(EpisodeNode):
         for key in sorted(self.obs):
             self.try_act(key)
 
-    def accept(self, msg: bytes, labels: tuple[str, ...], store: dict, kind: str):
+    def accept(self, msg: bytes, labels: tuple[str, ...], store: dict, kind: str, handed: bool = False):
         arrived = self.trace.stamp()
         self.counters[f"{kind}s_received"] += 1
         try:
@@ -164,6 +164,8 @@ class AgentNode(EpisodeNode):
             self.reject(err.reason, f"{kind}: {err}")
             return None
         self.trace.mark("obs_in" if kind == "observation" else "rep_in", step.key, arrived)
+        if handed:  # its DDS copy, whatever becomes of this one, is not read again
+            self.handed.append(step.key)
         length = self.lengths.get(step.episode)
         if length is not None and step.step == length:
             # the final observation (the trainer's T+1-th) and its representation: no action, even when the
@@ -219,10 +221,9 @@ class AgentNode(EpisodeNode):
         if (self.lifecycle_state != "active" or topic != self.representation_topic
                 or not self.uses_representation):
             return  # not ours, or not now: the DDS copy stays the one read
-        key = self.accept(msg, self.z_labels, self.reps, "representation")
         self.counters["representations_in_process"] += 1
+        key = self.accept(msg, self.z_labels, self.reps, "representation", handed=True)
         if key is not None:
-            self.handed.append(key)
             self.try_act(key)
 
     def try_act(self, key: tuple[int, int]) -> None:
