@@ -339,8 +339,7 @@ def node_params(args, name: str, checkpoint: str, robot: int = 0, robots: tuple[
         kwargs = "'" + args.env_kwargs.replace("'", "''") + "'" if args.env_kwargs else ""
         p.update(factory=args.factory, env_kwargs=kwargs, ego=args.ego, opponent=args.opponent,
                  obs_labels=args.obs_labels, name=args.name, episode_length=args.episode_length)
-    if name != "recorder":  # the recorder always spins on the SingleThreadedExecutor (recorder.py)
-        p["executor"] = args.executor
+    p["executor"] = args.executor
     seed = args.seed + max(robot - 1, 0)
     if robots and name in ("trainer_node", "recorder"):
         p["namespaces"] = "[" + ",".join(robots) + "]"

@@ -36,9 +36,11 @@ and drops what arrives (``dropped_write_failed``) and keeps running, so nothing 
 from __future__ import annotations
 
 import sys
+import time
 from functools import partial
 
 from rclpy.qos import QoSProfile
+from rclpy.subscription import Subscription
 
 from msg_bridge.bag import BagWriter
 from msg_bridge.bag.schema import message_class
@@ -52,6 +54,7 @@ from mpr_ros.nodes.graph import RECORDER_READY
 
 NODE_NAME = "recorder"
 RECORD_DEPTH = 1000
+MIDDLEWARE, RECEIVE = "middleware", "receive"
 
 
 def record_qos(profile: QoSProfile) -> QoSProfile:
@@ -73,12 +76,7 @@ class Recorder(CountedNode):
     """Raw subscriptions -> BagWriter; the bag is closed in destroy_node."""
 
     def __init__(self):
-        # rclpy's EventsExecutor raises "SystemError: null argument to internal routine" when it calls a
-        # callback that takes message info, which the recorder needs for receive and source times
-        super().__init__(NODE_NAME, executor="single")
-        if self.executor_kind != "single":
-            raise ValueError(f"the recorder runs on the 'single' executor (its callbacks take message info, "
-                             f"which the EventsExecutor cannot deliver), got executor {self.executor_kind!r}")
+        super().__init__(NODE_NAME)
         output = declare(self, "output", "", "Bag directory to create (must not exist, or be empty).")
         topics = declare(self, "topics", "", "Comma list of the graph's topics to record; empty = all of "
                                              f"them ({', '.join(TOPIC_TYPES)}).")
@@ -94,6 +92,12 @@ class Recorder(CountedNode):
                                                  "launcher starts the bridge then).")
         append = declare(self, "append", False, "Add the next file to the bag at output when it exists "
                                                 "(a restarted recorder) instead of refusing it.")
+        self.timestamps = declare(self, "timestamps", MIDDLEWARE,
+                                  f"Each message's log_time and publish_time: {MIDDLEWARE!r} (the "
+                                  f"middleware's receive time and the publisher's source time) or {RECEIVE!r} "
+                                  f"(both the recorder's clock when it takes the message).")
+        if self.timestamps not in (MIDDLEWARE, RECEIVE):
+            raise ValueError(f"timestamps must be {MIDDLEWARE!r} or {RECEIVE!r}, got {self.timestamps!r}")
         namespaces = declare_namespaces(self, "are recorded")
         if not output:
             raise ValueError("parameter 'output' (the bag directory to create) is required")
@@ -109,6 +113,8 @@ class Recorder(CountedNode):
         """Each subscribed topic (as created) -> its resolved name, the bag's topic."""
         self.relative: dict[str, str] = {}
         """Each subscribed topic -> its contract name (TOPIC_TYPES' key)."""
+        self.received_key: dict[str, str] = {}
+        """Each subscribed topic -> its counter (received_<contract name>), named once, not per message."""
         self.raw_subscriptions = {}
         for name in self.names:
             # without namespaces, relative names (remappable), as before; absolute ones (/clock) once
@@ -117,9 +123,8 @@ class Recorder(CountedNode):
             for topic in created:
                 self.full_names[topic] = self.resolve_topic_name(topic)
                 self.relative[topic] = name
-                self.raw_subscriptions[topic] = self.create_subscription(
-                    message_class(TOPIC_TYPES[name]), topic, partial(self.on_message, topic),
-                    record_qos(TOPIC_QOS[name]), raw=True)
+                self.received_key[topic] = f"received_{name.lstrip('/')}"
+                self.raw_subscriptions[topic] = self.subscribe_raw(topic, name)
         self.wait_for = [t for t in self.raw_subscriptions if self.relative[t] in self.wait_for]
         self.ready_timer = self.create_timer(0.1, self.check_ready)
         self.flush_timer = self.create_timer(min(0.25, flush_interval / 2), self.maybe_flush)
@@ -141,8 +146,33 @@ class Recorder(CountedNode):
         self.channels[topic] = channel
         return channel
 
+    def subscribe_raw(self, topic: str, name: str):
+        """A raw subscription to ``topic`` whose callback takes what its executor and ``timestamps`` give."""
+        qos, cls = record_qos(TOPIC_QOS[name]), message_class(TOPIC_TYPES[name])
+        if self.timestamps == RECEIVE:
+            return self.create_subscription(cls, topic, partial(self.on_data, topic), qos, raw=True)
+        if self.executor_kind == "single":  # it calls callback(message, info)
+            return self.create_subscription(cls, topic, partial(self.on_message, topic), qos, raw=True)
+        # rclpy's EventsExecutor (7.1) calls a callback that takes message info with the one tuple
+        # take_message returns, (message, info), so a two-argument callback fails ("SystemError: null
+        # argument to internal routine"): a one-argument callback, marked as one that takes info, gets it
+        sub = self.create_subscription(cls, topic, partial(self.on_taken, topic), qos, raw=True)
+        sub._callback_type = Subscription.CallbackType.WithMessageInfo
+        return sub
+
+    def on_taken(self, topic: str, taken: tuple) -> None:
+        info = taken[1]
+        self.record(topic, taken[0], info["received_timestamp"], info["source_timestamp"])
+
     def on_message(self, topic: str, data: bytes, info: dict) -> None:
-        self.counters[f"received_{self.relative[topic].lstrip('/')}"] += 1
+        self.record(topic, data, info["received_timestamp"], info["source_timestamp"])
+
+    def on_data(self, topic: str, data: bytes) -> None:
+        now = time.time_ns()  # the system clock, as the middleware's receive time is
+        self.record(topic, data, now, now)
+
+    def record(self, topic: str, data: bytes, log_time: int, publish_time: int) -> None:
+        self.counters[self.received_key[topic]] += 1
         if self.writer.failed:
             self.counters["dropped_write_failed"] += 1
             return
@@ -150,7 +180,7 @@ class Recorder(CountedNode):
             channel = self.channels.get(topic)
             if channel is None:
                 channel = self.add_channel(topic)
-            self.writer.write(channel, data, info["received_timestamp"], info["source_timestamp"])
+            self.writer.write(channel, data, log_time, publish_time)
         except BagError as err:
             self.write_failed(err)
             return
