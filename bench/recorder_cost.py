@@ -57,8 +57,8 @@ def publish(rate: float, seconds: float) -> None:
     """The publisher process: waits for a subscriber on each topic, prints START, publishes paced, prints
     the count per topic and END."""
     import rclpy
-    from msg_bridge.contract import EPISODE_END, EPISODE_START, episode_event, nearest_opponent_status, pack_step
-    from msg_bridge.contract import TOPIC_TYPES
+    from msg_bridge.contract import (EPISODE_END, EPISODE_START, TOPIC_TYPES, episode_event,
+                                     nearest_opponent_status, pack_step)
     from msg_bridge.bag.schema import message_class
     from msg_bridge.qos import TOPIC_QOS
 
@@ -83,16 +83,18 @@ def publish(rate: float, seconds: float) -> None:
         episode, step = divmod(i, EPISODE_LENGTH)
         for ns in ROBOTS:
             if step == 0:
-                pubs[ns, "episode"].publish(episode_event(EPISODE_START, episode, "d=0.5", "push", EPISODE_LENGTH))
+                pubs[ns, "episode"].publish(episode_event(EPISODE_START, episode, "d=0.5", "push",
+                                                          EPISODE_LENGTH))
                 counts[ns, "episode"] += 1
             for t in ("observation", "representation", "action", "joint_action", "reward"):
                 pubs[ns, t].publish(pack_step(episode, step, labels, [0.1 * step] * len(labels)))
                 counts[ns, t] += 1
-            pubs[ns, "nearest_opponent"].publish(nearest_opponent_status(episode, step, "d=0.5", 0.1, False))
+            pubs[ns, "nearest_opponent"].publish(nearest_opponent_status(episode, step, "d=0.5", 0.1,
+                                                                         False))
             counts[ns, "nearest_opponent"] += 1
             if step == EPISODE_LENGTH - 1:
-                pubs[ns, "episode"].publish(episode_event(EPISODE_END, episode, "d=0.5", "push", EPISODE_LENGTH,
-                                                          ret=1.0, steps=EPISODE_LENGTH))
+                pubs[ns, "episode"].publish(episode_event(EPISODE_END, episode, "d=0.5", "push",
+                                                          EPISODE_LENGTH, ret=1.0, steps=EPISODE_LENGTH))
                 counts[ns, "episode"] += 1
         pause = start + (i + 1) * period - time.monotonic()
         if pause > 0:
@@ -160,11 +162,15 @@ def trial(variant: str, rate: float, seconds: float, stall: float, env: dict, tm
     published = {k: int(v) for k, v in (kv.split("=") for kv in counts_line.split()[1:])}
     bagged = Counter(m.topic for m in BagReader(bag).messages())
     sent = sum(published.values())
-    lost = sum(max(0, n_ - bagged.get(t, 0)) for t, n_ in published.items())
+    lost = Counter()
+    for t, n_ in published.items():
+        lost[t.rsplit("/", 1)[1]] += max(0, n_ - bagged.get(t, 0))
     cpu = cpu1 - cpu0
     return {"variant": variant, "executor": executor, "timestamps": timestamps, "round": n, "rate": rate,
             "seconds": seconds, "stall_s": stall, "published": sent, "bagged": sum(bagged.values()),
-            "lost": lost, "recorder_cpu_s": round(cpu, 3), "us_per_msg": round(cpu / sent * 1e6, 1),
+            "lost": sum(lost.values()),
+            "lost_by_topic": " ".join(f"{t}={n_}" for t, n_ in sorted(lost.items()) if n_) or "none",
+            "recorder_cpu_s": round(cpu, 3), "us_per_msg": round(cpu / sent * 1e6, 1),
             "core_share": round(cpu / elapsed, 3), "rss_mb": round(rss, 1)}
 
 

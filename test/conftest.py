@@ -42,6 +42,7 @@ KINDS = {
     "graph": ("test_adapter_graph", "test_fleet_graph", "test_fleet_netns", "test_fleet_soak",
               "test_graph", "test_graph_football", "test_graph_keep", "test_graph_pettingzoo",
               "test_launch", "test_lifecycle", "test_overload", "test_params_graph", "test_recorder",
+              "test_recorder_stall",
               "test_spec_graph",
               "test_supervision", "test_trainer_online", "test_trainer_online_keep", "test_trainer_restart",
               "test_user_env"),

@@ -231,7 +231,7 @@ def test_checkpoint_data_carries_bytes_and_their_hash_and_refuses_altered_bytes(
 
 def test_qos_profiles():
     assert STEP_QOS.depth == 1000 and STEP_QOS.reliability == ReliabilityPolicy.RELIABLE
-    assert EVENT_QOS.depth == 100 and EVENT_QOS.reliability == ReliabilityPolicy.RELIABLE
+    assert EVENT_QOS.depth == 1000 and EVENT_QOS.reliability == ReliabilityPolicy.RELIABLE
     assert LATCHED_QOS.depth == 1 and LATCHED_QOS.durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert TOPIC_QOS["checkpoint"] is LATCHED_QOS and TOPIC_QOS["observation"] is STEP_QOS
     assert TOPIC_QOS["checkpoint_data"] is LATCHED_QOS

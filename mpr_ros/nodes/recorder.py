@@ -94,8 +94,8 @@ class Recorder(CountedNode):
                                                 "(a restarted recorder) instead of refusing it.")
         self.timestamps = declare(self, "timestamps", MIDDLEWARE,
                                   f"Each message's log_time and publish_time: {MIDDLEWARE!r} (the "
-                                  f"middleware's receive time and the publisher's source time) or {RECEIVE!r} "
-                                  f"(both the recorder's clock when it takes the message).")
+                                  f"middleware's receive time and the publisher's source time) or "
+                                  f"{RECEIVE!r} (both the recorder's clock when it takes the message).")
         if self.timestamps not in (MIDDLEWARE, RECEIVE):
             raise ValueError(f"timestamps must be {MIDDLEWARE!r} or {RECEIVE!r}, got {self.timestamps!r}")
         namespaces = declare_namespaces(self, "are recorded")
