@@ -16,7 +16,8 @@ falls on each alike; compare the ratios, not absolute times.
 
 Per trial: the recorder's CPU seconds (utime + stime from /proc) from the publisher's first message to 1 s
 after its last, over the messages published (us/msg) and over the time (share of one core); its resident
-memory at the end; the messages in the bag against those published (``lost``). ``--stall S`` SIGSTOPs the
+memory at the end, and the publisher's peak (what its writers' histories hold through a stall); the messages
+in the bag against those published (``lost``). ``--stall S`` SIGSTOPs the
 recorder for S s from a third of the way in (then SIGCONT), to see what a stalled recorder keeps.
 
 Usage: python bench/recorder_cost.py [--rate 1200] [--seconds 20] [--rounds 3] [--out results/...csv]
@@ -25,6 +26,7 @@ Usage: python bench/recorder_cost.py [--rate 1200] [--seconds 20] [--rounds 3] [
 import argparse
 import os
 import re
+import resource
 import signal
 import subprocess
 import sys
@@ -102,7 +104,7 @@ def publish(rate: float, seconds: float) -> None:
     print(f"published {sum(counts.values())} in {time.monotonic() - start:.2f} s", flush=True)
     print("COUNTS " + " ".join(f"{ns}/{t}={n}" for (ns, t), n in sorted(counts.items())), flush=True)
     time.sleep(3.0)  # a reliable writer keeps its unacknowledged samples only while it lives
-    print("END", flush=True)
+    print(f"END max_rss_mb={resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3:.1f}", flush=True)
     node.destroy_node()
     rclpy.shutdown()
 
@@ -149,7 +151,7 @@ def trial(variant: str, rate: float, seconds: float, stall: float, env: dict, tm
         time.sleep(1.0)
         rss, cpu1 = proc_sample(rec.pid)
         elapsed = time.monotonic() - t0
-        wait_line(pub, "^END", 30, pub_log)
+        end_line = wait_line(pub, "^END", 30, pub_log)
         pub.wait(timeout=30)
         rec.send_signal(signal.SIGINT)
         out, _ = rec.communicate(timeout=60)
@@ -171,7 +173,8 @@ def trial(variant: str, rate: float, seconds: float, stall: float, env: dict, tm
             "lost": sum(lost.values()),
             "lost_by_topic": " ".join(f"{t}={n_}" for t, n_ in sorted(lost.items()) if n_) or "none",
             "recorder_cpu_s": round(cpu, 3), "us_per_msg": round(cpu / sent * 1e6, 1),
-            "core_share": round(cpu / elapsed, 3), "rss_mb": round(rss, 1)}
+            "core_share": round(cpu / elapsed, 3), "rss_mb": round(rss, 1),
+            "publisher_max_rss_mb": float(end_line.split("max_rss_mb=")[1])}
 
 
 def main() -> int:
