@@ -8,6 +8,7 @@ runs again. (With action's history 100 deep, as it was, 200 of each robot's acti
 """
 import os
 import signal
+import time
 from collections import Counter
 
 import rclpy
@@ -91,9 +92,10 @@ def test_a_recorder_stopped_during_a_burst_records_every_message(tmp_path):
                 spin_for(executor, STALL_S)  # the writers keep (and resend) what the recorder has not taken
             finally:
                 os.kill(recorder.pid, signal.SIGCONT)
-            total = sum(sent.values())
-            spin_until(executor, lambda: written.get("n", 0) >= total, 60,
-                       f"the recorder's diagnostics to count {total} messages written (last: {written})")
+            # until its 1 Hz diagnostics count every message written, or 30 s; then the bag says what is lost
+            deadline = time.monotonic() + 30
+            while written.get("n", 0) < sum(sent.values()) and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
         finally:
             stop_all([recorder])
             node.destroy_node()

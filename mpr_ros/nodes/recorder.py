@@ -5,12 +5,31 @@ install writes the same layout, and either kind of bag trains phi (trainer_node 
 
 Subscribes (relative names, remappable) to every topic of msg_bridge.contract.TOPIC_TYPES, or the
 ``topics`` parameter's subset, with ``raw=True``: each message arrives as the CDR bytes the publisher sent
-and is written as it is (never deserialized or re-serialized), with log_time = the middleware's receive
-time and publish_time = the publisher's source time (int ns). Each topic's channel is added at its first
-message, with the offered QoS profiles of the publishers then matched (as rosbag2 records them). QoS of the
-subscriptions: the reliability and durability the contract gives each topic (msg_bridge.qos.TOPIC_QOS),
-with a queue of at least ``RECORD_DEPTH`` (a recorder must not drop what a busy moment brings, which a
-topic's own shallow keep_last queue would).
+and is written as it is (never deserialized or re-serialized). Each topic's channel is added at its first
+message, with the offered QoS profiles of the publishers then matched (as rosbag2 records them).
+
+Executor and time stamps: the EventsExecutor (``executor``, default ``events``), whose wait and dispatch run
+in C++. On the SingleThreadedExecutor the recorder spent about 4 times the CPU per message
+(bench/recorder_cost.py: ~200 us against ~50-70 us, most of it the executor's Python per take, while
+BagWriter.write costs ~1.5 us), so one recorder for four robots fell behind when its share of two cores
+dropped, and lost what the queues could no longer hold. ``timestamps``: ``middleware`` (default) writes
+log_time = the middleware's receive time and publish_time = the publisher's source time (int ns, both on the
+system clock), from the message info that take_message returns anyway: rclpy 7.1's EventsExecutor hands a
+callback that takes info the one (message, info) tuple, so a two-argument callback fails there ("SystemError:
+null argument to internal routine"), and the recorder's one-argument callback is marked as taking info
+(``on_taken``); on ``executor:=single`` it takes the two arguments. ``receive`` writes the recorder's own
+system clock (time.time_ns()) at the take as both, as rosbag2 did before it read send times: the choice for
+a middleware without source times, or an rclpy whose executor no longer passes the tuple. Middleware is the
+default because reading a bag's episodes sorts by publish_time (msg_bridge.bag.episodes), and the source
+time is the publishing order whatever order the recorder took its topics in after a stall.
+
+QoS of the subscriptions: the reliability and durability the contract gives each topic
+(msg_bridge.qos.TOPIC_QOS), keep_last with a queue of at least ``RECORD_DEPTH``, as deep as the deepest
+writer's history among the recorded topics (STEP_QOS and EVENT_QOS, 1000). A reliable writer keeps what the
+recorder has not acknowledged, up to its own history, so a recorder stalled for a few seconds (SIGSTOP in
+test_recorder_stall.py) still gets everything when it runs again; the recorder's queue then holds what the
+writers send on. KEEP_ALL here would not hold more across a stall (the writers' keep_last histories are the
+limit), and would make a recorder that falls behind for good withhold acknowledgements instead.
 
 A fleet: ``namespaces:=[/robot1,/robot2]`` (or a comma list) subscribes to the topics in each namespace; each
 source's topics keep their own namespaced names in the one bag (/robot1/observation, /robot2/observation;
