@@ -54,22 +54,26 @@ def proc_sample(pid: int) -> tuple[float, float] | None:
 
 
 class Receiver:
-    """This script's node: per robot and topic, the count and the (episode, step) keys it received."""
+    """This script's node: per robot and topic, the count and the (episode, step) keys it received.
+
+    Raw subscriptions on the EventsExecutor, the step keys parsed from the CDR bytes (unpack_step_cdr): four
+    flat-out robots bring about 2,000 messages/s, more than a deserializing SingleThreadedExecutor in a
+    thread of this script takes (it had taken a quarter of them when the graph ended)."""
 
     def __init__(self, robots: list[str], domain: int):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticStatus
-        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.experimental import EventsExecutor
         from rclpy.node import Node
         from std_msgs.msg import Float64MultiArray
-        from msg_bridge.contract import unpack_step
+        from msg_bridge.contract import unpack_step_cdr
         from rclpy.qos import QoSProfile
         from msg_bridge.qos import TOPIC_QOS
-        self.rclpy, self.unpack_step = rclpy, unpack_step
+        self.rclpy, self.unpack_step_cdr = rclpy, unpack_step_cdr
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
         self.node = Node("soak_receiver", context=self.ctx)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor = EventsExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.counts: Counter = Counter()
         self.keys = defaultdict(set)
@@ -81,21 +85,33 @@ class Receiver:
                 contract = TOPIC_QOS[topic]
                 qos = QoSProfile(history=contract.history, depth=100_000, reliability=contract.reliability,
                                  durability=contract.durability)
-                self.node.create_subscription(kind, f"{ns}/{topic}", self._on(ns, topic), qos)
+                self.node.create_subscription(kind, f"{ns}/{topic}", self._on(ns, topic), qos, raw=True)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
     def _on(self, ns, topic):
-        def on(msg):
+        def on(data):
             self.counts[(ns, topic)] += 1
             if topic in STEP_TOPICS:
-                self.keys[(ns, topic)].add(self.unpack_step(msg).key)
+                self.keys[(ns, topic)].add(self.unpack_step_cdr(data).key)
         return on
 
     def _spin(self):
         while not self._stop.is_set():
             self.executor.spin_once(timeout_sec=0.1)
+
+    def drain(self, quiet_s: float = 2.0, timeout: float = 60.0) -> None:
+        """Wait until no message has arrived for ``quiet_s`` (what it holds untaken is taken), at most
+        ``timeout`` s."""
+        deadline, last, since = time.monotonic() + timeout, None, time.monotonic()
+        while time.monotonic() < deadline:
+            total = sum(self.counts.values())
+            if total != last:
+                last, since = total, time.monotonic()
+            elif time.monotonic() - since >= quiet_s:
+                return
+            time.sleep(0.2)
 
     def close(self):
         self._stop.set()
@@ -189,7 +205,7 @@ def main(argv=None) -> int:
         time.sleep(args.sample_every)
     wall = time.monotonic() - t0
     reader.join(timeout=10)
-    time.sleep(1.0)  # the last messages of the recorder's flush reach the receiver too
+    receiver.drain()  # what reached its reader's history before the graph ended is still taken
     receiver.close()
     text = "".join(lines)
     (args.out / "graph.log").write_text(text)

@@ -14,8 +14,10 @@ Variants: ``single`` (the SingleThreadedExecutor, middleware timestamps: the rec
 clock). The rounds alternate them (single, events, receive, single, ...), so a busier moment of the machine
 falls on each alike; compare the ratios, not absolute times.
 
-Per trial: the recorder's CPU seconds (utime + stime from /proc) from the publisher's first message to 1 s
-after its last, over the messages published (us/msg) and over the time (share of one core); its resident
+Per trial: the recorder's CPU seconds (utime + stime from /proc) from the publisher's first message to 0.5 s
+after every writer has had all its messages acknowledged (``acked``; the publisher waits up to 60 s for that
+before it exits, since a reliable writer resends what a reader has not acknowledged only while it lives),
+over the messages published (us/msg) and over the time (share of one core); its resident
 memory at the end, and the publisher's peak (what its writers' histories hold through a stall); the messages
 in the bag against those published (``lost``). ``--stall S`` SIGSTOPs the
 recorder for S s from a third of the way in (then SIGCONT), to see what a stalled recorder keeps.
@@ -59,6 +61,7 @@ def publish(rate: float, seconds: float) -> None:
     """The publisher process: waits for a subscriber on each topic, prints START, publishes paced, prints
     the count per topic and END."""
     import rclpy
+    from rclpy.duration import Duration
     from msg_bridge.contract import (EPISODE_END, EPISODE_START, TOPIC_TYPES, episode_event,
                                      nearest_opponent_status, pack_step)
     from msg_bridge.bag.schema import message_class
@@ -103,7 +106,9 @@ def publish(rate: float, seconds: float) -> None:
             time.sleep(pause)
     print(f"published {sum(counts.values())} in {time.monotonic() - start:.2f} s", flush=True)
     print("COUNTS " + " ".join(f"{ns}/{t}={n}" for (ns, t), n in sorted(counts.items())), flush=True)
-    time.sleep(3.0)  # a reliable writer keeps its unacknowledged samples only while it lives
+    # a reliable writer resends what the recorder has not acknowledged only while it lives: wait for that
+    acked = all(p.wait_for_all_acked(Duration(seconds=60)) for p in pubs.values())
+    print(f"ACKED {acked}", flush=True)
     print(f"END max_rss_mb={resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3:.1f}", flush=True)
     node.destroy_node()
     rclpy.shutdown()
@@ -148,7 +153,8 @@ def trial(variant: str, rate: float, seconds: float, stall: float, env: dict, tm
             os.kill(rec.pid, signal.SIGCONT)
         wait_line(pub, "^published", seconds * 3 + 60, pub_log)
         counts_line = wait_line(pub, "^COUNTS", 10, pub_log)
-        time.sleep(1.0)
+        acked = wait_line(pub, "^ACKED", 90, pub_log).split()[1] == "True"
+        time.sleep(0.5)  # the callbacks of the last messages acknowledged
         rss, cpu1 = proc_sample(rec.pid)
         elapsed = time.monotonic() - t0
         end_line = wait_line(pub, "^END", 30, pub_log)
@@ -169,7 +175,8 @@ def trial(variant: str, rate: float, seconds: float, stall: float, env: dict, tm
         lost[t.rsplit("/", 1)[1]] += max(0, n_ - bagged.get(t, 0))
     cpu = cpu1 - cpu0
     return {"variant": variant, "executor": executor, "timestamps": timestamps, "round": n, "rate": rate,
-            "seconds": seconds, "stall_s": stall, "published": sent, "bagged": sum(bagged.values()),
+            "seconds": seconds, "stall_s": stall, "published": sent, "acked": acked,
+            "bagged": sum(bagged.values()),
             "lost": sum(lost.values()),
             "lost_by_topic": " ".join(f"{t}={n_}" for t, n_ in sorted(lost.items()) if n_) or "none",
             "recorder_cpu_s": round(cpu, 3), "us_per_msg": round(cpu / sent * 1e6, 1),

@@ -594,6 +594,27 @@ def _bag_kill_values() -> dict:
     return out
 
 
+def _recorder_cost_values() -> dict:
+    """bench/recorder_cost.py's csv: the median CPU per message of each variant (runs without a stall), their
+    ratio, and what the stalled runs lost."""
+    rows = read_csv(RESULTS / "bench_recorder_cost.csv")
+    calm = [r for r in rows if float(r["stall_s"]) == 0]
+    out = {v: float(np.median([float(r["us_per_msg"]) for r in calm if r["variant"] == v]))
+           for v in ("single", "events", "receive")}
+
+    def share(variant):
+        return 100 * float(np.median([float(r["core_share"]) for r in calm if r["variant"] == variant]))
+
+    out.update(ratio=out["single"] / out["events"], rounds=len(calm) // 3, share=share("events"),
+               share_single=share("single"), rate=f"{float(calm[0]['rate']):,.0f}")
+    stalled = {r["variant"]: r for r in rows if float(r["stall_s"]) > 0}
+    out.update(stall=f"{float(stalled['events']['stall_s']):.0f}",
+               sent=f"{int(stalled['events']['published']):,}",
+               lost_single=f"{int(stalled['single']['lost']):,}",
+               lost_events=f"{int(stalled['events']['lost']):,}")
+    return out
+
+
 def _football_oracle_values() -> dict:
     """docs/reproduction.md's Football paragraph: the oracle's row and gain, and its runs' final entropies."""
     rows = {r["label"]: r for r in read_csv(RESULTS / "reproduction" / "football.csv")}
@@ -785,6 +806,13 @@ CHECKS = [
          "results/push_200k_representation_use.csv"),
     Table("reliability", RELIABILITY, RELIABILITY_HEADER, _reliability_rows,
           "results/reliability/junit.xml (tools/reliability_report.py)"),
+    Text("bench-recorder-cost", BENCHMARKS,
+         "the recorder's CPU per message, {rate} msg/s on 4 robots' 28 topics, medians of {rounds} "
+         "alternating rounds: SingleThreadedExecutor {single:.0f} us ({share_single:.0f}% of a core), "
+         "EventsExecutor {events:.0f} us ({share:.0f}%) with the middleware's time stamps and {receive:.0f} "
+         "us with its own clock: **{ratio:.1f}x** less. SIGSTOPped for {stall} s: {lost_single} of {sent} "
+         "lost on the SingleThreadedExecutor, {lost_events} on the EventsExecutor", _recorder_cost_values,
+         "results/bench_recorder_cost.csv"),
     Text("bench-ray-overhead", BENCHMARKS,
          "niced 15, load average {load:.1f} at the start | Ray's overhead per run: median {run:+.3f} "
          "(pairs {runs}: the first in-process run shared the cores with the fleet soak); runs per hour on "
