@@ -176,12 +176,17 @@ class Recorder(CountedNode):
         # take_message returns, (message, info), so a two-argument callback fails ("SystemError: null
         # argument to internal routine"): a one-argument callback, marked as one that takes info, gets it
         sub = self.create_subscription(cls, topic, partial(self.on_taken, topic), qos, raw=True)
+        if not isinstance(getattr(sub, "_callback_type", None), Subscription.CallbackType):
+            raise ValueError("timestamps:=middleware on the EventsExecutor needs rclpy's "
+                             "Subscription._callback_type (rclpy 7.1); run with timestamps:=receive or "
+                             "executor:=single")
         sub._callback_type = Subscription.CallbackType.WithMessageInfo
         return sub
 
-    def on_taken(self, topic: str, taken: tuple) -> None:
-        info = taken[1]
-        self.record(topic, taken[0], info["received_timestamp"], info["source_timestamp"])
+    def on_taken(self, topic: str, taken, info: dict | None = None) -> None:
+        if info is None:  # rclpy 7.1's EventsExecutor: the one (message, info) tuple
+            taken, info = taken
+        self.record(topic, taken, info["received_timestamp"], info["source_timestamp"])
 
     def on_message(self, topic: str, data: bytes, info: dict) -> None:
         self.record(topic, data, info["received_timestamp"], info["source_timestamp"])
