@@ -810,7 +810,7 @@ CHECKS = [
          "the recorder's CPU per message, {rate} msg/s on 4 robots' 28 topics, medians of {rounds} "
          "alternating rounds: SingleThreadedExecutor {single:.0f} us ({share_single:.0f}% of a core), "
          "EventsExecutor {events:.0f} us ({share:.0f}%) with the middleware's time stamps and {receive:.0f} "
-         "us with its own clock: **{ratio:.1f}x** less. SIGSTOPped for {stall} s: {lost_single} of {sent} "
+         "us with its own clock: {ratio:.1f}x less. SIGSTOPped for {stall} s: {lost_single} of {sent} "
          "lost on the SingleThreadedExecutor, {lost_events} on the EventsExecutor", _recorder_cost_values,
          "results/bench_recorder_cost.csv"),
     Text("bench-ray-overhead", BENCHMARKS,

@@ -9,8 +9,8 @@ and is written as it is (never deserialized or re-serialized). Each topic's chan
 message, with the offered QoS profiles of the publishers then matched (as rosbag2 records them).
 
 Executor and time stamps: the EventsExecutor (``executor``, default ``events``), whose wait and dispatch run
-in C++. On the SingleThreadedExecutor the recorder spent about 4 times the CPU per message
-(bench/recorder_cost.py: ~200 us against ~50-70 us, most of it the executor's Python per take, while
+in C++. On the SingleThreadedExecutor the recorder spent 3.4 times the CPU per message
+(bench/recorder_cost.py: 206 us against 61 us, most of it the executor's Python per take, while
 BagWriter.write costs ~1.5 us), so one recorder for four robots fell behind when its share of two cores
 dropped, and lost what the queues could no longer hold. ``timestamps``: ``middleware`` (default) writes
 log_time = the middleware's receive time and publish_time = the publisher's source time (int ns, both on the
