@@ -38,7 +38,7 @@
     seed: 0
 /**/recorder:
   ros__parameters:
-    executor: events         # 'events' or 'single' (the recorder's callbacks cost ~4x more on it)
+    executor: events         # 'events' or 'single' (the recorder's callbacks cost 3.4x more on it)
     timestamps: middleware   # log/publish time: 'middleware' (receive and source times) or 'receive'
     output: ""               # bag directory to create (mpr_graph --record BAG sets it)
     topics: ""               # comma list; empty = every topic of the graph

@@ -13,7 +13,8 @@ EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=
 """One message per lockstep step or per episode that must not be lost: action, episode. As deep as STEP_QOS:
 a reliable keep_last writer overwrites what a stalled reader (a recorder the machine starves for a few
 seconds) has not acknowledged yet, and the action comes once per step like a per-step stream (100 was 1.4 s
-of a flat-out robot's steps, 1000 is about 14 s). The queue grows only as it fills."""
+of a flat-out robot's steps, 1000 is about 14 s). A writer's history grows only as it fills: through a 10 s
+stall of 28 such topics the publisher's memory rose 8 MB (bench/recorder_cost.py --stall 10)."""
 
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
