@@ -4,7 +4,8 @@ messages, then SIGCONTed, it records every one, and every episode assembles from
 The burst is 300 steps per robot on each per-step topic (what ~7 s of a fleet's steps bring), published with
 the contract's QoS (msg_bridge.qos.TOPIC_QOS) while the recorder cannot take anything: each reliable writer
 keeps what the recorder has not acknowledged, up to its history's depth, and sends it on when the recorder
-runs again. (With action's history 100 deep, as it was, 200 of each robot's actions were overwritten.)
+runs again. (With action's history 100 deep, as it was, 160-200 of each robot's 300 actions were
+overwritten.)
 """
 import os
 import signal
