@@ -5,12 +5,31 @@ install writes the same layout, and either kind of bag trains phi (trainer_node 
 
 Subscribes (relative names, remappable) to every topic of msg_bridge.contract.TOPIC_TYPES, or the
 ``topics`` parameter's subset, with ``raw=True``: each message arrives as the CDR bytes the publisher sent
-and is written as it is (never deserialized or re-serialized), with log_time = the middleware's receive
-time and publish_time = the publisher's source time (int ns). Each topic's channel is added at its first
-message, with the offered QoS profiles of the publishers then matched (as rosbag2 records them). QoS of the
-subscriptions: the reliability and durability the contract gives each topic (msg_bridge.qos.TOPIC_QOS),
-with a queue of at least ``RECORD_DEPTH`` (a recorder must not drop what a busy moment brings, which a
-topic's own shallow keep_last queue would).
+and is written as it is (never deserialized or re-serialized). Each topic's channel is added at its first
+message, with the offered QoS profiles of the publishers then matched (as rosbag2 records them).
+
+Executor and time stamps: the EventsExecutor (``executor``, default ``events``), whose wait and dispatch run
+in C++. On the SingleThreadedExecutor the recorder spent 3.4 times the CPU per message
+(bench/recorder_cost.py: 206 us against 61 us, most of it the executor's Python per take, while
+BagWriter.write costs ~1.5 us), so one recorder for four robots fell behind when its share of two cores
+dropped, and lost what the queues could no longer hold. ``timestamps``: ``middleware`` (default) writes
+log_time = the middleware's receive time and publish_time = the publisher's source time (int ns, both on the
+system clock), from the message info that take_message returns anyway: rclpy 7.1's EventsExecutor hands a
+callback that takes info the one (message, info) tuple, so a two-argument callback fails there ("SystemError:
+null argument to internal routine"), and the recorder's one-argument callback is marked as taking info
+(``on_taken``); on ``executor:=single`` it takes the two arguments. ``receive`` writes the recorder's own
+system clock (time.time_ns()) at the take as both, as rosbag2 did before it read send times: the choice for
+a middleware without source times, or an rclpy whose executor no longer passes the tuple. Middleware is the
+default because reading a bag's episodes sorts by publish_time (msg_bridge.bag.episodes), and the source
+time is the publishing order whatever order the recorder took its topics in after a stall.
+
+QoS of the subscriptions: the reliability and durability the contract gives each topic
+(msg_bridge.qos.TOPIC_QOS), keep_last with a queue of at least ``RECORD_DEPTH``, as deep as the deepest
+writer's history among the recorded topics (STEP_QOS and EVENT_QOS, 1000). A reliable writer keeps what the
+recorder has not acknowledged, up to its own history, so a recorder stalled for a few seconds (SIGSTOP in
+test_recorder_stall.py) still gets everything when it runs again; the recorder's queue then holds what the
+writers send on. KEEP_ALL here would not hold more across a stall (the writers' keep_last histories are the
+limit), and would make a recorder that falls behind for good withhold acknowledgements instead.
 
 A fleet: ``namespaces:=[/robot1,/robot2]`` (or a comma list) subscribes to the topics in each namespace; each
 source's topics keep their own namespaced names in the one bag (/robot1/observation, /robot2/observation;
@@ -36,9 +55,11 @@ and drops what arrives (``dropped_write_failed``) and keeps running, so nothing 
 from __future__ import annotations
 
 import sys
+import time
 from functools import partial
 
 from rclpy.qos import QoSProfile
+from rclpy.subscription import Subscription
 
 from msg_bridge.bag import BagWriter
 from msg_bridge.bag.schema import message_class
@@ -52,6 +73,7 @@ from mpr_ros.nodes.graph import RECORDER_READY
 
 NODE_NAME = "recorder"
 RECORD_DEPTH = 1000
+MIDDLEWARE, RECEIVE = "middleware", "receive"
 
 
 def record_qos(profile: QoSProfile) -> QoSProfile:
@@ -73,12 +95,7 @@ class Recorder(CountedNode):
     """Raw subscriptions -> BagWriter; the bag is closed in destroy_node."""
 
     def __init__(self):
-        # rclpy's EventsExecutor raises "SystemError: null argument to internal routine" when it calls a
-        # callback that takes message info, which the recorder needs for receive and source times
-        super().__init__(NODE_NAME, executor="single")
-        if self.executor_kind != "single":
-            raise ValueError(f"the recorder runs on the 'single' executor (its callbacks take message info, "
-                             f"which the EventsExecutor cannot deliver), got executor {self.executor_kind!r}")
+        super().__init__(NODE_NAME)
         output = declare(self, "output", "", "Bag directory to create (must not exist, or be empty).")
         topics = declare(self, "topics", "", "Comma list of the graph's topics to record; empty = all of "
                                              f"them ({', '.join(TOPIC_TYPES)}).")
@@ -94,6 +111,12 @@ class Recorder(CountedNode):
                                                  "launcher starts the bridge then).")
         append = declare(self, "append", False, "Add the next file to the bag at output when it exists "
                                                 "(a restarted recorder) instead of refusing it.")
+        self.timestamps = declare(self, "timestamps", MIDDLEWARE,
+                                  f"Each message's log_time and publish_time: {MIDDLEWARE!r} (the "
+                                  f"middleware's receive time and the publisher's source time) or "
+                                  f"{RECEIVE!r} (both the recorder's clock when it takes the message).")
+        if self.timestamps not in (MIDDLEWARE, RECEIVE):
+            raise ValueError(f"timestamps must be {MIDDLEWARE!r} or {RECEIVE!r}, got {self.timestamps!r}")
         namespaces = declare_namespaces(self, "are recorded")
         if not output:
             raise ValueError("parameter 'output' (the bag directory to create) is required")
@@ -109,6 +132,8 @@ class Recorder(CountedNode):
         """Each subscribed topic (as created) -> its resolved name, the bag's topic."""
         self.relative: dict[str, str] = {}
         """Each subscribed topic -> its contract name (TOPIC_TYPES' key)."""
+        self.received_key: dict[str, str] = {}
+        """Each subscribed topic -> its counter (received_<contract name>), named once, not per message."""
         self.raw_subscriptions = {}
         for name in self.names:
             # without namespaces, relative names (remappable), as before; absolute ones (/clock) once
@@ -117,9 +142,8 @@ class Recorder(CountedNode):
             for topic in created:
                 self.full_names[topic] = self.resolve_topic_name(topic)
                 self.relative[topic] = name
-                self.raw_subscriptions[topic] = self.create_subscription(
-                    message_class(TOPIC_TYPES[name]), topic, partial(self.on_message, topic),
-                    record_qos(TOPIC_QOS[name]), raw=True)
+                self.received_key[topic] = f"received_{name.lstrip('/')}"
+                self.raw_subscriptions[topic] = self.subscribe_raw(topic, name)
         self.wait_for = [t for t in self.raw_subscriptions if self.relative[t] in self.wait_for]
         self.ready_timer = self.create_timer(0.1, self.check_ready)
         self.flush_timer = self.create_timer(min(0.25, flush_interval / 2), self.maybe_flush)
@@ -141,8 +165,38 @@ class Recorder(CountedNode):
         self.channels[topic] = channel
         return channel
 
+    def subscribe_raw(self, topic: str, name: str):
+        """A raw subscription to ``topic`` whose callback takes what its executor and ``timestamps`` give."""
+        qos, cls = record_qos(TOPIC_QOS[name]), message_class(TOPIC_TYPES[name])
+        if self.timestamps == RECEIVE:
+            return self.create_subscription(cls, topic, partial(self.on_data, topic), qos, raw=True)
+        if self.executor_kind == "single":  # it calls callback(message, info)
+            return self.create_subscription(cls, topic, partial(self.on_message, topic), qos, raw=True)
+        # rclpy's EventsExecutor (7.1) calls a callback that takes message info with the one tuple
+        # take_message returns, (message, info), so a two-argument callback fails ("SystemError: null
+        # argument to internal routine"): a one-argument callback, marked as one that takes info, gets it
+        sub = self.create_subscription(cls, topic, partial(self.on_taken, topic), qos, raw=True)
+        if not isinstance(getattr(sub, "_callback_type", None), Subscription.CallbackType):
+            raise ValueError("timestamps:=middleware on the EventsExecutor needs rclpy's "
+                             "Subscription._callback_type (rclpy 7.1); run with timestamps:=receive or "
+                             "executor:=single")
+        sub._callback_type = Subscription.CallbackType.WithMessageInfo
+        return sub
+
+    def on_taken(self, topic: str, taken, info: dict | None = None) -> None:
+        if info is None:  # rclpy 7.1's EventsExecutor: the one (message, info) tuple
+            taken, info = taken
+        self.record(topic, taken, info["received_timestamp"], info["source_timestamp"])
+
     def on_message(self, topic: str, data: bytes, info: dict) -> None:
-        self.counters[f"received_{self.relative[topic].lstrip('/')}"] += 1
+        self.record(topic, data, info["received_timestamp"], info["source_timestamp"])
+
+    def on_data(self, topic: str, data: bytes) -> None:
+        now = time.time_ns()  # the system clock, as the middleware's receive time is
+        self.record(topic, data, now, now)
+
+    def record(self, topic: str, data: bytes, log_time: int, publish_time: int) -> None:
+        self.counters[self.received_key[topic]] += 1
         if self.writer.failed:
             self.counters["dropped_write_failed"] += 1
             return
@@ -150,7 +204,7 @@ class Recorder(CountedNode):
             channel = self.channels.get(topic)
             if channel is None:
                 channel = self.add_channel(topic)
-            self.writer.write(channel, data, info["received_timestamp"], info["source_timestamp"])
+            self.writer.write(channel, data, log_time, publish_time)
         except BagError as err:
             self.write_failed(err)
             return
