@@ -120,10 +120,13 @@ def test_composed_encoder_and_agent_play_as_the_separate_nodes_do(tmp_path):
         counters = probe.last
     out = agent_counters[0]
     assert proc.returncode == 0, out
-    # the encoder hands each representation to agent_node in-process; the DDS copies are not read again
-    assert counters and counters["representations_in_process"] > 0, counters
-    assert counters["representations_received"] == counters["representations_in_process"], counters
-    assert counters.get("duplicate_representations", 0) == 0, counters
+    # the encoder hands each observation and representation to agent_node in-process; the DDS copies are
+    # not read again
+    assert counters, "no diagnostics of the composed agent_node"
+    for kind in ("observation", "representation"):
+        assert counters[f"{kind}s_in_process"] > 0, counters
+        assert counters[f"{kind}s_received"] == counters[f"{kind}s_in_process"], counters
+        assert counters.get(f"duplicate_{kind}s", 0) == 0, counters
     pids = started_pids(out)
     assert set(pids) == {"encoder_agent", "simulator_bridge"}, out
     assert all(gone(pid) for pid in pids.values()), out

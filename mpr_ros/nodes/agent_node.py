@@ -20,8 +20,6 @@ at start-up.
 """
 from __future__ import annotations
 
-import collections
-
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from std_msgs.msg import Float64MultiArray
@@ -37,7 +35,6 @@ from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
 from mpr_ros.simulation import env_spec, make_actor
 
 MAX_WAITING = 2000
-HANDED_KEYS = 8
 
 
 class AgentNode(EpisodeNode):
@@ -63,9 +60,9 @@ class AgentNode(EpisodeNode):
         self.start_checkpoint = path or str(SHIPPED_CHECKPOINT)
         self.checkpoint_path = f"policy {self.policy_path}" if self.policy_path else self.start_checkpoint
         self.policy = self.learner = self.actor = None
-        self.handed: collections.deque = collections.deque(maxlen=HANDED_KEYS)
-        """Keys of the representations handed over in-process, whose DDS copies are not read again."""
-        self.representation_topic = ""
+        self.in_process: dict[str, str] = {}
+        """Topic -> kind ('observation', 'representation') of the inputs an encoder of this process hands
+        over (encoder_agent), which agent_node therefore does not subscribe to."""
         self.declare_checkpoint_source()
         self.start_up()
 
@@ -107,16 +104,16 @@ class AgentNode(EpisodeNode):
 
     def subscribe(self) -> None:
         # raw: the step's critical path reads the bytes itself (contract.unpack_step_cdr), no message object
-        self.listen(Float64MultiArray, "observation", self.on_observation, STEP_QOS, raw=True)
-        self.listen(Float64MultiArray, "representation", self.on_representation, STEP_QOS, raw=True)
-        self.representation_topic = self.inputs[-1].topic_name
+        for name, callback in (("observation", self.on_observation),
+                               ("representation", self.on_representation)):
+            if self.resolve_topic_name(name) not in self.in_process:
+                self.listen(Float64MultiArray, name, callback, STEP_QOS, raw=True)
         self.listen(DiagnosticStatus, "episode", self.on_episode, EVENT_QOS)
 
     def release(self) -> None:
         super().release()
         self.policy = self.learner = self.actor = self.play = None
         self.obs, self.reps, self.lengths, self.last = {}, {}, {}, None
-        self.handed.clear()
 
     @property
     def uses_representation(self) -> bool:
@@ -155,7 +152,7 @@ class AgentNode(EpisodeNode):
         for key in sorted(self.obs):
             self.try_act(key)
 
-    def accept(self, msg: bytes, labels: tuple[str, ...], store: dict, kind: str, handed: bool = False):
+    def accept(self, msg: bytes, labels: tuple[str, ...], store: dict, kind: str):
         arrived = self.trace.stamp()
         self.counters[f"{kind}s_received"] += 1
         try:
@@ -164,8 +161,6 @@ class AgentNode(EpisodeNode):
             self.reject(err.reason, f"{kind}: {err}")
             return None
         self.trace.mark("obs_in" if kind == "observation" else "rep_in", step.key, arrived)
-        if handed:  # its DDS copy, whatever becomes of this one, is not read again
-            self.handed.append(step.key)
         length = self.lengths.get(step.episode)
         if length is not None and step.step == length:
             # the final observation (the trainer's T+1-th) and its representation: no action, even when the
@@ -203,28 +198,29 @@ class AgentNode(EpisodeNode):
         if not self.uses_representation:
             self.counters["representations_ignored"] += 1
             return
-        if self.handed and self.was_handed(msg):
-            return
         key = self.accept(msg, self.z_labels, self.reps, "representation")
         if key is not None:
             self.try_act(key)
 
-    def was_handed(self, msg: bytes) -> bool:
-        try:
-            return unpack_step_cdr(msg).key in self.handed
-        except ContractError:
-            return False  # accept() rejects it, naming why
+    def take_in_process(self, topics: dict[str, str]) -> None:
+        """From now on the encoder of this process hands over what it takes or publishes on ``topics`` (topic
+        -> 'observation' or 'representation'; encoder_agent): agent_node reads those from ``hand_over``, not
+        from subscriptions of its own, which it drops if it has them."""
+        # only its own topics (a node-targeted remapping can give the encoder others)
+        self.in_process = {topic: kind for topic, kind in topics.items()
+                           if self.resolve_topic_name(kind) == topic}
+        for sub in [s for s in self.inputs if s.topic_name in self.in_process]:
+            self.inputs.remove(sub)
+            self.destroy_subscription(sub)
 
     def hand_over(self, topic: str, msg: bytes) -> None:
-        """A representation the encoder of this process published on ``topic`` (encoder_agent), handed over
-        at once instead of through the executor: read as the DDS copy would be, which is then skipped."""
-        if (self.lifecycle_state != "active" or topic != self.representation_topic
-                or not self.uses_representation):
-            return  # not ours, or not now: the DDS copy stays the one read
-        self.counters["representations_in_process"] += 1
-        key = self.accept(msg, self.z_labels, self.reps, "representation", handed=True)
-        if key is not None:
-            self.try_act(key)
+        """A message the encoder of this process took or published on ``topic``, at once, as the subscription
+        would have delivered it (its callbacks, so everything is checked and counted as before)."""
+        kind = self.in_process.get(topic)
+        if kind is None or self.lifecycle_state != "active":
+            return
+        self.counters[f"{kind}s_in_process"] += 1
+        (self.on_observation if kind == "observation" else self.on_representation)(msg)
 
     def try_act(self, key: tuple[int, int]) -> None:
         e, t = key

@@ -67,8 +67,15 @@ class EncoderNode(EpisodeNode):
                                          value_range=(0.0, 1e9))
         self.start_checkpoint = self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
         self.hand_over = None
-        """topic, bytes -> None: who in this process takes each representation as it is published
-        (encoder_agent: agent_node.hand_over)."""
+        """topic, bytes -> None: who in this process takes each observation as it comes in and each
+        representation as it is published (encoder_agent: agent_node.hand_over)."""
+
+    def served_topics(self) -> dict[str, str]:
+        """The topics of one robot (no ``namespaces``) whose messages this encoder takes and publishes, as
+        resolved names: observation and representation; with ``namespaces``, none (several robots)."""
+        if self.namespaces:
+            return {}
+        return {self.resolve_topic_name(name): name for name in ("observation", "representation")}
         self.encoder: EpisodeEncoder | None = None
         self.sources: list[Source] = []
         self.namespaces = declare_namespaces(self, "are encoded (one source each)")
@@ -173,6 +180,7 @@ class Source:
         # raw: the step's critical path reads the bytes itself (contract.unpack_step_cdr), no message object
         self.node.listen(Float64MultiArray, self.topic("observation"), self.on_observation, STEP_QOS,
                          robot_input=True, raw=True)
+        self.observation_topic = self.node.inputs[-1].topic_name
         self.node.listen(DiagnosticStatus, self.topic("episode"), self.on_episode, EVENT_QOS,
                          robot_input=True)
 
@@ -197,6 +205,8 @@ class Source:
     def on_observation(self, msg: bytes) -> None:
         node = self.node
         arrived = node.trace.stamp()
+        if node.hand_over is not None:  # first: the agent holds the observation until its representation
+            node.hand_over(self.observation_topic, msg)
         node.counters["observations_received"] += 1
         try:
             step = unpack_step_cdr(msg, node.obs_labels)
