@@ -69,6 +69,11 @@ class EncoderNode(EpisodeNode):
         self.hand_over = None
         """topic, bytes -> None: who in this process takes each observation as it comes in and each
         representation as it is published (encoder_agent: agent_node.hand_over)."""
+        self.encoder: EpisodeEncoder | None = None
+        self.sources: list[Source] = []
+        self.namespaces = declare_namespaces(self, "are encoded (one source each)")
+        self.declare_checkpoint_source(self.namespaces[0] if self.namespaces else "")
+        self.start_up()
 
     def served_topics(self) -> dict[str, str]:
         """The topics of one robot (no ``namespaces``) whose messages this encoder takes and publishes, as
@@ -76,11 +81,6 @@ class EncoderNode(EpisodeNode):
         if self.namespaces:
             return {}
         return {self.resolve_topic_name(name): name for name in ("observation", "representation")}
-        self.encoder: EpisodeEncoder | None = None
-        self.sources: list[Source] = []
-        self.namespaces = declare_namespaces(self, "are encoded (one source each)")
-        self.declare_checkpoint_source(self.namespaces[0] if self.namespaces else "")
-        self.start_up()
 
     # --- lifecycle (common.EpisodeNode) -------------------------------------------------------
     def configure(self) -> None:

@@ -345,7 +345,10 @@ def node_params(args, name: str, checkpoint: str, robot: int = 0, robots: tuple[
         p["namespaces"] = "[" + ",".join(robots) + "]"
     if name == "simulator_bridge":
         observers = args.min_subscribers or (1 + runs_encoder(args) + args.train + recorder_counts(args))
-        p.update(opponents=args.opponents, seed=seed, episodes=args.episodes, min_subscribers=observers,
+        # composed, agent_node takes its observations from the encoder in-process (encoder_agent) but still
+        # listens to the episode events itself
+        p.update(opponents=args.opponents, seed=seed, episodes=args.episodes,
+                 min_subscribers=observers - (args.compose and not args.min_subscribers),
                  min_episode_subscribers=observers + (not args.no_monitor))
         if args.env == PETTINGZOO:
             p.update(others=args.others)
