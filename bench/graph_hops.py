@@ -23,7 +23,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from results_csv import append_rows  # bench/, this script's folder
+from results_csv import append_rows, cpu_times, steal_percent  # bench/, this script's folder
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -59,12 +59,15 @@ def main(argv=None) -> int:
     load = os.getloadavg()[0]
     for variant in args.variants.split(","):
         with tempfile.TemporaryDirectory(prefix="mpr-hops-") as tmp:
+            before = cpu_times()
             run_graph(variant, args.episodes, Path(tmp))
+            steal = steal_percent(before, cpu_times())
             table = hop_table(read_notes(Path(tmp)), args.warmup)
-        print(f"\n{variant} ({table[0]['steps']} steps):")
+        print(f"\n{variant} ({table[0]['steps']} steps, {steal}% of the CPU time stolen by the host):")
         for row in table:
             print(f"  {row['hop']:32s} p50 {row['p50_us']:8.1f} us   p99 {row['p99_us']:8.1f} us")
             rows.append({"label": args.label, "variant": variant, **row, "load_1min": round(load, 2),
+                         "steal_pct": steal,
                          "python": platform.python_version()})
     if args.out:
         append_rows(args.out, rows)

@@ -34,7 +34,7 @@ import threading
 import time
 from pathlib import Path
 
-from results_csv import append_rows  # bench/, this script's folder
+from results_csv import append_rows, cpu_times, steal_percent  # bench/, this script's folder
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -216,6 +216,7 @@ def measure_rounds(args, env: dict) -> list[dict]:
     rows = []
     for r in range(args.rounds):
         row = {"round": r}
+        before = cpu_times()
         for what in RELAYS:
             for kind in EXECUTORS:
                 row[f"{what}_{kind}_round_trips_s"] = round(run_measure(f"{what}:{kind}", args, env)[0], 1)
@@ -225,6 +226,7 @@ def measure_rounds(args, env: dict) -> list[dict]:
             if args.peer and kind != "single":
                 row[f"peer_{kind}_steps_s"] = round(run_measure(f"peer:{kind}", args, env)[0], 1)
         row["graph_steps"] = int(steps)
+        row["steal_pct"] = steal_percent(before, cpu_times())
         row["ratio_events_vs_single"] = round(row["graph_events_steps_s"]
                                               / row["ping_pong_single_round_trips_s"], 3)
         row["ratio_events_vs_events"] = round(row["graph_events_steps_s"]

@@ -12,3 +12,17 @@ def append_rows(path: Path, rows: list[dict]) -> None:
         if new:
             writer.writeheader()
         writer.writerows(rows)
+
+
+def cpu_times() -> list[int]:
+    """The machine's CPU time counters (Linux /proc/stat, all CPUs: user, nice, system, idle, iowait, irq,
+    softirq, steal)."""
+    with open("/proc/stat") as f:
+        return [int(x) for x in f.readline().split()[1:9]]
+
+
+def steal_percent(before: list[int], after: list[int]) -> float:
+    """Of the CPU time between two cpu_times(), the share the hypervisor gave to other guests (steal), in %:
+    on a shared host the figure that says how far a run's timings can be trusted."""
+    spent = [b - a for a, b in zip(before, after)]
+    return round(100.0 * spent[7] / max(sum(spent), 1), 1)

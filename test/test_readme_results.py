@@ -645,11 +645,39 @@ def _encoder_sources_values() -> dict:
     return {f"{q}{n}": float(rows[n][f"ratio_{q}"]) for n in rows for q in ("p50", "p99")}
 
 
+GRAPH_HOPS = Place("docs/benchmarks.md", "Where a lockstep step goes")
+GRAPH_HOPS_HEADER = ("hop", "separate p50", "separate p99", "composed p50", "composed p99")
+
+
+def _graph_hops_rows() -> dict:
+    """bench/graph_hops.py's csv: each hop's p50 and p99 (us), separate processes and composed."""
+    rows = read_csv(RESULTS / "bench_graph_hops.csv")
+    out = {}
+    for r in rows:
+        cells = (f"{float(r['p50_us']):.0f}", f"{float(r['p99_us']):.0f}")
+        out.setdefault(r["hop"], {})[r["variant"]] = cells
+    return {hop: [*v["separate"], *v["composed"]] for hop, v in out.items()}
+
+
+def _graph_steps_values() -> dict:
+    """bench/graph_steps.py's csv: the medians over rounds of each rate and ratio, and each round's
+    ratios."""
+    rows = read_csv(RESULTS / "bench_graph_steps.csv")
+    values = {k: float(np.median([float(r[k]) for r in rows])) for k in rows[0] if k not in ("peer_ref",)}
+    for key in ("ratio_events_vs_single", "ratio_events_vs_ring_single", "ratio_composed_vs_single",
+                "ratio_events_vs_peer", "ratio_composed_vs_peer"):
+        values[key + "_rounds"] = ", ".join(f"{float(r[key]):.2f}" for r in rows)
+    values["ratio_events_vs_ring_events"] = float(np.median(
+        [float(r["graph_events_steps_s"]) / float(r["ring_events_round_trips_s"]) for r in rows]))
+    return values
+
+
 FLEET_SOAK_HEADER = ("run", "command", "wall s", "bridges' messages lost", "episodes assembled from the bag",
                      "refits", "memory after warm-up", "recorder's CPU")
-FLEET_SOAKS = {"alone, 1,500 episodes each": "bench_fleet_soak_short",
-               "alone, 2,200 episodes each": "bench_fleet_soak_long",
-               "beside other work, 700 episodes each": "bench_fleet_soak"}
+FLEET_SOAKS = {"alone, 2,600 episodes each": "bench_fleet_soak_10min",
+               "old recorder, alone, 1,500 episodes each": "bench_fleet_soak_short",
+               "old recorder, alone, 2,200 episodes each": "bench_fleet_soak_long",
+               "old recorder, beside other work, 700 episodes each": "bench_fleet_soak"}
 
 
 def _fleet_soak_rows() -> dict:
@@ -814,15 +842,30 @@ CHECKS = [
          "lost on the SingleThreadedExecutor, {lost_events} on the EventsExecutor", _recorder_cost_values,
          "results/bench_recorder_cost.csv"),
     Text("bench-ray-overhead", BENCHMARKS,
-         "niced 15, load average {load:.1f} at the start | Ray's overhead per run: median {run:+.3f} "
-         "(pairs {runs}: the first in-process run shared the cores with the fleet soak); runs per hour on "
-         "Ray / local pool: median {study:.3f} ({studies})", _ray_overhead_values,
+         "not niced, load average {load:.1f} at the start (the fleet soak had just ended) | Ray's overhead "
+         "per run: median {run:+.3f} (pairs {runs}): a run now reports its steps to the progress bar once a "
+         "second (`PROGRESS_EVERY_S`), not after every iteration, which on Ray was an actor call each; runs "
+         "per hour on Ray / local pool: median {study:.3f} ({studies})", _ray_overhead_values,
          "results/bench_ray_overhead.csv"),
+    Table("graph-hops", GRAPH_HOPS, GRAPH_HOPS_HEADER, _graph_hops_rows,
+          "results/bench_graph_hops.csv (bench/graph_hops.py)"),
+    Text("bench-graph-steps", BENCHMARKS,
+         "separate processes on the EventsExecutor {ratio_events_vs_single:.2f}x the ping-pong on rclpy's "
+         "default executor (rounds {ratio_events_vs_single_rounds}) and {ratio_events_vs_ring_single:.2f}x "
+         "the ring ({ratio_events_vs_ring_single_rounds}); composed {ratio_composed_vs_single:.2f}x the "
+         "ping-pong "
+         "({ratio_composed_vs_single_rounds}); against the same graph of the code before this round "
+         "(--peer-ref cc95291, in the same rounds) {ratio_events_vs_peer:.2f}x separate "
+         "({ratio_events_vs_peer_rounds}) and {ratio_composed_vs_peer:.2f}x composed "
+         "({ratio_composed_vs_peer_rounds}). Like for like, EventsExecutor peers: "
+         "{ratio_events_vs_events:.2f}x the ping-pong, {ratio_events_vs_ring_events:.2f}x the ring",
+         _graph_steps_values, "results/bench_graph_steps.csv"),
     Table("fleet-soak", FLEET, FLEET_SOAK_HEADER, _fleet_soak_rows,
           "results/bench_fleet_soak*/summary.csv (bench/fleet_soak.py)"),
     Text("fleet-encoder-sources", FLEET,
-         "at 1 and 4 robots the shared encoder's p50 is {p501:.2f}x and {p504:.2f}x, its p99 {p991:.2f}x and "
-         "{p994:.2f}x; at 16 its p50 is {p5016:.2f}x and its p99 is far worse", _encoder_sources_values,
+         "at 1 robot the shared encoder's p50 is {p501:.2f}x and its p99 {p991:.2f}x (the same work, one "
+         "process each, so noise); at 4 robots its p50 is {p504:.2f}x and its p99 {p994:.2f}x; at 16 its p50 "
+         "is {p5016:.2f}x and its p99 {p9916:.2f}x", _encoder_sources_values,
          "results/bench_encoder_sources.csv"),
     Text("reproduction-push-gain", REPRODUCTION["push"],
          "ends where plain DQN ends (gain {push_gain:.2f}, interval [{push_lo:.2f}, {push_hi:.2f}])",
