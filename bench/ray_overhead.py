@@ -100,9 +100,9 @@ def rows(part: str, steps: int, pairs: list, figures: list, context: dict, comma
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--run-steps", type=int, default=50_000, help="env steps of the one run (part 1)")
-    p.add_argument("--pairs", type=int, default=3, help="pairs of part 1")
+    p.add_argument("--pairs", type=int, default=3, help="pairs of part 1 (0: leave it out)")
     p.add_argument("--study-steps", type=int, default=20_000, help="env steps per run of the study (part 2)")
-    p.add_argument("--study-pairs", type=int, default=2, help="pairs of part 2")
+    p.add_argument("--study-pairs", type=int, default=2, help="pairs of part 2 (0: leave it out)")
     p.add_argument("--out", type=Path, help="append the figures to this CSV")
     args = p.parse_args(argv)
     context = {"nice": os.nice(0), "cpus": os.cpu_count(), "load1_at_start": round(os.getloadavg()[0], 2)}
@@ -110,13 +110,17 @@ def main(argv=None) -> int:
                f"--study-steps {args.study_steps} --study-pairs {args.study_pairs}")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        print(f"1. one DQN Push run of {args.run_steps} steps, in this process and as a Ray task", flush=True)
-        runs = per_run_overhead(args.run_steps, args.pairs, tmp)
-        overhead = [r / a - 1 for a, r in runs]
-        print(f"Ray's overhead per run (median of {len(runs)} pairs): {np.median(overhead):+.3f} "
-              f"(goal <= 0.05)")
-        if args.out:  # each part's rows as soon as it is done: a long bench stopped early keeps the first
-            append_rows(args.out, rows("run_overhead", args.run_steps, runs, overhead, context, command))
+        if args.pairs:  # 0 leaves part 1 out
+            print(f"1. one DQN Push run of {args.run_steps} steps, in this process and as a Ray task",
+                  flush=True)
+            runs = per_run_overhead(args.run_steps, args.pairs, tmp)
+            overhead = [r / a - 1 for a, r in runs]
+            print(f"Ray's overhead per run (median of {len(runs)} pairs): {np.median(overhead):+.3f} "
+                  f"(goal <= 0.05)")
+            if args.out:  # each part's rows as soon as it is done: a bench stopped early keeps the first
+                append_rows(args.out, rows("run_overhead", args.run_steps, runs, overhead, context, command))
+        if not args.study_pairs:
+            return 0
         print(f"2. the study --methods dqn --seeds 0,1,2,3 --total-steps {args.study_steps}: local pool "
               f"(2 workers) and Ray (local:2)", flush=True)
         studies = study_throughput(args.study_steps, args.study_pairs, tmp)
