@@ -110,16 +110,24 @@ def _layout_label(labels: tuple[str, ...]) -> str:
     return ",".join(ID_LABELS + _check_labels(labels))
 
 
-def pack_step(episode: int, step: int, labels: Sequence[str], values) -> Float64MultiArray:
-    """Float64MultiArray for (episode, step) and the labelled values (finite, one per label)."""
+def _checked_step_values(episode: int, step: int, labels: Sequence[str], values
+                         ) -> tuple[int, int, tuple[str, ...], np.ndarray]:
+    """What a per-step message is made of, checked: ids, labels, and one finite float64 value per label."""
     episode, step = _check_id("episode", episode), _check_id("step", step)
     labels = tuple(labels)
-    label = _layout_label(labels)
+    _layout_label(labels)  # the labels before the values (cached per label set)
     vals = np.asarray(values, dtype=np.float64).reshape(-1)
     if vals.shape[0] != len(labels):
         raise ContractError("wrong_length", f"{len(labels)} labels {labels} but {vals.shape[0]} values")
     if not np.isfinite(vals).all():
         raise ContractError("non_finite", f"values must be finite, got {vals.tolist()}")
+    return episode, step, labels, vals
+
+
+def pack_step(episode: int, step: int, labels: Sequence[str], values) -> Float64MultiArray:
+    """Float64MultiArray for (episode, step) and the labelled values (finite, one per label)."""
+    episode, step, labels, vals = _checked_step_values(episode, step, labels, values)
+    label = _layout_label(labels)
     n = len(labels) + 2
     msg = Float64MultiArray()
     msg.layout = MultiArrayLayout(dim=[MultiArrayDimension(label=label, size=n, stride=n)], data_offset=0)
@@ -147,15 +155,8 @@ def pack_step_cdr(episode: int, step: int, labels: Sequence[str], values) -> byt
     """pack_step's message, serialized (what rclpy's serialize_message gives for it; test/test_contract.py
     holds the two equal), built from a header cached per label set: what the lockstep's nodes publish, as
     ``publisher.publish(bytes)``, so a step pays no message object and no serialization."""
-    episode, step = _check_id("episode", episode), _check_id("step", step)
-    labels = tuple(labels)
-    prefix = _cdr_prefix(labels)
-    vals = np.asarray(values, dtype=np.float64).reshape(-1)
-    if vals.shape[0] != len(labels):
-        raise ContractError("wrong_length", f"{len(labels)} labels {labels} but {vals.shape[0]} values")
-    if not np.isfinite(vals).all():
-        raise ContractError("non_finite", f"values must be finite, got {vals.tolist()}")
-    return b"".join((prefix, _IDS.pack(episode, step), vals.tobytes()))
+    episode, step, labels, vals = _checked_step_values(episode, step, labels, values)
+    return b"".join((_cdr_prefix(labels), _IDS.pack(episode, step), vals.tobytes()))
 
 
 @functools.lru_cache(maxsize=64)
