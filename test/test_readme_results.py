@@ -710,10 +710,13 @@ def _ray_overhead_values() -> dict:
     """bench/ray_overhead.py's csv: the medians and each pair's figure of both parts."""
     rows = read_csv(RESULTS / "bench_ray_overhead.csv")
     run = [float(r["figure"]) for r in rows if r["part"] == "run_overhead"]
-    study = [float(r["figure"]) for r in rows if r["part"] == "study_runs_per_hour_ratio"]
-    return {"run": float(np.median(run)), "runs": ", ".join(f"{x:+.3f}" for x in run),
-            "study": float(np.median(study)), "studies": ", ".join(f"{x:.3f}" for x in study),
-            "load": float(rows[0]["load1_at_start"])}
+    values = {"run": float(np.median(run)), "runs": ", ".join(f"{x:+.3f}" for x in run),
+              "load": float(rows[0]["load1_at_start"])}
+    for name, pairs, steps in (("study", "studies", "20000"), ("long", "longs", "100000")):  # runs' steps
+        study = [float(r["figure"]) for r in rows if r["part"] == "study_runs_per_hour_ratio"
+                 and r["steps"] == steps]
+        values.update({name: float(np.median(study)), pairs: ", ".join(f"{x:.3f}" for x in study)})
+    return values
 
 
 RELIABILITY = Place("docs/reliability.md", "Reliability")
@@ -845,7 +848,9 @@ CHECKS = [
          "not niced, load average {load:.1f} at the start (the fleet soak had just ended) | Ray's overhead "
          "per run: median {run:+.3f} (pairs {runs}): a run now reports its steps to the progress bar once a "
          "second (`PROGRESS_EVERY_S`), not after every iteration, which on Ray was an actor call each; runs "
-         "per hour on Ray / local pool: median {study:.3f} ({studies})", _ray_overhead_values,
+         "per hour on Ray / local pool: median {study:.3f} ({studies}): each study here takes about 22 s, of "
+         "which Ray's cluster start is a few; with runs of 100,000 steps (studies of about 55 s, "
+         "--pairs 0 --study-steps 100000 --study-pairs 3) median {long:.3f} ({longs})", _ray_overhead_values,
          "results/bench_ray_overhead.csv"),
     Table("graph-hops", GRAPH_HOPS, GRAPH_HOPS_HEADER, _graph_hops_rows,
           "results/bench_graph_hops.csv (bench/graph_hops.py)"),
