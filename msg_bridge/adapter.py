@@ -14,15 +14,16 @@ read from their fields:
     episodes: {topic: /robot/episode, label_topic: /robot/opponent}
     reward: "/robot/reward:data"
 
-``load_config`` resolves every field path on the rclpy message class of its topic's type and refuses, with
-one line naming what was wrong and what was expected, a field that does not exist (naming the type's fields),
-a field that is not a number, an unknown type, labels or action spaces that differ from the env's
-description. ``Sampler`` is the sampling itself, shared by the live node (messages stamped with the node's
-clock at receipt, ticks from its timer) and ``convert_bag`` (messages stamped with their bag log_time): the
-samples are taken on the absolute grid ``k / rate_hz`` (or at each message of a ``trigger`` topic) from the
-latest message of every input stamped at or before the tick, so the two give the same episodes for the same
-stamped input whatever the timer's jitter. An input with nothing in the last 2 periods makes the sample a
-counted drop and aborts the episode: no value is invented, and none older than 2 periods is used.
+``load_config`` resolves every field path on the rclpy message class of its topic's type and refuses, with one
+line naming what was wrong and what was expected, a field that does not exist (naming the type's fields), a
+field that is not a number, an unknown type, labels or action spaces that differ from the env's description.
+``Sampler`` is the sampling itself, shared by the live node (messages stamped with the middleware's reception
+time on the grid, with the node's clock at receipt otherwise, ticks from its timer) and ``convert_bag``
+(messages stamped with their bag log_time): the samples are taken on the absolute grid ``k / rate_hz`` (or at
+each message of a ``trigger`` topic) from the latest message of every input stamped at or before the tick, so
+the two give the same episodes for the same stamped input whatever the timer's jitter. An input with nothing
+in the last 2 periods makes the sample a counted drop and aborts the episode: no value is invented, and none
+older than 2 periods is used.
 
 No rclpy node here (messages are plain classes), so everything is tested with plain pytest.
 """

@@ -10,7 +10,9 @@ encoder_node, trainer_node and the recorder run on it unchanged; diagnostics (1 
 the sampling are msg_bridge.adapter's (docs/adapter.md; the sampled topics are subscribed raw and their
 fields read from the CDR bytes): samples on the clock's grid of ``rate_hz`` (or at
 each message of the config's ``trigger`` topic) from the latest message of every input; an input silent for
-2 periods makes that sample a logged, counted drop (``rejected_stale``) and aborts the episode.
+2 periods makes that sample a logged, counted drop (``rejected_stale``) and aborts the episode. On the grid,
+messages carry the middleware's reception time, so a tick the executor runs late still sees what arrived
+before it.
 
 A config that cannot be used (a field path the type lacks, a non-numeric field, an unknown type, labels or
 action spaces other than the env's), or a typed topic already advertised with another type, stops the node at
@@ -60,8 +62,8 @@ def load(path: str):
 class AdapterNode(CountedNode):
     """Typed subscriptions -> msg_bridge.adapter.Sampler -> contract publishers."""
 
-    def __init__(self):
-        super().__init__(NODE_NAME)
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
         path = declare(self, "config", "", "The adapter's YAML config (docs/adapter.md).")
         first = declare(self, "first_episode", 0, "Id of the first episode published.",
                         value_range=(0, INT_MAX))
@@ -93,12 +95,18 @@ class AdapterNode(CountedNode):
                                else ReliabilityPolicy.RELIABLE)
         # sampled topics arrive as CDR bytes, whose fields msg_bridge.adapter.CdrFields reads without building
         # the rclpy message (most of a sample's cost otherwise); episode events as messages
-        self.subs = []
+        # on the grid, messages are stamped with the middleware's reception time and held until the next tick,
+        # which first takes what is still queued: a tick the executor runs late (a slow callback, a pause of
+        # the interpreter) still sees every message that arrived before it. Sim time has no reception time.
+        self.received_stamps = self.config.trigger is None and not self.get_parameter("use_sim_time").value
+        self.held: list[tuple[int, int, str, object]] = []
+        self.raw_topics = set(self.config.inputs)
+        self.subs = {}
         for topic, kind in self.config.topics.items():
-            raw = topic in self.config.inputs
-            callback = partial(self.on_raw if raw else self.on_message, topic)
-            self.subs.append(self.subscribe_robot_input(message_class(kind), topic, callback, input_qos,
-                                                        raw=raw))
+            callback = partial(self.on_received if self.received_stamps else self.on_input, topic)
+            self.subs[topic] = self.subscribe_robot_input(message_class(kind), topic, callback, input_qos,
+                                                          with_info=self.received_stamps,
+                                                          raw=topic in self.raw_topics)
         self.reported_types: set[str] = set()
         self.type_timer = self.create_timer(1.0, self.check_types)
         self.tick_timer = None
@@ -132,13 +140,37 @@ class AdapterNode(CountedNode):
         self.on_tick()
 
     def on_tick(self) -> None:
-        self.emit(self.sampler.advance(self.get_clock().now().nanoseconds))
+        now = self.get_clock().now().nanoseconds
+        if self.received_stamps:
+            self.take_queued()
+            # several topics' messages in the order they arrived, not the order their callbacks ran
+            for stamp, _, topic, msg in sorted(self.held):
+                self.emit(self.receive(topic, msg, stamp))
+            self.held.clear()
+        self.emit(self.sampler.advance(now))
 
-    def on_message(self, topic: str, msg) -> None:
-        self.emit(self.sampler.receive(topic, msg, self.get_clock().now().nanoseconds))
+    def take_queued(self) -> None:
+        """Hold every message still queued on a subscription (what the executor would run next)."""
+        for topic, sub in self.subs.items():
+            while True:
+                # rclpy's executor takes a message the same way (Executor._take_subscription)
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    break
+                self.on_received(topic, *taken)
 
-    def on_raw(self, topic: str, data: bytes) -> None:
-        self.emit(self.sampler.receive_raw(topic, data, self.get_clock().now().nanoseconds))
+    def on_input(self, topic: str, msg) -> None:
+        self.emit(self.receive(topic, msg, self.get_clock().now().nanoseconds))
+
+    def on_received(self, topic: str, msg, info) -> None:
+        stamp = info.get("received_timestamp") or self.get_clock().now().nanoseconds
+        self.held.append((stamp, len(self.held), topic, msg))
+
+    def receive(self, topic: str, msg, stamp: int):
+        if topic in self.raw_topics:  # CDR bytes
+            return self.sampler.receive_raw(topic, msg, stamp)
+        return self.sampler.receive(topic, msg, stamp)
 
     def emit(self, outputs) -> None:
         for o in outputs:

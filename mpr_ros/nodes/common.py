@@ -26,6 +26,7 @@ from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallba
 from rclpy.node import Node
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
 
 from msg_bridge.contract import (EPISODE_END, EPISODE_START, CheckpointAnnouncement, counters_status,
                                  counters_level, diagnostics_array, parse_checkpoint_announcement,
@@ -193,11 +194,28 @@ class CountedNode(Node):
                 self.apply_parameter(p.name, p.value)
                 self.get_logger().info(f"parameter {p.name} set to {p.value!r}")
 
-    def subscribe_robot_input(self, msg_type, topic: str, callback, qos, **kwargs):
-        """A subscription a robot feeds, with its QoS overridable at start (ROBOT_INPUT_QOS)."""
+    def subscribe_robot_input(self, msg_type, topic: str, callback, qos, with_info: bool = False, **kwargs):
+        """A subscription a robot feeds, with its QoS overridable at start (ROBOT_INPUT_QOS); ``with_info``:
+        ``callback(message, info)`` (subscribe_with_info)."""
+        subscribe = self.subscribe_with_info if with_info else self.create_subscription
         # a copy: rclpy writes the overrides into the profile it is given, the contract's shared constant
-        return self.create_subscription(msg_type, topic, callback, copy.copy(qos),
-                                        qos_overriding_options=ROBOT_INPUT_QOS, **kwargs)
+        return subscribe(msg_type, topic, callback, copy.copy(qos), qos_overriding_options=ROBOT_INPUT_QOS,
+                         **kwargs)
+
+    def subscribe_with_info(self, msg_type, topic: str, callback, qos, **kwargs):
+        """A subscription whose ``callback(message, info)`` gets the middleware's message info (reception and
+        source times) on either executor."""
+        if self.executor_kind == "single":
+            return self.create_subscription(msg_type, topic, callback, qos, **kwargs)
+        # rclpy's EventsExecutor (7.1) calls a callback that takes message info with the one tuple
+        # take_message returns, (message, info), so a two-argument callback fails ("SystemError: null
+        # argument to internal routine"): a one-argument callback, marked as one that takes info, gets it
+        sub = self.create_subscription(msg_type, topic, lambda taken: callback(*taken), qos, **kwargs)
+        if not isinstance(getattr(sub, "_callback_type", None), Subscription.CallbackType):
+            raise ValueError("message info on the EventsExecutor needs rclpy's Subscription._callback_type "
+                             "(rclpy 7.1); run with executor:=single")
+        sub._callback_type = Subscription.CallbackType.WithMessageInfo
+        return sub
 
     def reject(self, reason: str, text: str) -> None:
         self.counters["rejected"] += 1

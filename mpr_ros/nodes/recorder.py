@@ -14,10 +14,8 @@ in C++. On the SingleThreadedExecutor the recorder spent 3.4 times the CPU per m
 BagWriter.write costs ~1.5 us), so one recorder for four robots fell behind when its share of two cores
 dropped, and lost what the queues could no longer hold. ``timestamps``: ``middleware`` (default) writes
 log_time = the middleware's receive time and publish_time = the publisher's source time (int ns, both on the
-system clock), from the message info that take_message returns anyway: rclpy 7.1's EventsExecutor hands a
-callback that takes info the one (message, info) tuple, so a two-argument callback fails there ("SystemError:
-null argument to internal routine"), and the recorder's one-argument callback is marked as taking info
-(``on_taken``); on ``executor:=single`` it takes the two arguments. ``receive`` writes the recorder's own
+system clock), from the message info that take_message returns anyway (on either executor:
+CountedNode.subscribe_with_info). ``receive`` writes the recorder's own
 system clock (time.time_ns()) at the take as both, as rosbag2 did before it read send times: the choice for
 a middleware without source times, or an rclpy whose executor no longer passes the tuple. Middleware is the
 default because reading a bag's episodes sorts by publish_time (msg_bridge.bag.episodes), and the source
@@ -59,7 +57,6 @@ import time
 from functools import partial
 
 from rclpy.qos import QoSProfile
-from rclpy.subscription import Subscription
 
 from msg_bridge.bag import BagWriter
 from msg_bridge.bag.schema import message_class
@@ -170,23 +167,7 @@ class Recorder(CountedNode):
         qos, cls = record_qos(TOPIC_QOS[name]), message_class(TOPIC_TYPES[name])
         if self.timestamps == RECEIVE:
             return self.create_subscription(cls, topic, partial(self.on_data, topic), qos, raw=True)
-        if self.executor_kind == "single":  # it calls callback(message, info)
-            return self.create_subscription(cls, topic, partial(self.on_message, topic), qos, raw=True)
-        # rclpy's EventsExecutor (7.1) calls a callback that takes message info with the one tuple
-        # take_message returns, (message, info), so a two-argument callback fails ("SystemError: null
-        # argument to internal routine"): a one-argument callback, marked as one that takes info, gets it
-        sub = self.create_subscription(cls, topic, partial(self.on_taken, topic), qos, raw=True)
-        if not isinstance(getattr(sub, "_callback_type", None), Subscription.CallbackType):
-            raise ValueError("timestamps:=middleware on the EventsExecutor needs rclpy's "
-                             "Subscription._callback_type (rclpy 7.1); run with timestamps:=receive or "
-                             "executor:=single")
-        sub._callback_type = Subscription.CallbackType.WithMessageInfo
-        return sub
-
-    def on_taken(self, topic: str, taken, info: dict | None = None) -> None:
-        if info is None:  # rclpy 7.1's EventsExecutor: the one (message, info) tuple
-            taken, info = taken
-        self.record(topic, taken, info["received_timestamp"], info["source_timestamp"])
+        return self.subscribe_with_info(cls, topic, partial(self.on_message, topic), qos, raw=True)
 
     def on_message(self, topic: str, data: bytes, info: dict) -> None:
         self.record(topic, data, info["received_timestamp"], info["source_timestamp"])
