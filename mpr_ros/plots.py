@@ -67,6 +67,8 @@ def _first_analysis(out: Path, cfg, key: str, prefer: tuple[str, ...]):
         if method not in cfg.methods:
             continue
         for seed, folder in _runs(out, cfg, method):
+            if not (folder / "analysis.npz").exists():  # not committed: a run finished on another machine
+                continue
             with np.load(folder / "analysis.npz", allow_pickle=False) as a:
                 if key in a.files:
                     return method, seed, {k: a[k] for k in a.files}

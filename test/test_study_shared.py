@@ -3,6 +3,7 @@ twice, and no half-written run folder after a worker is killed."""
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -15,7 +16,7 @@ from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.learners.dqn import DQNConfig
 from mpr_ros.studies import run
 from mpr_ros.studies.config import StudyConfig
-from mpr_ros.studies.folders import claim_run, prepare_folder, run_dir, run_done
+from mpr_ros.studies.folders import claim_run, prepare_folder, read_config, run_dir, run_done
 from mpr_ros.studies.push import train_run
 from mpr_ros.studies.run import run_study
 
@@ -163,6 +164,22 @@ run_study(cfg, Path({out!r}), counted, workers=2, quiet=True)
 """
 
 
+def test_a_folder_whose_runs_came_without_their_arrays_is_still_summarized(tmp_path, reference):
+    """Weights and analysis arrays are not committed: a study folder cloned from another machine, or filled
+    in on several, has runs without analysis.npz; its summary and pictures come from the runs that have
+    them."""
+    out = tmp_path / "study"
+    shutil.copytree(reference, out)
+    for p in [*out.glob("*.png"), out / "mds_distances.json", out / "summary.csv"]:
+        p.unlink()
+    (run_dir(out, "dqn+mpr-nors", 0) / "analysis.npz").unlink()
+    run.summarize(out, read_config(out))
+    assert (out / "summary.csv").read_text() == (reference / "summary.csv").read_text()
+    assert (out / "mds.png").exists() and (out / "curves.png").exists()
+    assert json.loads((out / "mds_distances.json").read_text()).keys() == \
+        json.loads((reference / "mds_distances.json").read_text()).keys()
+
+
 @pytest.mark.parametrize("pool", ["local", pytest.param("ray", marks=needs_ray)])
 def test_two_invocations_at_once_train_each_run_once(tmp_path, pool, request):
     """A local-pool invocation (another process) and one here, on the local pool or on Ray, at the same
@@ -236,3 +253,12 @@ def test_the_command_line_adds_seeds_on_ray(tmp_path, reference, cluster):
     for s in (0, 1):
         assert run_files(run_dir(out, "dqn", s)) == run_files(run_dir(reference, "dqn", s))
     assert leftovers(out) == []
+
+
+def test_rays_step_counter_loads_without_torch():
+    """Ray's actor process imports the module of the actor's class: the step counter's must not pull in
+    torch and the learners beside the runs."""
+    loaded = subprocess.run([sys.executable, "-c", "import sys, mpr_ros.studies.step_counter; "
+                             "print(sorted(m for m in ('torch', 'numpy', 'mpr_ros.studies.run') "
+                             "if m in sys.modules))"], cwd=REPO, check=True, capture_output=True, text=True)
+    assert loaded.stdout.strip() == "[]"

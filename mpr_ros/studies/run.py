@@ -39,6 +39,7 @@ from mpr_ros.methods import get_method
 from mpr_ros.studies.config import StudyConfig
 from mpr_ros.studies.folders import (claim_run, log_invocation, prepare_folder, read_config, run_dir,
                                      run_done, save_npz, study_lock, write_csv, write_json, writing_run)
+from mpr_ros.studies.step_counter import StepCounter
 
 
 # --- episodes ---------------------------------------------------------------------------------------
@@ -301,20 +302,6 @@ class LocalPool:
         self._manager.shutdown()
 
 
-class _StepCounter:
-    """The Ray actor the runs report their env steps to."""
-
-    def __init__(self):
-        self._steps = 0
-
-    def add(self, n: int) -> None:
-        self._steps += n
-
-    def take(self) -> int:
-        n, self._steps = self._steps, 0
-        return n
-
-
 class _RayProgress:
     """What a run on Ray reports its steps to (train's ``progress``): the counter actor, without waiting for
     its answer, so reporting costs the run no round trip."""
@@ -348,7 +335,7 @@ class RayPool:
                 except ConnectionError as e:
                     raise RuntimeError(f"no Ray cluster at --ray {address}: {e}") from e
         self.workers = int(ray.cluster_resources().get("CPU", 0))
-        self._counter = ray.remote(num_cpus=0)(_StepCounter).remote()
+        self._counter = ray.remote(num_cpus=0)(StepCounter).remote()
         self._run = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(claimed_run)
 
     def submit(self, train: Callable, cfg: StudyConfig, method: str, seed: int, out: Path) -> Future:
