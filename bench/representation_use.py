@@ -96,11 +96,11 @@ def main() -> None:
     parser.add_argument("--out")
     args = parser.parse_args()
     test, train = opponents(args.env, args.episodes, args.seed)
-    rows = []
     checkpoints = sorted(args.study.glob("runs/*/seed_*/checkpoint.safetensors"))
     if not checkpoints:
         parser.error(f"no runs/*/seed_*/checkpoint.safetensors under {args.study} (weights are not "
                      f"committed: run the study on this machine first)")
+    rows = {}
     for ckpt in checkpoints:
         learner, meta, frozen_input = load(ckpt, args.env)
         played = [learner] if frozen_input is None else [learner, FrozenRepresentation(learner, frozen_input)]
@@ -109,12 +109,20 @@ def main() -> None:
         row = [meta["method"], meta["seed"], *[x for r in returns for x in r + [""] * (2 - len(r))]]
         print(f"{row[0]:>13} seed {row[1]}: test {row[2]:.2f} (frozen z {row[3]}), "
               f"train {row[4]:.2f} (frozen z {row[5]})")
-        rows.append(row)
+        rows[row[0], int(row[1])] = row
     if args.out:
+        # a study's runs finish over sessions and machines, and weights are not committed: the rows of runs
+        # played before, whose checkpoints are not here, stay
+        if Path(args.out).exists():
+            with open(args.out, newline="") as f:
+                for old in list(csv.reader(f))[1:]:
+                    if (old[0], int(old[1])) not in rows:
+                        print(f"{old[0]:>13} seed {old[1]}: kept from {args.out} (no checkpoint here)")
+                        rows[old[0], int(old[1])] = old
         with open(args.out, "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(["method", "seed", "test", "test_frozen_z", "train", "train_frozen_z"])
-            w.writerows(rows)
+            w.writerows(rows[k] for k in sorted(rows))
 
 
 if __name__ == "__main__":
