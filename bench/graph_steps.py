@@ -20,8 +20,12 @@ so a change to the nodes is timed against the code before it. The machine is sha
 taken within one round. Goals: graph (events) >= 0.4x ping-pong (single) and >= 0.8x the ring (single);
 composed >= 0.5x ping-pong (single).
 
+With ``--poll-idle`` the host's idle CPUs are held in the kernel's polling idle state while it measures
+(/dev/cpu_dma_latency at 0 us, as tuned's latency-performance profile holds it; root): a process woken by
+a message then finds its core awake.
+
 Usage: python bench/graph_steps.py [--rounds 3] [--episodes 60] [--round-trips 3000] [--peer-ref REF]
-       [--out graph_steps.csv]
+       [--poll-idle] [--out graph_steps.csv]
 """
 import argparse
 import os
@@ -34,7 +38,7 @@ import threading
 import time
 from pathlib import Path
 
-from results_csv import append_rows, cpu_times, steal_percent  # bench/, this script's folder
+from results_csv import append_rows, cpu_times, polling_idle, steal_percent  # bench/, this script's folder
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -193,6 +197,8 @@ def main(argv=None) -> int:
     p.add_argument("--measure", choices=[f"{w}:{k}" for w in RELAYS for k in EXECUTORS]
                    + [f"graph:{k}" for k in GRAPHS] + ["peer:events", "peer:composed"],
                    help=argparse.SUPPRESS)
+    p.add_argument("--poll-idle", action="store_true",
+                   help="hold idle CPUs in polling idle (/dev/cpu_dma_latency at 0; root) while measuring")
     p.add_argument("--out", type=Path, help="append one row per round to this CSV")
     args = p.parse_args(argv)
     if args.relay:
@@ -207,7 +213,8 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="mpr-graph-peer-") as tmp:
         if args.peer_ref:
             args.peer = export(args.peer_ref, Path(tmp))
-        rows = measure_rounds(args, env)
+        with polling_idle(args.poll_idle):
+            rows = measure_rounds(args, env)
     report(args, rows)
     return 0
 
@@ -215,7 +222,7 @@ def main(argv=None) -> int:
 def measure_rounds(args, env: dict) -> list[dict]:
     rows = []
     for r in range(args.rounds):
-        row = {"round": r}
+        row = {"round": r, "poll_idle": args.poll_idle}
         before = cpu_times()
         for what in RELAYS:
             for kind in EXECUTORS:

@@ -210,10 +210,17 @@ def summary(study: str) -> dict[str, tuple[float, float]]:
             for r in read_csv(RESULTS / study / "summary.csv")}
 
 
+def finished_seeds(study: str, method: str) -> list[int]:
+    """The config's seeds whose run has finished (a study's runs may fill in over sessions)."""
+    return [s for s in config(study)["seeds"]
+            if (RESULTS / study / "runs" / method / f"seed_{s}" / "result.json").exists()]
+
+
 def finals(study: str, method: str) -> list[float]:
-    """Each seed's final test return (runs/<method>/seed_<k>/result.json), in the config's seed order."""
+    """Each finished seed's final test return (runs/<method>/seed_<k>/result.json), in the config's seed
+    order."""
     return [json.loads((RESULTS / study / "runs" / method / f"seed_{s}" / "result.json").read_text())
-            ["final_test_return"] for s in config(study)["seeds"]]
+            ["final_test_return"] for s in finished_seeds(study, method)]
 
 
 @lru_cache(maxsize=None)
@@ -568,18 +575,33 @@ def _held_against_plain(name: str) -> dict:
 
 
 def _push_200k_phi_values() -> dict:
-    """docs/reproduction.md's paragraph on the 200,000-step runs with phi: their rows, their wall times and
-    bench/representation_use.py's returns of them as trained and frozen."""
+    """docs/reproduction.md's paragraphs on the 200,000-step runs with phi: their rows, their wall times and
+    bench/representation_use.py's returns of them as trained and frozen (means over seeds, and the range of
+    what freezing costs per seed)."""
     rows = {r["label"]: r for r in read_csv(RESULTS / "reproduction" / "push_200k.csv")}
-    use = {r["method"]: r for r in read_csv(RESULTS / "push_200k_representation_use.csv")}
+    use = read_csv(RESULTS / "push_200k_representation_use.csv")
     walls = [json.loads(f.read_text())["wall_s"]
              for f in (RESULTS / "push_200k" / "runs").glob("*/seed_*/result.json")]
-    out = {"dpiqn": float(rows["dpiqn"]["mean"]), "oracle": float(rows["dqn+oracle"]["mean"]),
-           "nors": float(rows["dqn+mpr-nors"]["mean"]), "plain": float(rows["dqn"]["mean"]),
-           "wall_lo": f"{min(walls):,.0f}", "wall_hi": f"{max(walls):,.0f}", "runs": len(walls)}
-    for key, method in (("d", "dpiqn"), ("n", "dqn+mpr-nors")):
-        out.update({f"{key}_{col}": float(value) for col, value in use[method].items()
-                    if col not in ("method", "seed")})
+    out = {"oracle": float(rows["dqn+oracle"]["mean"]), "plain": float(rows["dqn"]["mean"]),
+           "wall_median": f"{np.median(walls):,.0f}", "wall_lo": f"{min(walls):,.0f}",
+           "wall_hi": f"{max(walls):,.0f}", "runs": len(walls)}
+    for key, label in (("d", "dpiqn"), ("n", "dqn+mpr-nors"), ("r", "dqn+mpr-rs")):
+        row = rows[label]
+        out.update({key: float(row["mean"]), f"{key}_lo": float(row["ci_low"] or "nan"),
+                    f"{key}_hi": float(row["ci_high"] or "nan"), f"{key}_seeds": int(row["seeds"])})
+        mine = [r for r in use if r["method"] == label]
+        out[f"{key}_played"] = len(mine)
+        for col in ("test", "test_frozen_z", "train", "train_frozen_z"):
+            out[f"{key}_{col}"] = float(np.mean([float(r[col]) for r in mine]))
+        for side in ("test", "train"):
+            cost = [float(r[side]) - float(r[f"{side}_frozen_z"]) for r in mine]
+            out.update({f"{key}_{side}_cost_lo": min(cost), f"{key}_{side}_cost_hi": max(cost)})
+    out["d_above"] = sum(float(x) > out["oracle"] for x in rows["dpiqn"]["per_seed"].split())
+    for key, label in (("n", "captured by dqn+mpr-nors"), ("r", "captured by dqn+mpr-rs")):
+        if label in rows:
+            out.update({f"{key}_captured": float(rows[label]["mean"]),
+                        f"{key}_captured_lo": float(rows[label]["ci_low"]),
+                        f"{key}_captured_hi": float(rows[label]["ci_high"])})
     return out
 
 
@@ -645,6 +667,19 @@ def _encoder_sources_values() -> dict:
     return {f"{q}{n}": float(rows[n][f"ratio_{q}"]) for n in rows for q in ("p50", "p99")}
 
 
+def _cold_work_values() -> dict:
+    """bench/cold_work.py's csv: the medians over rounds of the warm p50 and the sleeping ratios."""
+    rows = read_csv(RESULTS / "bench_cold_work.csv")
+
+    def med(workload, key):
+        return float(np.median([float(r[key]) for r in rows if r["workload"] == workload]))
+    return {"env_warm": med("push_env_step", "warm_p50_us"),
+            "env_ratio": med("push_env_step", "sleeping_vs_warm"),
+            "phi_ratio": med("phi_step", "sleeping_vs_warm"),
+            "env_poll": med("push_env_step", "poll_idle_vs_warm"),
+            "phi_poll": med("phi_step", "poll_idle_vs_warm")}
+
+
 GRAPH_HOPS = Place("docs/benchmarks.md", "Where a lockstep step goes")
 GRAPH_HOPS_HEADER = ("hop", "separate p50", "separate p99", "composed p50", "composed p99")
 
@@ -670,6 +705,25 @@ def _graph_steps_values() -> dict:
     values["ratio_events_vs_ring_events"] = float(np.median(
         [float(r["graph_events_steps_s"]) / float(r["ring_events_round_trips_s"]) for r in rows]))
     return values
+
+
+def _graph_poll_idle_values() -> dict:
+    """bench/graph_steps.py's rounds on a quiet host with and without polling idle: per setting the medians
+    of the rates and ratios, and each round's ratios."""
+    rows = read_csv(RESULTS / "bench_graph_steps_poll_idle.csv")
+    out = {}
+    for tag, flag in (("", "False"), ("_poll", "True")):
+        mine = [r for r in rows if r["poll_idle"] == flag]
+        out[f"rounds{tag}"] = len(mine)
+        for key in ("ping_pong_single_round_trips_s", "graph_events_steps_s", "graph_composed_steps_s",
+                    "ratio_events_vs_single", "ratio_events_vs_ring_single", "ratio_composed_vs_single"):
+            out[key + tag] = float(np.median([float(r[key]) for r in mine]))
+            out[key + tag + "_rounds"] = ", ".join(f"{float(r[key]):.2f}" for r in mine)
+    for key in ("ping_pong_single_round_trips_s", "graph_events_steps_s", "graph_composed_steps_s"):
+        out[key + "_gain"] = out[key + "_poll"] / out[key]
+    steal = [float(r["steal_pct"]) for r in rows]
+    out.update(steal_lo=min(steal), steal_hi=max(steal))
+    return out
 
 
 FLEET_SOAK_HEADER = ("run", "command", "wall s", "bridges' messages lost", "episodes assembled from the bag",
@@ -707,15 +761,25 @@ BENCHMARKS = Place("docs/benchmarks.md", "Every benchmark")
 
 
 def _ray_overhead_values() -> dict:
-    """bench/ray_overhead.py's csv: the medians and each pair's figure of both parts."""
+    """bench/ray_overhead.py's csvs: the medians and each pair's figure of both parts, and the study medians
+    of the code before the step counter had a module of its own."""
     rows = read_csv(RESULTS / "bench_ray_overhead.csv")
-    run = [float(r["figure"]) for r in rows if r["part"] == "run_overhead"]
-    values = {"run": float(np.median(run)), "runs": ", ".join(f"{x:+.3f}" for x in run),
-              "load": float(rows[0]["load1_at_start"])}
-    for name, pairs, steps in (("study", "studies", "20000"), ("long", "longs", "100000")):  # runs' steps
-        study = [float(r["figure"]) for r in rows if r["part"] == "study_runs_per_hour_ratio"
-                 and r["steps"] == steps]
-        values.update({name: float(np.median(study)), pairs: ", ".join(f"{x:.3f}" for x in study)})
+    run = [r for r in rows if r["part"] == "run_overhead"]
+    figures = [float(r["figure"]) for r in run]
+    values = {"run": float(np.median(figures)), "runs": ", ".join(f"{x:+.3f}" for x in figures),
+              "load": float(run[0]["load1_at_start"])}
+
+    def studies(rows, steps):  # the runs' steps tell the two studies apart
+        return [r for r in rows if r["part"] == "study_runs_per_hour_ratio" and r["steps"] == steps]
+
+    for name, plural, steps in (("study", "studies", "20000"), ("long", "longs", "100000")):
+        pairs = studies(rows, steps)
+        figures = [float(r["figure"]) for r in pairs]
+        before = studies(read_csv(RESULTS / "bench_ray_overhead_before.csv"), steps)
+        values.update({name: float(np.median(figures)), plural: ", ".join(f"{x:.3f}" for x in figures),
+                       f"n_{plural}": len(pairs), f"{name}_s": np.mean([float(r["ray_s"]) for r in pairs]),
+                       f"before_{name}": float(np.median([float(r["figure"]) for r in before]))})
+    values["study_load"] = float(studies(rows, "20000")[0]["load1_at_start"])
     return values
 
 
@@ -824,17 +888,28 @@ CHECKS = [
          lambda: _held_against_plain("push_200k_oracle_representation_use.csv"),
          "results/push_200k_oracle_representation_use.csv"),
     Text("reproduction-push-200k-phi", REPRODUCTION["push_200k"],
-         "At 200,000 steps DPIQN (seed 0) ends at {dpiqn:.2f}, above the told DQN's {oracle:.2f} and the "
-         "scripted attacker, and MPR-NoRS (seed 0) at {nors:.2f}, below plain DQN's {plain:.2f}. One seed "
-         "gives no interval, so these rows are open: the other 13 runs with phi take {wall_lo}-{wall_hi} s "
-         "each on a core here (the {runs} that ran)", _push_200k_phi_values,
+         "At 200,000 steps DPIQN ends at {d:.2f} [{d_lo:.2f}, {d_hi:.2f}] over {d_seeds} seeds, above the "
+         "told DQN's {oracle:.2f} in {d_above} of them, and MPR-NoRS at {n:.2f} [{n_lo:.2f}, {n_hi:.2f}] "
+         "({n_seeds} seeds) and MPR-RS at {r:.2f} [{r_lo:.2f}, {r_hi:.2f}] ({r_seeds} seeds), below plain "
+         "DQN's {plain:.2f}: of the oracle's gain they capture {n_captured:.2f} [{n_captured_lo:.2f}, "
+         "{n_captured_hi:.2f}] and {r_captured:.2f} [{r_captured_lo:.2f}, {r_captured_hi:.2f}], less than "
+         "nothing. A run with phi takes {wall_median} s on a core here (the median of its {runs} runs, "
+         "{wall_lo} to {wall_hi} s", _push_200k_phi_values,
          "results/reproduction/push_200k.csv, results/push_200k/runs/*/seed_*/result.json"),
     Text("reproduction-push-200k-phi-use", REPRODUCTION["push_200k"],
-         "DPIQN's policy lives on its representation ({d_test:.2f} against the test defender, "
-         "{d_test_frozen_z:.2f} frozen; {d_train:.2f} and {d_train_frozen_z:.2f} against the training ones), "
-         "and MPR-NoRS's does not ({n_test:.2f} and {n_test_frozen_z:.2f}; {n_train:.2f} and "
-         "{n_train_frozen_z:.2f}: freezing z even helps a little)", _push_200k_phi_values,
-         "results/push_200k_representation_use.csv"),
+         "DPIQN's policy lives on its representation (against the test defender {d_test:.2f} as trained "
+         "and {d_test_frozen_z:.2f} frozen, means over its {d_played} seeds; {d_train:.2f} and "
+         "{d_train_frozen_z:.2f} against the training ones), MPR-NoRS's does not (freezing z costs it "
+         "{n_test_cost_lo:.2f} to {n_test_cost_hi:.2f} per seed against the test defender and "
+         "{n_train_cost_lo:.2f} to {n_train_cost_hi:.2f} against the training ones: a negative cost is a "
+         "gain), and MPR-RS's acts on z in some seeds and not in others ({r_test_cost_lo:.2f} to "
+         "{r_test_cost_hi:.2f}; {r_train_cost_lo:.2f} to {r_train_cost_hi:.2f}), without scoring better for "
+         "it", _push_200k_phi_values, "results/push_200k_representation_use.csv"),
+    Text("summary-push-200k-phi", Place("README.md", "What the studies found"),
+         "With phi at 4x the budget, DPIQN ends past the oracle ({d:.2f} against {oracle:.2f}, {d_seeds} "
+         "seeds) and both MPR variants below plain DQN (captured {n_captured:.2f} and {r_captured:.2f}, "
+         "{n_seeds} seeds)",
+         _push_200k_phi_values, "results/reproduction/push_200k.csv"),
     Table("reliability", RELIABILITY, RELIABILITY_HEADER, _reliability_rows,
           "results/reliability/junit.xml (tools/reliability_report.py)"),
     Text("bench-recorder-cost", BENCHMARKS,
@@ -845,13 +920,21 @@ CHECKS = [
          "lost on the SingleThreadedExecutor, {lost_events} on the EventsExecutor", _recorder_cost_values,
          "results/bench_recorder_cost.csv"),
     Text("bench-ray-overhead", BENCHMARKS,
-         "not niced, load average {load:.1f} at the start (the fleet soak had just ended) | Ray's overhead "
-         "per run: median {run:+.3f} (pairs {runs}): a run now reports its steps to the progress bar once a "
-         "second (`PROGRESS_EVERY_S`), not after every iteration, which on Ray was an actor call each; runs "
-         "per hour on Ray / local pool: median {study:.3f} ({studies}): each study here takes about 22 s, of "
-         "which Ray's cluster start is a few; with runs of 100,000 steps (studies of about 55 s, "
-         "--pairs 0 --study-steps 100000 --study-pairs 3) median {long:.3f} ({longs})", _ray_overhead_values,
-         "results/bench_ray_overhead.csv"),
+         "alternating; not niced, load average {load:.1f} at the start: the fleet soak had just ended); "
+         "the study `--methods dqn --seeds 0,1,2,3 --total-steps 20000`, local pool of 2 vs `--ray "
+         "local:2` (cluster start counted; {n_studies} pairs, load average {study_load:.1f} at the "
+         "start), and the same with runs of 100,000 steps ({n_longs} pairs) | Ray's overhead per run: "
+         "median {run:+.3f} (pairs {runs}): a run reports its steps to the progress bar once a second "
+         "(`PROGRESS_EVERY_S`), not after every iteration, which on Ray was an actor call each; runs per "
+         "hour on Ray / local pool: median {study:.3f} ({studies}) on the studies of about {study_s:.0f} "
+         "s and {long:.3f} ({longs}) on those of about {long_s:.0f} s. Before, {before_study:.3f} and "
+         "{before_long:.3f}", _ray_overhead_values,
+         "results/bench_ray_overhead.csv, results/bench_ray_overhead_before.csv"),
+    Text("bench-cold-work", GRAPH_HOPS,
+         "and the Push env's step {env_warm:.0f} us in a loop but {env_ratio:.2f}x that when the loop sleeps "
+         "0.6 ms between steps (phi's step {phi_ratio:.2f}x), as each process of the lockstep does between "
+         "its turns; with the idle CPUs held in polling idle the same sleeps cost {env_poll:.2f}x and "
+         "{phi_poll:.2f}x", _cold_work_values, "results/bench_cold_work.csv"),
     Table("graph-hops", GRAPH_HOPS, GRAPH_HOPS_HEADER, _graph_hops_rows,
           "results/bench_graph_hops.csv (bench/graph_hops.py)"),
     Text("bench-graph-steps", BENCHMARKS,
@@ -865,6 +948,19 @@ CHECKS = [
          "({ratio_composed_vs_peer_rounds}). Like for like, EventsExecutor peers: "
          "{ratio_events_vs_events:.2f}x the ping-pong, {ratio_events_vs_ring_events:.2f}x the ring",
          _graph_steps_values, "results/bench_graph_steps.csv"),
+    Text("bench-graph-poll-idle", GRAPH_HOPS,
+         "the rounds scatter as widely as before: separate processes {ratio_events_vs_single:.2f}x the "
+         "ping-pong (rounds {ratio_events_vs_single_rounds}), {ratio_events_vs_ring_single:.2f}x the ring "
+         "({ratio_events_vs_ring_single_rounds}), composed {ratio_composed_vs_single:.2f}x the ping-pong "
+         "({ratio_composed_vs_single_rounds}), medians of {rounds} rounds (the host took "
+         "{steal_lo:.1f}-{steal_hi:.1f}% of the CPU time). With the idle CPUs held in polling idle "
+         "({rounds_poll} rounds) the ping-pong runs {ping_pong_single_round_trips_s_gain:.2f}x as fast "
+         "({ping_pong_single_round_trips_s:,.0f} to {ping_pong_single_round_trips_s_poll:,.0f} round "
+         "trips/s, medians), the graph {graph_events_steps_s_gain:.2f}x separate and "
+         "{graph_composed_steps_s_gain:.2f}x composed, so the ratios fall: "
+         "{ratio_events_vs_single_poll:.2f}x, {ratio_events_vs_ring_single_poll:.2f}x and "
+         "{ratio_composed_vs_single_poll:.2f}x",
+         _graph_poll_idle_values, "results/bench_graph_steps_poll_idle.csv"),
     Table("fleet-soak", FLEET, FLEET_SOAK_HEADER, _fleet_soak_rows,
           "results/bench_fleet_soak*/summary.csv (bench/fleet_soak.py)"),
     Text("fleet-encoder-sources", FLEET,
@@ -1072,12 +1168,11 @@ STUDIES = sorted(p.parent.name for p in RESULTS.glob("*/summary.csv") if (p.pare
 def test_summary_is_the_population_std_of_the_runs(study):
     """summary.csv = mean and population std (numpy's ddof=0) of runs/*/result.json, and each result.json's
     final return = the last moving average of its metrics.csv."""
-    cfg = config(study)
     for method, (mean, std) in summary(study).items():
         values = finals(study, method)
         assert mean == pytest.approx(np.mean(values), abs=1e-9), (study, method)
         assert std == pytest.approx(np.std(values, ddof=0), abs=1e-9), (study, method)
-        for s, v in zip(cfg["seeds"], values):
+        for s, v in zip(finished_seeds(study, method), values):
             assert float(metrics(study, method, s)[-1]["test_return_ma"]) == pytest.approx(v, abs=1e-6)
 
 
