@@ -16,9 +16,8 @@ setup(
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
         # `ros2 launch mpr_ros graph.launch.py`
         ('share/' + package_name + '/launch', sorted(glob('launch/*.launch.py'))),
-        # the small checkpoint the graph ships with (mpr_ros/data/README.md: the command that made it)
-        ('share/' + package_name + '/checkpoints',
-         ['mpr_ros/data/push_mpr_nors.safetensors', 'mpr_ros/data/keep_ppo_mpr_nors.safetensors']),
+        # the small checkpoints the graph ships with, one per env (mpr_ros/data/README.md: the commands)
+        ('share/' + package_name + '/checkpoints', sorted(glob('mpr_ros/data/*.safetensors'))),
     ],
     # What mpr_ros and msg_bridge import at run time (gymnasium comes with pettingzoo), as ranges;
     # requirements*.txt pin the tested sets. numpy from 1.26.4, the release of Ubuntu 24.04's python3-numpy

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.distance import kl_d2_matrix, sw_d2_matrix
 from mpr_ros.envs import Box, Discrete, EnvDescription, env_names, env_spec, register
 from mpr_ros.envs import football, keep, push
@@ -35,7 +36,8 @@ def test_builtin_descriptions():
     assert k.joint_action_labels == ("ego_force_x", "ego_force_y", "opponent_force_x", "opponent_force_y")
     assert (f.learner, f.d2, f.num_actions, f.opponent_num_actions) == ("ppo", kl_d2_matrix, 12, 11)
     assert f.action_space.names == football.GOALKEEPER_ACTION_LABELS and f.takes_pool
-    assert p.shipped_checkpoint.is_file() and k.shipped_checkpoint.is_file() and f.shipped_checkpoint is None
+    for e in (p, k, f):  # each env's shipped checkpoint is its own
+        assert load_checkpoint(e.shipped_checkpoint)[1]["env"] == e.name
 
 
 def test_unknown_env_is_refused_naming_the_registered_ones():

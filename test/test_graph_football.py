@@ -21,6 +21,7 @@ from msg_bridge.qos import EVENT_QOS, STEP_QOS
 from mpr_ros.nodes import launch
 from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.envs import football
+from mpr_ros.envs.builtin import SHIPPED_FOOTBALL_CHECKPOINT
 from mpr_ros.policy import load_learner
 from mpr_ros.simulation import Simulation, evaluate_in_process
 from test_graph import Listener, run_graph
@@ -167,15 +168,40 @@ def test_launcher_refuses_what_football_cannot_do(setup, tmp_path, capsys, monke
         return capsys.readouterr().err
 
     fb = ["--env", "football", "--checkpoint", str(ckpt)]
-    assert "--env football needs --checkpoint" in refused("--env", "football")
     assert "--pool is the football shooter pool" in refused("--pool", str(pool))
     assert "is not a folder" in refused(*fb, "--pool", str(tmp_path / "missing"))
     for name in ("gfootball", "gfootball.env", "gfootball_engine"):
         monkeypatch.setitem(sys.modules, name, None)
-    with pytest.raises(SystemExit) as exc:  # one line, not the usage: the code is the message
-        launch.main([*fb, "--pool", str(pool)])
-    message = str(exc.value.code)
-    assert "needs the football extra" in message and football.INSTALL_COMMAND in message
+    # with a checkpoint, and as scripts/demo --env football runs it (the shipped one)
+    demo = ["--opponents", "test", "--episodes", "10", "--env", "football"]
+    for argv in ([*fb, "--pool", str(pool)], demo):
+        with pytest.raises(SystemExit) as exc:  # one line, not the usage: the code is the message
+            launch.main(argv)
+        message = str(exc.value.code)
+        assert "needs the football extra" in message and football.INSTALL_COMMAND in message, argv
+        assert "\n" not in message, message
+
+
+def test_the_football_demo_runs_the_shipped_goalkeeper_and_agrees_with_in_process_evaluation():
+    """``scripts/demo --env football``: no checkpoint or pool given, the goalkeeper Football ships with
+    (mpr_ros/data/README.md) against the shipped pool's test shooters; the monitor prints the returns of
+    its in-process evaluation on the same seed, exactly."""
+    proc = subprocess.run(["bash", str(REPO / "scripts" / "demo"), "--env", "football", "--episodes", "2",
+                           "--seed", str(SEED), "--ns", "/football_demo"], cwd=REPO,
+                          env=graph_env(DOMAIN + 3), capture_output=True, text=True, timeout=300)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out[-3000:]
+    assert f"checkpoint {SHIPPED_FOOTBALL_CHECKPOINT}" in out, out[-3000:]
+    torch.set_num_threads(1)
+    learner, _ = load_learner(SHIPPED_FOOTBALL_CHECKPOINT, "football")
+    sim = Simulation("football", "test", SEED)
+    reference, opponents = [], []
+    for _ in range(2):
+        reference += evaluate_in_process(learner, sim, 1)
+        opponents.append(sim.opponent.label)
+    sim.close()
+    episodes = re.findall(r"\[monitor\] episode (\d+) vs (pi_\d): return (-?[\d.]+)", out)
+    assert [(int(e), o, float(r)) for e, o, r in episodes] == list(zip(range(2), opponents, reference)), out
 
 
 def test_mpr_graph_runs_football(setup, tmp_path):

@@ -156,6 +156,11 @@ def test_install_layout(install):
     assert (install / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'mpr_ros').is_file()
     assert (install / 'share' / 'mpr_ros' / 'package.xml').is_file()
     assert (install / 'share' / 'mpr_ros' / 'launch' / 'graph.launch.py').is_file()
+    # every env's shipped checkpoint, as a share/ file and as the package data the nodes default to
+    site = _installed_env(install)[1]
+    for name in ('push_mpr_nors', 'keep_ppo_mpr_nors', 'football_ppo_mpr_nors'):
+        assert (install / 'share' / 'mpr_ros' / 'checkpoints' / f'{name}.safetensors').is_file(), name
+        assert (site / 'mpr_ros' / 'data' / f'{name}.safetensors').is_file(), name
 
 
 def test_ament_index_finds_installed_package(install):

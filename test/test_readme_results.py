@@ -655,7 +655,9 @@ def _football_keep_schedule_values() -> dict:
     return {"oracle": float(rows["oracle"]["mean"]), "plain": float(rows["plain"]["mean"]),
             "seeds": int(rows["plain"]["seeds"]), "gain": float(rows["gain"]["mean"]),
             "lo": float(rows["gain"]["ci_low"]), "hi": float(rows["gain"]["ci_high"]),
-            "ent_lo": min(ent), "ent_hi": max(ent), "runs": len(ent), "idle": float(rows["fixed"]["mean"])}
+            "ent_lo": min(ent), "ent_hi": max(ent), "runs": len(ent), "idle": float(rows["fixed"]["mean"]),
+            "mpr": float(rows["mpr"]["mean"]), "mpr_lo": float(rows["mpr"]["ci_low"]),
+            "mpr_hi": float(rows["mpr"]["ci_high"])}
 
 
 FLEET = Place("docs/graph.md", "A fleet")
@@ -877,6 +879,9 @@ CHECKS = [
          "not resolved), and standing still ({idle:.2f}) beats both", _football_keep_schedule_values,
          "results/reproduction/football_keep_schedule.csv, "
          "results/football_oracle_more_updates/runs/*/seed_*/metrics.csv"),
+    Text("reproduction-football-keep-schedule-mpr", REPRODUCTION["football_keep_schedule"],
+         "PPO+MPR-NoRS ends at {mpr:.2f} [{mpr_lo:.2f}, {mpr_hi:.2f}], below both",
+         _football_keep_schedule_values, "results/reproduction/football_keep_schedule.csv"),
     Text("reproduction-push-200k-held", REPRODUCTION["push_200k"],
          "scores {held_train:.2f} against the training defenders, where plain DQN scores {plain_train:.2f} "
          "under the same protocol; told the true d, it gains {train_lo:.2f} to {train_hi:.2f} more per seed. "

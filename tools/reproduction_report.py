@@ -92,7 +92,7 @@ TABLES: dict[str, tuple[list[Row], Fixed]] = {
     "football_keep_schedule": ([
         Row("plain", "ppo", "football_oracle_more_updates", "ppo"),
         Row("oracle", "ppo+oracle", "football_oracle_more_updates", "ppo+oracle"),
-        Row("mpr", "ppo+mpr-nors", "football_more_updates", "ppo+mpr-nors"),
+        Row("mpr", "ppo+mpr-nors", "football_oracle_more_updates", "ppo+mpr-nors"),
     ], Fixed("fixed: stands still (idle)", "football_baselines.csv",
              {"pool": "v2", "goalkeeper": "idle", "shooters": "pi_3..pi_9"}, "reward_per_episode")),
 }

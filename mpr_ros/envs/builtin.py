@@ -19,6 +19,9 @@ SHIPPED_PUSH_CHECKPOINT = Path(__file__).resolve().parents[1] / "data" / "push_m
 """The small Push checkpoint the package ships (mpr_ros/data/README.md says how it was made)."""
 SHIPPED_KEEP_CHECKPOINT = Path(__file__).resolve().parents[1] / "data" / "keep_ppo_mpr_nors.safetensors"
 """Keep's: run ppo+mpr-nors/seed_0 of the Keep study (mpr_ros/data/README.md)."""
+SHIPPED_FOOTBALL_CHECKPOINT = (Path(__file__).resolve().parents[1] / "data"
+                               / "football_ppo_mpr_nors.safetensors")
+"""Football's goalkeeper: PPO+MPR-NoRS seed 0 at Keep's update schedule (mpr_ros/data/README.md)."""
 
 
 # --- opponents ---------------------------------------------------------------------------------
@@ -266,4 +269,4 @@ FOOTBALL = register(EnvDescription(
     study_opponents_from_args=football_study_opponents, opponent_label=lambda o: f"pi_{int(o)}",
     test_label=_football_test_label, plots=("heatmaps", "mds_keep"),
     takes_pool=True, torch_threads=1, ego_role="goalkeeper",
-    require_installed=football._require_gfootball))
+    require_installed=football._require_gfootball, shipped_checkpoint=SHIPPED_FOOTBALL_CHECKPOINT))

@@ -252,7 +252,7 @@ def prepare(args: argparse.Namespace) -> tuple[Path, str]:
     description.require_installed()  # Football: gfootball, before a checkpoint is asked for; ImportError
     if description.shipped_checkpoint is None and not args.checkpoint and not args.policy:
         raise ValueError(f"--env {args.env} needs --checkpoint: a {description.learner.upper()} checkpoint "
-                         f"of the {args.env} study (checkpoints ship for Push and Keep only)")
+                         f"of the {args.env} study (checkpoints ship for Push, Keep and Football only)")
     if args.pool and not description.takes_pool:
         raise ValueError(f"--pool is the football shooter pool; env {args.env!r} has no pool")
     if args.pool and not Path(args.pool).is_dir():
