@@ -25,7 +25,7 @@
     autostart: true          # configure and activate at start-up; false: wait for the lifecycle
                              # transitions (mpr_graph sets false and drives them)
     env: ""                  # optional check against the checkpoint's spec; empty = the spec alone decides
-    checkpoint: ""           # empty = the shipped mpr_ros/data/push_mpr_nors.safetensors
+    checkpoint: ""           # empty = the one shipped for env (mpr_ros/data/; Push's when env is empty)
     novelty_threshold: 0.0   # 0 = the checkpoint's largest d2 between training opponents
 /**/agent_node:
   ros__parameters:
@@ -33,7 +33,7 @@
     autostart: true          # configure and activate at start-up; false: wait for the lifecycle
                              # transitions (mpr_graph sets false and drives them)
     env: push                # push, keep or football: as the bridge's
-    checkpoint: ""
+    checkpoint: ""           # empty = the one shipped for env (mpr_ros/data/)
     epsilon: 0.0
     seed: 0
 /**/recorder:

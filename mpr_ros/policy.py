@@ -27,6 +27,21 @@ REPRESENTATION_ONLY = ("representation-only checkpoint: no policy; use agent_nod
                        "full checkpoint (phi and the learner's policy weights); encoder_node reads this one")
 
 
+def default_checkpoint(env: str = "") -> Path:
+    """What a node loads when its ``checkpoint`` is empty: the checkpoint shipped for ``env`` (Push's when no
+    env is named); ValueError naming the env when it ships none."""
+    if not env:
+        return SHIPPED_CHECKPOINT
+    try:
+        shipped = env_spec(env).shipped_checkpoint
+    except ValueError:  # not a built-in or registered env: a user env's spec lives in its checkpoints
+        shipped = None
+    if shipped is None:
+        raise ValueError(f"checkpoint is empty and env {env!r} ships none (push, keep and football do): give "
+                         f"checkpoint:=<a {env} checkpoint>")
+    return Path(shipped)
+
+
 def learner_metadata(spec) -> tuple[str, ...]:
     """Metadata a checkpoint of the env's learner needs: its config (dqn or ppo) and, for continuous
     actions, the action bound."""

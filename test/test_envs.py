@@ -13,6 +13,7 @@ from mpr_ros.checkpoint import load_checkpoint
 from mpr_ros.distance import kl_d2_matrix, sw_d2_matrix
 from mpr_ros.envs import Box, Discrete, EnvDescription, env_names, env_spec, register
 from mpr_ros.envs import football, keep, push
+from mpr_ros.policy import default_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -120,3 +121,11 @@ def test_a_users_env_registers_from_its_own_module(tmp_path):
     assert a == b  # the copy runs Push's study code path (its train_run), with Push's numbers
     run = tmp_path / "push_copy" / "runs" / "dqn+mpr-nors" / "seed_0"
     assert json.loads((run / "result.json").read_text())["final_test_return"] == a
+
+
+def test_an_empty_checkpoint_is_the_one_the_env_ships():
+    assert default_checkpoint() == default_checkpoint("push") == env_spec("push").shipped_checkpoint
+    for env in ("keep", "football"):
+        assert default_checkpoint(env) == env_spec(env).shipped_checkpoint
+    with pytest.raises(ValueError, match=r"checkpoint is empty and env 'beacon' ships none .*checkpoint:="):
+        default_checkpoint("beacon")

@@ -3,13 +3,14 @@ in-process evaluation of the same PPO checkpoint and seed (lockstep: exact); bad
 counted while the graph goes on."""
 import re
 import subprocess
+import time
 
 import numpy as np
 import torch
 
 from std_msgs.msg import Float64MultiArray
 
-from conftest import REPO, graph_env
+from conftest import REPO, graph_env, start_node, stop_all
 from msg_bridge.contract import pack_step
 from msg_bridge.qos import EVENT_QOS
 from mpr_ros.envs import keep
@@ -75,3 +76,28 @@ def test_the_keep_demo_runs_the_shipped_checkpoint_and_agrees_with_in_process_ev
     learner, _ = load_learner(SHIPPED_KEEP_CHECKPOINT, "keep")
     reference = evaluate_in_process(learner, Simulation("keep", "test", 4), 2)
     assert printed == [f"{r:.3f}" for r in reference], out[-3000:]  # the monitor prints 3 decimals
+
+
+def test_nodes_without_a_checkpoint_load_the_one_their_env_ships(tmp_path):
+    """``ros2 run mpr_ros encoder_node --ros-args -p env:=keep`` (and agent_node): Keep's shipped checkpoint,
+    not Push's; an env that ships none stops the node with one configure error naming it, exit code 1."""
+    started = {("encoder_node", "keep"): f"checkpoint {SHIPPED_KEEP_CHECKPOINT} (ppo+mpr-nors)",
+               ("agent_node", "keep"): f"checkpoint {SHIPPED_KEEP_CHECKPOINT}, epsilon"}
+    refused = ("encoder_node", "beacon")
+    logs = {case: tmp_path / f"{case[0]}_{case[1]}.log" for case in [*started, refused]}
+    procs = {}
+    for (node, env), path in logs.items():
+        with open(path, "w") as log:
+            procs[node, env] = start_node(node, f"/defaults_{env}", ["-p", f"env:={env}"], DEMO_DOMAIN, log)
+    try:
+        assert procs[refused].wait(timeout=60) == 1, logs[refused].read_text()
+        text = logs[refused].read_text()
+        errors = [line for line in text.splitlines() if "[ERROR]" in line]
+        assert len(errors) == 1 and "checkpoint is empty and env 'beacon' ships none" in errors[0], text
+        deadline = time.monotonic() + 60
+        while not all(want in logs[case].read_text() for case, want in started.items()):
+            assert time.monotonic() < deadline and all(procs[c].poll() is None for c in started), \
+                {c: logs[c].read_text()[-2000:] for c in started}
+            time.sleep(0.2)
+    finally:
+        stop_all(procs.values())

@@ -31,7 +31,7 @@ from mpr_ros.checkpoint import CheckpointError, file_sha256
 from mpr_ros.envs.parallel import make_policy, register_parallel, resolve
 from mpr_ros.nodes.common import ConfigureError, EpisodeNode, declare, declare_parallel_setup, run
 from mpr_ros.nodes.parameters import SEED_RANGE
-from mpr_ros.policy import SHIPPED_CHECKPOINT, load_learner
+from mpr_ros.policy import default_checkpoint, load_learner
 from mpr_ros.simulation import env_spec, make_actor
 
 MAX_WAITING = 2000
@@ -42,7 +42,7 @@ class AgentNode(EpisodeNode):
     def __init__(self):
         super().__init__("agent_node")
         path = declare(self, "checkpoint", "", "Checkpoint file (.safetensors); empty = the checkpoint "
-                                               "shipped in the package.")
+                                               "the package ships for env (push, keep, football).")
         self.env = declare(self, "env", "push", "Env of the observations (push, keep, football, pettingzoo "
                                                 "with the bridge's factory, ego and opponent, or another "
                                                 "registered env); checkpoints of another env are rejected.")
@@ -57,8 +57,9 @@ class AgentNode(EpisodeNode):
         seed = declare(self, "seed", 0, "Seed of the epsilon-greedy generator (and of the policy factory).",
                        value_range=SEED_RANGE)
         self.setup, self.policy_path, self.seed = setup, policy, seed
-        self.start_checkpoint = path or str(SHIPPED_CHECKPOINT)
-        self.checkpoint_path = f"policy {self.policy_path}" if self.policy_path else self.start_checkpoint
+        self.start_checkpoint = path
+        """The checkpoint parameter; empty: the env's shipped one, resolved at configure."""
+        self.checkpoint_path = f"policy {self.policy_path}" if self.policy_path else path
         self.policy = self.learner = self.actor = None
         self.in_process: dict[str, str] = {}
         """Topic -> kind ('observation', 'representation') of the inputs an encoder of this process hands
@@ -83,11 +84,11 @@ class AgentNode(EpisodeNode):
         if self.policy is not None:
             self.z_labels = ()
         else:
-            self.checkpoint_path = self.start_checkpoint
             try:
+                self.checkpoint_path = self.start_checkpoint or str(default_checkpoint(self.env))
                 self.learner, _ = load_learner(self.checkpoint_path, self.env)
                 self.checkpoint_sha256 = file_sha256(self.checkpoint_path)
-            except CheckpointError as err:
+            except (CheckpointError, ValueError) as err:
                 raise ConfigureError(f"cannot start with env {self.env}: {err}") from None
             self.actor = make_actor(self.learner)
             # fixed while configured: a checkpoint of another embedding size is rejected (load_checkpoint)

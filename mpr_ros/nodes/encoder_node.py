@@ -44,7 +44,7 @@ from msg_bridge.qos import EVENT_QOS, LATCHED_QOS, STEP_QOS, describe
 from mpr_ros.checkpoint import CheckpointError, file_sha256
 from mpr_ros.nodes.common import EpisodeNode, declare, declare_namespaces, run, topic_in
 from mpr_ros.envs import describe_spec, spec_identity
-from mpr_ros.policy import SHIPPED_CHECKPOINT, EpisodeEncoder, default_novelty_threshold, load_encoder
+from mpr_ros.policy import EpisodeEncoder, default_checkpoint, default_novelty_threshold, load_encoder
 
 MAX_PENDING = 1000
 
@@ -54,8 +54,8 @@ class EncoderNode(EpisodeNode):
     def __init__(self):
         super().__init__("encoder_node")
         path = declare(self, "checkpoint", "",
-                       "Checkpoint file (.safetensors); empty = the checkpoint shipped in the package "
-                       "(mpr_ros/data/push_mpr_nors.safetensors).")
+                       "Checkpoint file (.safetensors); empty = the checkpoint the package ships for env "
+                       "(push, keep, football; Push's when env is empty).")
         self.env = declare(self, "env", "", "Optional check: the env the observations come from; a "
                                             "checkpoint whose spec is of another env (or, for a registered "
                                             "env, of other labels or spaces) is refused. Empty: the "
@@ -65,7 +65,8 @@ class EncoderNode(EpisodeNode):
                                          "'unknown'; 0 = the checkpoint's largest d2 between training "
                                          "opponents. Live: from the next reading.",
                                          value_range=(0.0, 1e9))
-        self.start_checkpoint = self.checkpoint_path = path or str(SHIPPED_CHECKPOINT)
+        self.start_checkpoint = self.checkpoint_path = path
+        """The checkpoint parameter; empty: the env's shipped one, resolved at configure."""
         self.hand_over = None
         """topic, bytes -> None: who in this process takes each observation as it comes in and each
         representation as it is published (encoder_agent: agent_node.hand_over)."""
@@ -84,7 +85,7 @@ class EncoderNode(EpisodeNode):
 
     # --- lifecycle (common.EpisodeNode) -------------------------------------------------------
     def configure(self) -> None:
-        self.checkpoint_path = self.start_checkpoint
+        self.checkpoint_path = self.start_checkpoint or str(default_checkpoint(self.env))
         self.encoder, self.spec = self.load(self.checkpoint_path)
         self.checkpoint_sha256 = file_sha256(self.checkpoint_path)
         self.obs_labels = tuple(self.spec["obs_labels"])

@@ -271,7 +271,7 @@ def prepare(args: argparse.Namespace) -> tuple[Path, str]:
         checkpoint = str(Path(checkpoint).absolute())
         if not Path(checkpoint).is_file():
             raise ValueError(f"checkpoint {checkpoint} does not exist")
-    elif description.shipped_checkpoint is not None:  # the env's own; the nodes' default is Push's
+    elif description.shipped_checkpoint is not None:  # the env's own, as the nodes pick when given none
         checkpoint = str(description.shipped_checkpoint)
     record = Path(args.record)
     if args.record and record.exists() and (not record.is_dir() or any(record.iterdir())):
