@@ -84,10 +84,18 @@ class Probe:
 def lockstep(ns, seed, episodes, log, encoder=True, bridge=()):
     """encoder_node (unless ``encoder`` is False), agent_node and simulator_bridge (more parameters:
     ``bridge``) of one robot in ``ns`` (shipped checkpoint)."""
+    return robot_nodes(ns, log, encoder) + [robot_bridge(ns, seed, episodes, log, bridge)]
+
+
+def robot_nodes(ns, log, encoder=True):
+    """encoder_node (unless ``encoder`` is False) and agent_node of one robot in ``ns``."""
     procs = [start_node("encoder_node", ns, [], DOMAIN, log)] if encoder else []
-    return procs + [start_node("agent_node", ns, [], DOMAIN, log),
-                    start_node("simulator_bridge", ns, ["-p", "opponents:=train", "-p", f"seed:={seed}", "-p",
-                                                        f"episodes:={episodes}", *bridge], DOMAIN, log)]
+    return procs + [start_node("agent_node", ns, [], DOMAIN, log)]
+
+
+def robot_bridge(ns, seed, episodes, log, bridge=()):
+    return start_node("simulator_bridge", ns, ["-p", "opponents:=train", "-p", f"seed:={seed}", "-p",
+                                               f"episodes:={episodes}", *bridge], DOMAIN, log)
 
 
 def mcap_messages(bag: Path):
@@ -232,23 +240,35 @@ def test_one_encoder_serving_two_robots_gives_each_the_representations_of_its_ow
     episodes = 4
     probe = Probe("/fleet_shared")
     seen = {ns: probe.watch(ns) for ns in shared + own}
-    # the probe's observation subscription is the third the bridge waits for, so it misses no step
+    # the probe's observation subscription is the third the bridge waits for, so it misses no step; and the
+    # bridges start once the probe has matched every encoder's representations (discovery can take seconds)
     bridge = ["-p", "min_subscribers:=3", "-p", "min_episode_subscribers:=2"]
     log_path = tmp_path / "encoders.log"
     with open(log_path, "w") as log:
         procs = [start_node("encoder_node", "/fleet_shared",
                             ["-p", f"namespaces:=[{','.join(shared)}]"], DOMAIN, log)]
-        bridges = []
-        for ns_shared, ns_own, seed in zip(shared, own, seeds.values()):
-            robots = (lockstep(ns_shared, seed, episodes, log, encoder=False, bridge=bridge),
-                      lockstep(ns_own, seed, episodes, log, bridge=bridge))
-            procs += robots[0] + robots[1]
-            bridges += [robots[0][-1], robots[1][-1]]
+        for ns_shared, ns_own in zip(shared, own):
+            procs += robot_nodes(ns_shared, log, encoder=False) + robot_nodes(ns_own, log)
         try:
+            probe.spin_until(lambda: all(probe.node.count_publishers(f"{ns}/representation") >= 1
+                                         for ns in shared + own), 120, "every robot's encoder")
+            bridges = [robot_bridge(ns, seed, episodes, log, bridge)
+                       for ns_shared, ns_own, seed in zip(shared, own, seeds.values())
+                       for ns in (ns_shared, ns_own)]
+            procs += bridges
             want = {(e, t) for e in range(episodes) for t in range(T + 1)}
-            probe.spin_until(lambda: all(set(reps) >= want for _, reps in seen.values())
-                             and all(p.poll() is not None for p in bridges), 240,
-                             "every robot's episodes and the bridges' exit")
+            try:
+                probe.spin_until(lambda: all(set(reps) >= want for _, reps in seen.values())
+                                 and all(p.poll() is not None for p in bridges), 240,
+                                 "every robot's episodes and the bridges' exit")
+            except AssertionError as err:  # which robot stalled where, and what the nodes said
+                got = {ns: (len(set(obs) & want), len(set(reps) & want))
+                       for ns, (obs, reps) in seen.items()}
+                said = [line for line in log_path.read_text().splitlines()
+                        if "WARN" in line or "ERROR" in line]
+                raise AssertionError(f"{err}: (observations, representations) of {len(want)} per robot "
+                                     f"{got}, bridges' exit codes {[p.poll() for p in bridges]}; the nodes' "
+                                     f"warnings and errors: {said[-30:]}") from None
             probe.spin_until(lambda: probe.diag.get("/fleet_shared/encoder_node"), 5, "the diagnostics")
             diag = dict(probe.diag["/fleet_shared/encoder_node"])
         finally:

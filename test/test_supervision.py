@@ -27,6 +27,7 @@ from msg_bridge.bag.cli import reindex
 from msg_bridge.bag.reader import BagReader
 from msg_bridge.contract import unpack_step
 from mpr_ros.checkpoint import load_checkpoint
+from mpr_ros.nodes.graph import RECORDER_READY
 
 DOMAIN = 120  # 120..123: this module's own (test_trainer_restart 124..125)
 
@@ -90,7 +91,7 @@ def bridge_counters(text: str) -> dict:
 def test_a_killed_recorder_adds_the_next_file_and_the_bag_lacks_only_what_was_in_flight(
         tmp_path, reliability):
     bag = tmp_path / "bag"
-    episodes = 150
+    episodes = 1000
     with Graph(["--episodes", str(episodes), "--ns", "/t_respawn", "--record", str(bag), "--train",
                 "--refit-every", "100000", "--train-output", str(tmp_path / "train" / "phi.safetensors"),
                 "--respawn-delay", "0.5"], tmp_path, DOMAIN) as graph:
@@ -98,9 +99,13 @@ def test_a_killed_recorder_adds_the_next_file_and_the_bag_lacks_only_what_was_in
         os.kill(graph.pid("recorder"), signal.SIGKILL)
         killed_at = graph.episodes()
         graph.wait_for(r"\[launch\] respawn 1 of recorder", 30)
-        graph.wait_for(r"(?s)\[recorder\] [^\n]*recording \d+ topics.*"
-                       r"\[recorder\] [^\n]*recording \d+ topics",
-                       60)
+        # the respawned recorder has matched every publisher (discovery takes seconds under load): from here
+        # on it records, so the bag's gap ends here, provided the graph still runs
+        ready = re.escape(RECORDER_READY)
+        graph.wait_for(rf"(?s)\[recorder\] [^\n]*{ready}.*\[recorder\] [^\n]*{ready}", 60)
+        back_at = graph.episodes()
+        assert back_at < episodes and graph.proc.poll() is None, \
+            "the graph ended before the respawned recorder matched its publishers: more --episodes here"
         os.kill(graph.pid("trainer_node"), signal.SIGKILL)
         graph.wait_for(r"\[launch\] respawn 1 of trainer_node", 30)
         graph.wait_for(r"(?s)\[trainer_node\] [^\n]*sources: .*\[trainer_node\] [^\n]*sources: ", 120)
@@ -150,13 +155,18 @@ def test_a_killed_recorder_adds_the_next_file_and_the_bag_lacks_only_what_was_in
     present = {k for k, _ in keys}
     missing = [i for i, k in enumerate(expected) if k not in present]
     assert missing and missing == list(range(missing[0], missing[-1] + 1)), missing
+    assert missing[-1] + 1 < len(expected), \
+        (f"no observation recorded after the gap ({len(missing)} missing from step index {missing[0]} to the "
+         f"end; killed at episode {killed_at}, respawned recorder ready at {back_at}): "
+         + "\n".join(line for line in out.splitlines() if "[recorder]" in line or "[launch]" in line))
+    # the first file may keep no observation at all (the kill took its one unflushed chunk)
     times = dict(keys)
-    before, after = expected[missing[0] - 1], expected[missing[-1] + 1]
-    gap_s = (times[after] - times[before]) / 1e9
+    gap = (f"a gap of {(times[expected[missing[-1] + 1]] - times[expected[missing[0] - 1]]) / 1e9:.2f} s"
+           if missing[0] else "from the graph's start (the first file kept no observation)")
     lost_events = 2 * episodes - ours["/t_respawn/episode"]
-    print(f"recorder SIGKILLed at episode {killed_at} of {episodes}: {len(missing)} of {published} "
-          f"observations ({len(missing) / published:.1%}) and {lost_events} of {2 * episodes} episode "
-          f"events missing, a gap of {gap_s:.2f} s; bag {dict(ours)}")
+    print(f"recorder SIGKILLed at episode {killed_at} of {episodes}, the respawned one ready at episode "
+          f"{back_at}: {len(missing)} of {published} observations ({len(missing) / published:.1%}) and "
+          f"{lost_events} of {2 * episodes} episode events missing, {gap}; bag {dict(ours)}")
     assert len(ours) >= 6  # every topic came back in the second file
     reliability("the recorder SIGKILLed mid-run (mpr_graph --record)", 1, 1,
                 f"the graph played on, the recorder came back with the next bag file; the bag lacks "

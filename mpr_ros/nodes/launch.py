@@ -60,6 +60,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import faulthandler
 import os
 import signal
 import subprocess
@@ -220,6 +221,8 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"mpr_graph: error: {e}")
     except (ValueError, FileNotFoundError) as e:
         parser.error(str(e))
+    # a crash in rclpy's C code (this process runs several contexts and threads) shows each thread's stack
+    faulthandler.enable()
     env = dict(os.environ)
     env["PYTHONUNBUFFERED"] = "1"
     env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "1"
