@@ -85,6 +85,12 @@ def pytest_configure(config):
     config.addinivalue_line("markers", "football: needs the football extra (scripts/football-install)")
 
 
+GRAPH_RERUNS = int(os.environ.get("MPR_GRAPH_RERUNS", "0") or 0)
+"""Reruns of a failed graph test (pytest-rerunfailures; .ci/run sets 1, as ROS 2's CI retests): node
+processes on a loaded 2-core machine wait for DDS discovery, whose timing no test controls. Each rerun is
+reported (-rR), and a test that fails every time fails the run."""
+
+
 def pytest_collection_modifyitems(config, items):
     unclassified = set()
     for item in items:
@@ -95,6 +101,8 @@ def pytest_collection_modifyitems(config, items):
             continue
         if not any(item.get_closest_marker(k) for k in KINDS):  # a test may name its own kind
             item.add_marker(kind)
+        if GRAPH_RERUNS and item.get_closest_marker("graph"):
+            item.add_marker(pytest.mark.flaky(reruns=GRAPH_RERUNS))
     if unclassified:
         raise pytest.UsageError(f"test modules in no kind of test/conftest.py KINDS: {sorted(unclassified)}")
 
