@@ -42,13 +42,17 @@ def setup(tmp_path_factory):
     ckpt = make_ego_checkpoint(tmp / "ego.safetensors", pool)
     torch.set_num_threads(1)  # as the nodes: the bridge's shooters and the agent's policy, one thread
     learner, _ = load_learner(ckpt, "football")
-    sim = Simulation("football", "test", SEED, pool=pool)
+    return pool, ckpt, *played_in_process(learner, Simulation("football", "test", SEED, pool=pool), EPISODES)
+
+
+def played_in_process(learner, sim, episodes: int) -> tuple[list[float], list[str]]:
+    """The returns and the shooters of ``episodes`` in-process episodes of ``sim`` (closed after)."""
     returns, opponents = [], []
-    for _ in range(EPISODES):
+    for _ in range(episodes):
         returns += evaluate_in_process(learner, sim, 1)
         opponents.append(sim.opponent.label)
     sim.close()
-    return pool, ckpt, returns, opponents
+    return returns, opponents
 
 
 def test_graph_runs_football_and_agrees_with_in_process_evaluation(setup, tmp_path):
@@ -194,12 +198,7 @@ def test_the_football_demo_runs_the_shipped_goalkeeper_and_agrees_with_in_proces
     assert f"checkpoint {SHIPPED_FOOTBALL_CHECKPOINT}" in out, out[-3000:]
     torch.set_num_threads(1)
     learner, _ = load_learner(SHIPPED_FOOTBALL_CHECKPOINT, "football")
-    sim = Simulation("football", "test", SEED)
-    reference, opponents = [], []
-    for _ in range(2):
-        reference += evaluate_in_process(learner, sim, 1)
-        opponents.append(sim.opponent.label)
-    sim.close()
+    reference, opponents = played_in_process(learner, Simulation("football", "test", SEED), 2)
     episodes = re.findall(r"\[monitor\] episode (\d+) vs (pi_\d): return (-?[\d.]+)", out)
     assert [(int(e), o, float(r)) for e, o, r in episodes] == list(zip(range(2), opponents, reference)), out
 
